@@ -1,0 +1,240 @@
+use std::path::Path;
+
+use tapmap_schemas::{Material, MaterialMap, OccupancyGrid, Point2};
+
+use crate::{mapserver::write_file, MapIoError};
+
+/// Index 0 of the material layer: no material known in that cell.
+const NONE_INDEX: u8 = 0;
+
+fn index_of(material: Material) -> u8 {
+    material.index() as u8 + 1
+}
+
+/// Grid cell of a map-frame point, if it lies on the grid.
+fn cell_of(grid: &OccupancyGrid, point: Point2) -> Option<(u32, u32)> {
+    let (sin, cos) = (-grid.origin.yaw_rad).sin_cos();
+    let (dx, dy) = (point.x_m - grid.origin.x_m, point.y_m - grid.origin.y_m);
+    let (local_x, local_y) = (dx * cos - dy * sin, dx * sin + dy * cos);
+    let resolution = grid.resolution_m as f64;
+    let (column, row) = ((local_x / resolution).floor(), (local_y / resolution).floor());
+    if column < 0.0 || row < 0.0 || column >= grid.width as f64 || row >= grid.height as f64 {
+        return None;
+    }
+    Some((column as u32, row as u32))
+}
+
+/// The material layer on the grid's cells (row-major, row 0 at the bottom like the grid):
+/// 0 where nothing is known, `1 + Material::index()` along each fused span, and at each tap.
+pub fn material_layer(grid: &OccupancyGrid, map: &MaterialMap) -> Vec<u8> {
+    let width = grid.width as usize;
+    let mut layer = vec![NONE_INDEX; width * grid.height as usize];
+    let mut paint = |point: Point2, value: u8| {
+        if let Some((column, row)) = cell_of(grid, point) {
+            layer[row as usize * width + column as usize] = value;
+        }
+    };
+    let step_m = grid.resolution_m as f64 / 2.0;
+    for segment in &map.segments {
+        let length_m = segment.start.distance_to(&segment.end);
+        if length_m <= 0.0 {
+            continue;
+        }
+        let direction = Point2::new(
+            (segment.end.x_m - segment.start.x_m) / length_m,
+            (segment.end.y_m - segment.start.y_m) / length_m,
+        );
+        for span in segment.spans.iter().filter(|s| s.material.is_material()) {
+            let steps = ((span.to_m - span.from_m).max(0.0) / step_m).ceil() as usize;
+            for step in 0..=steps {
+                let along = (span.from_m + step as f64 * step_m).min(span.to_m);
+                paint(
+                    Point2::new(
+                        segment.start.x_m + direction.x_m * along,
+                        segment.start.y_m + direction.y_m * along,
+                    ),
+                    index_of(span.material),
+                );
+            }
+        }
+    }
+    for stored in &map.observations {
+        let observation = &stored.observation;
+        if observation.label.is_material() {
+            paint(observation.context.tap_point, index_of(observation.label));
+        }
+    }
+    layer
+}
+
+/// Writes the material layer as an indexed PNG plus a YAML naming each index (`classes:`), on
+/// the occupancy grid's geometry (same resolution, origin and size; rows flipped like map_saver).
+pub fn save_material_layer(
+    grid: &OccupancyGrid,
+    map: &MaterialMap,
+    yaml_path: &Path,
+) -> Result<(), MapIoError> {
+    let stem = yaml_path
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .ok_or_else(|| MapIoError::invalid(yaml_path, "the YAML path has no file name"))?;
+    let png_name = format!("{stem}.png");
+    let png_path = yaml_path.with_file_name(&png_name);
+    let layer = material_layer(grid, map);
+    let flipped = flip_rows(&layer, grid.width as usize, grid.height as usize);
+    let mut palette = vec![255u8, 255, 255];
+    for material in Material::ALL {
+        palette.extend_from_slice(&material.color_rgb());
+    }
+    let mut bytes = Vec::new();
+    {
+        let mut encoder = png::Encoder::new(&mut bytes, grid.width, grid.height);
+        encoder.set_color(png::ColorType::Indexed);
+        encoder.set_depth(png::BitDepth::Eight);
+        encoder.set_palette(palette);
+        let png_error = |source| MapIoError::PngEncode {
+            path: png_path.clone(),
+            source,
+        };
+        let mut writer = encoder.write_header().map_err(png_error)?;
+        writer.write_image_data(&flipped).map_err(png_error)?;
+        writer.finish().map_err(png_error)?;
+    }
+    write_file(&png_path, &bytes)?;
+
+    let mut yaml = format!(
+        "# tapmap material layer: each pixel's palette index names its material (0: none).\nimage: {png_name}\nresolution: {:.6}\norigin: [{:.6}, {:.6}, {:.6}]\nmode: raw\nclasses:\n  - {{index: 0, name: none, color: [255, 255, 255]}}\n",
+        grid.resolution_m, grid.origin.x_m, grid.origin.y_m, grid.origin.yaw_rad
+    );
+    for material in Material::ALL {
+        let [r, g, b] = material.color_rgb();
+        yaml.push_str(&format!(
+            "  - {{index: {}, name: {}, color: [{r}, {g}, {b}]}}\n",
+            index_of(material),
+            material.name()
+        ));
+    }
+    let counts = map.counts();
+    yaml.push_str("taps:\n");
+    for material in Material::ALL {
+        yaml.push_str(&format!("  {}: {}\n", material.name(), counts[material.index()]));
+    }
+    write_file(yaml_path, yaml.as_bytes())
+}
+
+fn flip_rows(cells: &[u8], width: usize, height: usize) -> Vec<u8> {
+    let mut flipped = Vec::with_capacity(cells.len());
+    for row in (0..height).rev() {
+        flipped.extend_from_slice(&cells[row * width..(row + 1) * width]);
+    }
+    flipped
+}
+
+/// A picture for people: the occupancy grid in grey (free white, occupied black, unknown grey),
+/// material spans in the paper's colours, taps as dots (empty taps as grey rings). Small maps are
+/// scaled up so a marker is visible.
+pub fn save_overlay(
+    grid: &OccupancyGrid,
+    map: &MaterialMap,
+    png_path: &Path,
+) -> Result<(), MapIoError> {
+    let scale = (1200 / grid.width.max(grid.height).max(1)).clamp(1, 8);
+    let (width, height) = (grid.width * scale, grid.height * scale);
+    let mut picture = image::RgbImage::new(width, height);
+    for (index, cell) in grid.cells_i8().enumerate() {
+        let (column, row) = (index as u32 % grid.width, index as u32 / grid.width);
+        let grey = match cell {
+            c if c < 0 => 180,
+            c if c >= 65 => 0,
+            c if c <= 19 => 255,
+            c => 255 - (c as u32 * 255 / 100) as u8,
+        };
+        fill(&mut picture, column, row, grid.height, scale, 0, [grey; 3]);
+    }
+    let layer = material_layer(grid, map);
+    let materials = Material::ALL;
+    for (index, value) in layer.iter().enumerate() {
+        if *value != NONE_INDEX {
+            let (column, row) = (index as u32 % grid.width, index as u32 / grid.width);
+            let color = materials[*value as usize - 1].color_rgb();
+            fill(&mut picture, column, row, grid.height, scale, scale, color);
+        }
+    }
+    let marker = (3 * scale).max(3);
+    for stored in &map.observations {
+        let observation = &stored.observation;
+        if let Some((column, row)) = cell_of(grid, observation.context.tap_point) {
+            let color = observation.label.color_rgb();
+            disc(&mut picture, column, row, grid.height, scale, marker, color, observation.label.is_material());
+        }
+    }
+    let mut bytes = std::io::Cursor::new(Vec::new());
+    picture
+        .write_to(&mut bytes, image::ImageFormat::Png)
+        .map_err(|source| MapIoError::Image {
+            path: png_path.to_path_buf(),
+            source,
+        })?;
+    write_file(png_path, bytes.get_ref())
+}
+
+/// Paints grid cell (column, row) and `grow` pixels around it (picture rows flipped).
+fn fill(
+    picture: &mut image::RgbImage,
+    column: u32,
+    row: u32,
+    grid_height: u32,
+    scale: u32,
+    grow: u32,
+    color: [u8; 3],
+) {
+    let top = (grid_height - 1 - row) * scale;
+    let left = column * scale;
+    let (x0, y0) = (left.saturating_sub(grow), top.saturating_sub(grow));
+    let x1 = (left + scale + grow).min(picture.width());
+    let y1 = (top + scale + grow).min(picture.height());
+    for y in y0..y1 {
+        for x in x0..x1 {
+            picture.put_pixel(x, y, image::Rgb(color));
+        }
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+fn disc(
+    picture: &mut image::RgbImage,
+    column: u32,
+    row: u32,
+    grid_height: u32,
+    scale: u32,
+    radius: u32,
+    color: [u8; 3],
+    filled: bool,
+) {
+    let center_x = (column * scale + scale / 2) as i64;
+    let center_y = ((grid_height - 1 - row) * scale + scale / 2) as i64;
+    let r = radius as i64;
+    for dy in -r - 1..=r + 1 {
+        for dx in -r - 1..=r + 1 {
+            let d2 = dx * dx + dy * dy;
+            let (x, y) = (center_x + dx, center_y + dy);
+            if x < 0 || y < 0 || x >= picture.width() as i64 || y >= picture.height() as i64 {
+                continue;
+            }
+            let pixel = if d2 <= r * r {
+                if filled || d2 >= (r - 1) * (r - 1) {
+                    Some(color)
+                } else {
+                    None
+                }
+            } else if d2 <= (r + 1) * (r + 1) {
+                Some([0, 0, 0]) // outline, so a yellow marker shows on white
+            } else {
+                None
+            };
+            if let Some(pixel) = pixel {
+                picture.put_pixel(x as u32, y as u32, image::Rgb(pixel));
+            }
+        }
+    }
+}

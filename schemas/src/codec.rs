@@ -1,0 +1,163 @@
+//! The wire format: `[WIRE_VERSION][kind][postcard bytes]`.
+//!
+//! The first byte is the wire version, so a peer running another version fails loudly instead of
+//! misreading fields; the second names the message kind, so bytes sent on the wrong key (or a
+//! query reply of another type) are rejected rather than decoded into garbage that happens to
+//! parse. Every decoded message is then validated (`Message::validate`): a grid whose cell count
+//! does not match its size is an error, not a panic waiting to happen downstream.
+
+use serde::{de::DeserializeOwned, Serialize};
+
+use crate::InvalidMessage;
+
+/// Bump on any change to the bytes of any message (the golden vectors in the tests will fail).
+pub const WIRE_VERSION: u8 = 1;
+
+const HEADER_LEN: usize = 2;
+
+/// One tag per message type, the second byte of the envelope.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u8)]
+pub enum MessageKind {
+    OccupancyGrid = 1,
+    RobotPose = 2,
+    NavGoal = 3,
+    NavStatus = 4,
+    NavCancel = 5,
+    TapRequest = 6,
+    RawClip = 7,
+    CleanClip = 8,
+    MaterialObservation = 9,
+    ObservationAck = 10,
+    MaterialMap = 11,
+    MaterialMapUpdate = 12,
+    PlanRequest = 13,
+    TapPlan = 14,
+    ServiceStatus = 15,
+}
+
+impl MessageKind {
+    const ALL: [MessageKind; 15] = [
+        Self::OccupancyGrid,
+        Self::RobotPose,
+        Self::NavGoal,
+        Self::NavStatus,
+        Self::NavCancel,
+        Self::TapRequest,
+        Self::RawClip,
+        Self::CleanClip,
+        Self::MaterialObservation,
+        Self::ObservationAck,
+        Self::MaterialMap,
+        Self::MaterialMapUpdate,
+        Self::PlanRequest,
+        Self::TapPlan,
+        Self::ServiceStatus,
+    ];
+
+    fn from_byte(byte: u8) -> Option<Self> {
+        Self::ALL.into_iter().find(|kind| *kind as u8 == byte)
+    }
+}
+
+/// A type that travels on the wire.
+pub trait Message: Serialize + DeserializeOwned {
+    const KIND: MessageKind;
+
+    /// Checks the invariants that serde cannot express (lengths that must agree, finite numbers).
+    fn validate(&self) -> Result<(), InvalidMessage> {
+        Ok(())
+    }
+}
+
+/// Everything that can be wrong with bytes handed to [`decode`].
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum DecodeError {
+    #[error("message truncated: {0}")]
+    Truncated(&'static str),
+    #[error("unknown wire version {found} (this build speaks version {WIRE_VERSION})")]
+    UnknownVersion { found: u8 },
+    #[error("unknown message kind {found}")]
+    UnknownKind { found: u8 },
+    #[error("expected a {expected:?} message, got a {found:?}")]
+    WrongKind {
+        expected: MessageKind,
+        found: MessageKind,
+    },
+    #[error("{count} trailing bytes after a complete {kind:?} message")]
+    TrailingBytes { kind: MessageKind, count: usize },
+    #[error("malformed {kind:?} message: {reason}")]
+    Malformed { kind: MessageKind, reason: String },
+    #[error("invalid {kind:?} message: {0}", .source)]
+    Invalid {
+        kind: MessageKind,
+        source: InvalidMessage,
+    },
+}
+
+/// Encodes a message into its envelope.
+///
+/// Serialising plain data into a `Vec` cannot fail for tapmap's message types (no maps with
+/// non-string keys, no sequences of unknown length), so this returns bytes, not a `Result`.
+pub fn encode<M: Message>(message: &M) -> Vec<u8> {
+    let mut bytes = Vec::with_capacity(64);
+    bytes.push(WIRE_VERSION);
+    bytes.push(M::KIND as u8);
+    match postcard::to_extend(message, bytes) {
+        Ok(bytes) => bytes,
+        // Unreachable for the types in this crate: postcard only fails on unsupported serde
+        // features, which none of them uses. Kept loud so a new type that does is caught in tests.
+        Err(err) => panic!("postcard cannot serialise {:?}: {err}", M::KIND),
+    }
+}
+
+/// Decodes one whole message of type `M`; anything else is a [`DecodeError`].
+pub fn decode<M: Message>(bytes: &[u8]) -> Result<M, DecodeError> {
+    let (header, body) = match bytes {
+        [version, kind, body @ ..] => ([*version, *kind], body),
+        _ => return Err(DecodeError::Truncated("shorter than the 2-byte envelope header")),
+    };
+    debug_assert_eq!(header.len(), HEADER_LEN);
+    if header[0] != WIRE_VERSION {
+        return Err(DecodeError::UnknownVersion { found: header[0] });
+    }
+    let found = MessageKind::from_byte(header[1])
+        .ok_or(DecodeError::UnknownKind { found: header[1] })?;
+    if found != M::KIND {
+        return Err(DecodeError::WrongKind {
+            expected: M::KIND,
+            found,
+        });
+    }
+    let (message, rest) = postcard::take_from_bytes::<M>(body).map_err(|err| match err {
+        postcard::Error::DeserializeUnexpectedEnd => {
+            DecodeError::Truncated("input ended inside the message")
+        }
+        other => DecodeError::Malformed {
+            kind: M::KIND,
+            reason: other.to_string(),
+        },
+    })?;
+    if !rest.is_empty() {
+        return Err(DecodeError::TrailingBytes {
+            kind: M::KIND,
+            count: rest.len(),
+        });
+    }
+    message
+        .validate()
+        .map_err(|source| DecodeError::Invalid {
+            kind: M::KIND,
+            source,
+        })?;
+    Ok(message)
+}
+
+/// Checks that a float is finite, naming the field when it is not.
+pub(crate) fn finite(name: &str, value: f64) -> Result<(), InvalidMessage> {
+    if value.is_finite() {
+        Ok(())
+    } else {
+        Err(InvalidMessage::new(format!("{name} is not finite ({value})")))
+    }
+}

@@ -1,0 +1,97 @@
+use serde::{Deserialize, Serialize};
+
+use crate::{
+    codec::{finite, Message, MessageKind},
+    InvalidMessage, Point2, Pose2D, SegmentRef,
+};
+
+/// The parameters of tap-point planning (the paper's σ and γ, and Shi-Tomasi's knobs).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PlanParams {
+    /// Spacing of taps along a segment (γ), metres.
+    pub gamma_m: f64,
+    /// Minimum boundary component length (σ), cells.
+    pub sigma_cells: u32,
+    /// goodFeaturesToTrack's qualityLevel.
+    pub corner_quality_level: f64,
+    /// goodFeaturesToTrack's minDistance, metres.
+    pub corner_min_distance_m: f64,
+    /// goodFeaturesToTrack's blockSize, cells.
+    pub corner_block_size: u32,
+    /// How far from the boundary the robot's base stands to tap, metres.
+    pub standoff_m: f64,
+}
+
+impl Default for PlanParams {
+    fn default() -> Self {
+        Self {
+            gamma_m: 1.0,
+            sigma_cells: 25,
+            corner_quality_level: 0.01,
+            corner_min_distance_m: 0.5,
+            corner_block_size: 3,
+            standoff_m: 0.35,
+        }
+    }
+}
+
+/// Ask the planner for a tap plan and the next frontier.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlanRequest {
+    pub map_from_base_link: Pose2D,
+    pub params: PlanParams,
+}
+
+impl Message for PlanRequest {
+    const KIND: MessageKind = MessageKind::PlanRequest;
+
+    fn validate(&self) -> Result<(), InvalidMessage> {
+        self.map_from_base_link.validate("map_from_base_link")?;
+        finite("gamma_m", self.params.gamma_m)?;
+        if self.params.gamma_m <= 0.0 {
+            return Err(InvalidMessage::new("gamma_m must be positive"));
+        }
+        Ok(())
+    }
+}
+
+/// One point to tap.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct PlannedTap {
+    pub tap_point: Point2,
+    /// Heading that faces the boundary, perpendicular to it.
+    pub tap_yaw_rad: f64,
+    /// Where the base stands to tap: in free space, reachable, `standoff_m` from the boundary.
+    pub approach: Pose2D,
+    pub segment: SegmentRef,
+}
+
+/// The planner's answer: what to tap, in which order, and where to explore next.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TapPlan {
+    /// Stamp of the occupancy grid the plan was computed from.
+    pub map_stamp_ns: u64,
+    pub params: PlanParams,
+    pub taps: Vec<PlannedTap>,
+    /// Visiting order: indices into `taps`.
+    pub tour: Vec<u32>,
+    /// Path length of the tour through free space, metres.
+    pub tour_length_m: f64,
+    /// The next frontier goal; `None` together with `exploration_complete`.
+    pub frontier_goal: Option<Pose2D>,
+    pub exploration_complete: bool,
+}
+
+impl Message for TapPlan {
+    const KIND: MessageKind = MessageKind::TapPlan;
+
+    fn validate(&self) -> Result<(), InvalidMessage> {
+        if let Some(bad) = self.tour.iter().find(|i| **i as usize >= self.taps.len()) {
+            return Err(InvalidMessage::new(format!(
+                "tour index {bad} is past the {} taps",
+                self.taps.len()
+            )));
+        }
+        Ok(())
+    }
+}

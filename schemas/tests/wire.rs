@@ -1,0 +1,319 @@
+//! The wire format: golden bytes, round trips, and every way decode must refuse input.
+
+use proptest::prelude::*;
+use tapmap_schemas::*;
+
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+fn sample_context() -> TapContext {
+    TapContext {
+        tap_id: TapId::new("m1-0003").unwrap(),
+        tap_point: Point2::new(1.5, -0.25),
+        tap_yaw_rad: 1.0,
+        map_from_base_link: Pose2D::new(1.5, -0.75, 1.0),
+        segment: Some(SegmentRef {
+            segment_id: 7,
+            start: Point2::new(0.0, 0.0),
+            end: Point2::new(2.0, 0.0),
+        }),
+        ground_truth: Some(Material::Wood),
+    }
+}
+
+fn sample_observation() -> MaterialObservation {
+    MaterialObservation {
+        stamp_ns: 42,
+        context: sample_context(),
+        probabilities: vec![0.0, 0.75, 0.0, 0.125, 0.0, 0.0, 0.125, 0.0],
+        label: Material::Wood,
+        model_id: "cnn-1".into(),
+    }
+}
+
+fn sample_grid() -> OccupancyGrid {
+    OccupancyGrid::new(
+        5,
+        0.05,
+        3,
+        2,
+        Pose2D::new(-1.0, 2.0, 0.0),
+        vec![-1, 0, 100, 50, 0, -1],
+    )
+    .unwrap()
+}
+
+/// A wire change must be deliberate: these bytes may only change together with WIRE_VERSION.
+#[test]
+fn golden_bytes() {
+    let cases: Vec<(&str, Vec<u8>, &str)> = vec![
+        ("grid", encode(&sample_grid()), GOLDEN_GRID),
+        ("observation", encode(&sample_observation()), GOLDEN_OBSERVATION),
+        (
+            "nav status",
+            encode(&NavStatus {
+                goal_id: 300,
+                stamp_ns: 1,
+                state: NavState::Aborted,
+                detail: "blocked".into(),
+            }),
+            GOLDEN_NAV_STATUS,
+        ),
+        (
+            "raw clip",
+            encode(&RawClip {
+                stamp_ns: 9,
+                context: sample_context(),
+                sample_rate_hz: 22_050,
+                front: Samples::from_f32(&[0.5, -1.0]),
+                rear: Samples::from_f32(&[0.0, 0.25]),
+            }),
+            GOLDEN_RAW_CLIP,
+        ),
+        (
+            "ack",
+            encode(&ObservationAck {
+                tap_id: TapId::new("t1").unwrap(),
+                seq: 128,
+                duplicate: true,
+            }),
+            GOLDEN_ACK,
+        ),
+    ];
+    let mut failures = Vec::new();
+    for (name, bytes, golden) in cases {
+        if hex(&bytes) != golden {
+            failures.push(format!("{name}: got {}", hex(&bytes)));
+        }
+    }
+    assert!(failures.is_empty(), "wire bytes changed:\n{}", failures.join("\n"));
+}
+
+const GOLDEN_GRID: &str =
+    "010105cdcc4c3d0302000000000000f0bf0000000000000040000000000000000006ff00643200ff";
+const GOLDEN_OBSERVATION: &str =
+    "01092a076d312d30303033000000000000f83f000000000000d0bf000000000000f03f000000000000f83f000000000000e8bf000000000000f03f01070000000000000000000000000000000000000000000000400000000000000000010108000000000000403f000000000000003e00000000000000000000003e000000000105636e6e2d31";
+const GOLDEN_NAV_STATUS: &str =
+    "0104ac02010307626c6f636b6564";
+const GOLDEN_RAW_CLIP: &str =
+    "010709076d312d30303033000000000000f83f000000000000d0bf000000000000f03f000000000000f83f000000000000e8bf000000000000f03f010700000000000000000000000000000000000000000000004000000000000000000101a2ac01080000003f000080bf08000000000000803e";
+const GOLDEN_ACK: &str =
+    "010a027431800101";
+
+#[test]
+fn envelope_starts_with_version_and_kind() {
+    let bytes = encode(&sample_grid());
+    assert_eq!(bytes[0], WIRE_VERSION);
+    assert_eq!(bytes[1], MessageKind::OccupancyGrid as u8);
+}
+
+#[test]
+fn every_truncation_is_an_error_not_a_panic() {
+    let bytes = encode(&sample_observation());
+    for len in 0..bytes.len() {
+        let result = decode::<MaterialObservation>(&bytes[..len]);
+        assert!(result.is_err(), "decoded from {len} of {} bytes", bytes.len());
+    }
+    assert!(matches!(
+        decode::<MaterialObservation>(&bytes[..bytes.len() - 1]),
+        Err(DecodeError::Truncated(_))
+    ));
+    assert!(matches!(decode::<MaterialObservation>(&[]), Err(DecodeError::Truncated(_))));
+}
+
+#[test]
+fn trailing_bytes_are_refused() {
+    let mut bytes = encode(&sample_grid());
+    bytes.push(0);
+    assert_eq!(
+        decode::<OccupancyGrid>(&bytes),
+        Err(DecodeError::TrailingBytes {
+            kind: MessageKind::OccupancyGrid,
+            count: 1
+        })
+    );
+}
+
+#[test]
+fn other_versions_are_refused() {
+    let mut bytes = encode(&sample_grid());
+    bytes[0] = WIRE_VERSION + 1;
+    assert_eq!(
+        decode::<OccupancyGrid>(&bytes),
+        Err(DecodeError::UnknownVersion {
+            found: WIRE_VERSION + 1
+        })
+    );
+}
+
+#[test]
+fn the_wrong_kind_is_refused() {
+    let bytes = encode(&sample_grid());
+    assert_eq!(
+        decode::<MaterialMap>(&bytes),
+        Err(DecodeError::WrongKind {
+            expected: MessageKind::MaterialMap,
+            found: MessageKind::OccupancyGrid
+        })
+    );
+    let mut bytes = bytes;
+    bytes[1] = 250;
+    assert_eq!(
+        decode::<OccupancyGrid>(&bytes),
+        Err(DecodeError::UnknownKind { found: 250 })
+    );
+}
+
+#[test]
+fn parsed_but_invalid_messages_are_refused() {
+    // A grid whose cell count does not match its size: edit width in a valid encoding.
+    let mut grid = sample_grid();
+    grid.width = 4;
+    assert!(matches!(
+        decode::<OccupancyGrid>(&encode(&grid)),
+        Err(DecodeError::Invalid { .. })
+    ));
+    // Probabilities of the wrong length.
+    let mut observation = sample_observation();
+    observation.probabilities.pop();
+    assert!(matches!(
+        decode::<MaterialObservation>(&encode(&observation)),
+        Err(DecodeError::Invalid { .. })
+    ));
+    // A non-finite pose.
+    let pose = RobotPose {
+        stamp_ns: 0,
+        map_from_base_link: Pose2D::new(f64::NAN, 0.0, 0.0),
+    };
+    assert!(decode::<RobotPose>(&encode(&pose)).is_err());
+    // Clips whose channels are out of sync.
+    let clip = RawClip {
+        stamp_ns: 0,
+        context: sample_context(),
+        sample_rate_hz: 22_050,
+        front: Samples::from_f32(&[0.0; 3]),
+        rear: Samples::from_f32(&[0.0; 2]),
+    };
+    assert!(decode::<RawClip>(&encode(&clip)).is_err());
+}
+
+#[test]
+fn out_of_range_cells_are_refused() {
+    assert!(OccupancyGrid::new(0, 0.05, 1, 1, Pose2D::default(), vec![101]).is_err());
+    assert!(OccupancyGrid::new(0, 0.05, 1, 1, Pose2D::default(), vec![-2]).is_err());
+    assert!(OccupancyGrid::new(0, 0.0, 1, 1, Pose2D::default(), vec![0]).is_err());
+}
+
+#[test]
+fn material_map_applies_updates_in_order_and_reports_gaps() {
+    let mut map = MaterialMap::default();
+    let update = |seq| MaterialMapUpdate {
+        seq,
+        observation: sample_observation(),
+        segments: vec![],
+    };
+    assert!(map.apply(&update(1)));
+    assert!(map.apply(&update(1)), "a repeated update is ignored, not a gap");
+    assert_eq!(map.observations.len(), 1);
+    assert!(!map.apply(&update(3)), "a gap must be reported");
+    assert_eq!(map.seq, 1);
+    assert!(map.apply(&update(2)));
+    assert_eq!(map.counts()[Material::Wood.index()], 2);
+}
+
+fn arb_pose() -> impl Strategy<Value = Pose2D> {
+    (-1e4f64..1e4, -1e4f64..1e4, -3.2f64..3.2).prop_map(|(x, y, yaw)| Pose2D::new(x, y, yaw))
+}
+
+fn arb_material() -> impl Strategy<Value = Material> {
+    (0usize..Material::COUNT).prop_map(|i| Material::from_index(i).unwrap())
+}
+
+fn arb_context() -> impl Strategy<Value = TapContext> {
+    (
+        "[a-z0-9_.-]{1,64}",
+        arb_pose(),
+        arb_pose(),
+        proptest::option::of((any::<u64>(), arb_pose(), arb_pose())),
+        proptest::option::of(arb_material()),
+    )
+        .prop_filter("not a dot name", |(id, ..)| id != "." && id != "..")
+        .prop_map(|(id, point, robot, segment, truth)| TapContext {
+            tap_id: TapId::new(id).unwrap(),
+            tap_point: point.position(),
+            tap_yaw_rad: point.yaw_rad,
+            map_from_base_link: robot,
+            segment: segment.map(|(segment_id, a, b)| SegmentRef {
+                segment_id,
+                start: a.position(),
+                end: b.position(),
+            }),
+            ground_truth: truth,
+        })
+}
+
+proptest! {
+    #[test]
+    fn grids_round_trip(
+        width in 0u32..40,
+        height in 0u32..40,
+        seed in any::<u64>(),
+        stamp in any::<u64>(),
+        origin in arb_pose(),
+    ) {
+        let cells: Vec<i8> = (0..width as u64 * height as u64)
+            .map(|i| ((i.wrapping_mul(seed | 1) >> 3) % 102) as i8 - 1)
+            .collect();
+        let grid = OccupancyGrid::new(stamp, 0.05, width, height, origin, cells).unwrap();
+        prop_assert_eq!(decode::<OccupancyGrid>(&encode(&grid)).unwrap(), grid);
+    }
+
+    #[test]
+    fn observations_round_trip(
+        context in arb_context(),
+        probs in proptest::collection::vec(0.0f32..=1.0, Material::COUNT),
+        label in arb_material(),
+        stamp in any::<u64>(),
+        model in "[ -~]{0,40}",
+    ) {
+        let observation = MaterialObservation {
+            stamp_ns: stamp, context, probabilities: probs, label, model_id: model,
+        };
+        prop_assert_eq!(decode::<MaterialObservation>(&encode(&observation)).unwrap(), observation);
+    }
+
+    #[test]
+    fn clips_round_trip(context in arb_context(), samples in proptest::collection::vec(-1.0f32..1.0, 0..300)) {
+        let clip = RawClip {
+            stamp_ns: 1,
+            context,
+            sample_rate_hz: 22_050,
+            front: Samples::from_f32(&samples),
+            rear: Samples::from_f32(&samples),
+        };
+        let back = decode::<RawClip>(&encode(&clip)).unwrap();
+        prop_assert_eq!(back.front.to_f32(), samples);
+        prop_assert_eq!(back, clip);
+    }
+
+    #[test]
+    fn random_bytes_never_panic(bytes in proptest::collection::vec(any::<u8>(), 0..200)) {
+        let _ = decode::<OccupancyGrid>(&bytes);
+        let _ = decode::<MaterialObservation>(&bytes);
+        let _ = decode::<MaterialMap>(&bytes);
+        let _ = decode::<TapPlan>(&bytes);
+        let _ = decode::<ServiceStatus>(&bytes);
+    }
+
+    #[test]
+    fn corrupted_encodings_never_panic(context in arb_context(), flip in any::<usize>(), value in any::<u8>()) {
+        let observation = MaterialObservation {
+            stamp_ns: 3, context, probabilities: vec![0.125; 8], label: Material::Metal, model_id: "m".into(),
+        };
+        let mut bytes = encode(&observation);
+        let at = flip % bytes.len();
+        bytes[at] = value;
+        let _ = decode::<MaterialObservation>(&bytes);
+    }
+}

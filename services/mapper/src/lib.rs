@@ -1,0 +1,344 @@
+//! The mapper: tapmap's system of record for the material map.
+//!
+//! * Every material observation is committed to SQLite ([`store`]) before it is acknowledged;
+//!   writes are idempotent by tap id. Senders deliver observations as queries on
+//!   `material/observation/<tap_id>` and retry until the acknowledgement comes
+//!   ([`client::send_observation`]), so an observation sent while the mapper is down is stored
+//!   once it is back.
+//! * The whole map is served on the `material/map` queryable (late joiners get everything) and
+//!   each change is published there as a [`MaterialMapUpdate`] with a gap-free sequence number;
+//!   [`client::MapFollower`] re-queries when it sees a gap.
+//! * Observations are fused into per-segment labels ([`fusion`]).
+//! * The latest occupancy grid and each tap's clean audio are stored too, and served on
+//!   `map/occupancy` and `audio/clean/<tap_id>`.
+
+pub mod client;
+pub mod fusion;
+pub mod store;
+
+use std::{
+    path::PathBuf,
+    sync::{Arc, Mutex},
+    time::Duration,
+};
+
+use tapmap_runtime::{
+    typed::{TypedPublisher, TypedQuery, TypedQueryable, TypedSubscriber},
+    wall_clock_ns, CancellationToken, RuntimeError, Session, StatusReporter,
+};
+use tapmap_schemas::{
+    CleanClip, Keys, MaterialMap, MaterialMapUpdate, MaterialObservation, ObservationAck,
+    OccupancyGrid, ServiceState, StoredObservation, TapId,
+};
+
+pub use store::{Store, StoreError};
+
+/// The service's name: its liveliness token is `alive/mapper`.
+pub const SERVICE: &str = "mapper";
+
+#[derive(Debug, thiserror::Error)]
+pub enum MapperError {
+    #[error(transparent)]
+    Store(#[from] StoreError),
+    #[error(transparent)]
+    Runtime(#[from] RuntimeError),
+    #[error("database task failed: {0}")]
+    Join(#[from] tokio::task::JoinError),
+}
+
+/// The mapper's command-line options (beside the shared `CommonArgs`).
+#[derive(Debug, Clone, clap::Args)]
+pub struct MapperArgs {
+    /// The SQLite database holding the material map (created if missing).
+    #[arg(long, default_value = "tapmap-mapper.sqlite")]
+    pub db: PathBuf,
+    /// Write the latest occupancy grid to the database at most this often (ms); the last one is
+    /// always written on shutdown.
+    #[arg(long, default_value_t = 1000)]
+    pub grid_flush_ms: u64,
+    /// How close (m) two planned segments must lie to be fused as one boundary.
+    #[arg(long, default_value_t = fusion::DEFAULT_TOLERANCE_M)]
+    pub fusion_tolerance_m: f64,
+}
+
+impl MapperArgs {
+    pub fn with_db(db: PathBuf) -> Self {
+        Self {
+            db,
+            grid_flush_ms: 1000,
+            fusion_tolerance_m: fusion::DEFAULT_TOLERANCE_M,
+        }
+    }
+}
+
+type SharedStore = Arc<Mutex<Store>>;
+
+/// Runs a blocking database call off the async threads.
+async fn with_store<T: Send + 'static>(
+    store: &SharedStore,
+    work: impl FnOnce(&mut Store) -> Result<T, StoreError> + Send + 'static,
+) -> Result<T, MapperError> {
+    let store = Arc::clone(store);
+    let result = tokio::task::spawn_blocking(move || {
+        let mut guard = store.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        work(&mut guard)
+    })
+    .await?;
+    Ok(result?)
+}
+
+struct Mapper {
+    args: MapperArgs,
+    store: SharedStore,
+    map: MaterialMap,
+    grid: Option<OccupancyGrid>,
+    grid_dirty: bool,
+    updates: TypedPublisher<MaterialMapUpdate>,
+    duplicates: u64,
+    clips: u64,
+}
+
+/// Serves the material map until `shutdown` fires.
+pub async fn run(
+    session: Session,
+    keys: Keys,
+    args: MapperArgs,
+    shutdown: CancellationToken,
+) -> Result<(), MapperError> {
+    let db = args.db.clone();
+    let store: SharedStore = Arc::new(Mutex::new(
+        tokio::task::spawn_blocking(move || Store::open(&db)).await??,
+    ));
+    let (observations, grid, clips) = with_store(&store, |store| {
+        Ok((store.observations()?, store.latest_grid()?, store.clean_clip_count()?))
+    })
+    .await?;
+    let map = MaterialMap {
+        seq: observations.last().map_or(0, |last| last.seq),
+        segments: fusion::fuse(&observations, args.fusion_tolerance_m),
+        observations,
+    };
+    tracing::info!(
+        "material map at {}: {} observations, {} segments, {} clips, grid {}",
+        args.db.display(),
+        map.observations.len(),
+        map.segments.len(),
+        clips,
+        grid.as_ref()
+            .map_or("none".to_string(), |g| format!("{} x {}", g.width, g.height))
+    );
+
+    let updates = TypedPublisher::declare(&session, &keys.material_map()).await?;
+    let map_queries = TypedQueryable::declare(&session, &keys.material_map()).await?;
+    let observation_queries = TypedQueryable::declare(&session, &keys.observation_all()).await?;
+    let grids = TypedSubscriber::<OccupancyGrid>::declare(&session, &keys.occupancy()).await?;
+    let grid_queries = TypedQueryable::declare(&session, &keys.occupancy()).await?;
+    let clean_clips = TypedSubscriber::<CleanClip>::declare(&session, &keys.audio_clean_all()).await?;
+    let clip_queries = TypedQueryable::declare(&session, &keys.audio_clean_all()).await?;
+
+    let mut mapper = Mapper {
+        args,
+        store,
+        map,
+        grid,
+        grid_dirty: false,
+        updates,
+        duplicates: 0,
+        clips,
+    };
+    let status = StatusReporter::start(&session, &keys, SERVICE).await?;
+    mapper.report(&status);
+    status.publish().await;
+
+    let mut flush = tokio::time::interval(Duration::from_millis(mapper.args.grid_flush_ms.max(10)));
+    flush.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    loop {
+        tokio::select! {
+            _ = shutdown.cancelled() => break,
+            Some(query) = observation_queries.recv() => {
+                mapper.on_observation(query).await;
+                mapper.report(&status);
+            }
+            Some(query) = map_queries.recv() => {
+                if let Err(err) = query.reply(&mapper.map).await {
+                    tracing::warn!("material map reply failed: {err}");
+                }
+            }
+            Some(received) = grids.recv() => {
+                mapper.grid = Some(received.message);
+                mapper.grid_dirty = true;
+            }
+            Some(query) = grid_queries.recv() => mapper.on_grid_query(query).await,
+            Some(received) = clean_clips.recv() => {
+                mapper.on_clean_clip(received.message).await;
+                mapper.report(&status);
+            }
+            Some(query) = clip_queries.recv() => mapper.on_clip_query(query).await,
+            _ = flush.tick() => {
+                mapper.flush_grid().await;
+                status.publish().await;
+            }
+            else => break,
+        }
+    }
+    status.set_state(ServiceState::Stopping, "shutting down").await;
+    mapper.flush_grid().await;
+    tracing::info!("mapper stopped at seq {}", mapper.map.seq);
+    Ok(())
+}
+
+impl Mapper {
+    fn report(&self, status: &StatusReporter) {
+        status.set_counter("observations", self.map.observations.len() as u64);
+        status.set_counter("seq", self.map.seq);
+        status.set_counter("segments", self.map.segments.len() as u64);
+        status.set_counter("duplicates", self.duplicates);
+        status.set_counter("clean_clips", self.clips);
+    }
+
+    async fn on_observation(&mut self, query: TypedQuery) {
+        let observation = match query.payload::<MaterialObservation>() {
+            Some(Ok(observation)) => observation,
+            Some(Err(err)) => {
+                tracing::warn!("refused an observation: {err}");
+                refuse(&query, &err.to_string()).await;
+                return;
+            }
+            None => {
+                refuse(&query, "a query here must carry a MaterialObservation").await;
+                return;
+            }
+        };
+        let key_tap_id = Keys::last_segment(query.key());
+        if key_tap_id != observation.tap_id().as_str() {
+            let reason = format!(
+                "observation of tap {} sent on the key of tap {key_tap_id}",
+                observation.tap_id()
+            );
+            tracing::warn!("refused an observation: {reason}");
+            refuse(&query, &reason).await;
+            return;
+        }
+        let to_store = observation.clone();
+        let stored = match with_store(&self.store, move |store| {
+            store.insert_observation(&to_store, wall_clock_ns())
+        })
+        .await
+        {
+            Ok(stored) => stored,
+            Err(err) => {
+                // No reply: the sender times out and retries, by which time the disk may be back.
+                tracing::error!("cannot store observation {}: {err}", observation.tap_id());
+                return;
+            }
+        };
+        if stored.duplicate {
+            self.duplicates += 1;
+            tracing::debug!("observation {} already stored (seq {})", observation.tap_id(), stored.seq);
+        } else {
+            self.insert(stored.seq, observation.clone()).await;
+        }
+        let ack = ObservationAck {
+            tap_id: observation.tap_id().clone(),
+            seq: stored.seq,
+            duplicate: stored.duplicate,
+        };
+        if let Err(err) = query.reply(&ack).await {
+            tracing::debug!("ack for {} not sent ({err}); the sender will retry", ack.tap_id);
+        }
+    }
+
+    /// Adds a freshly stored observation to the in-memory map and publishes the update.
+    async fn insert(&mut self, seq: u64, observation: MaterialObservation) {
+        if seq != self.map.seq + 1 {
+            // Only this process writes the database, so this means a bug; recover by reloading.
+            tracing::error!("stored seq {seq} does not follow {}; reloading the map", self.map.seq);
+            if let Ok(observations) = with_store(&self.store, |store| store.observations()).await {
+                self.map = MaterialMap {
+                    seq: observations.last().map_or(0, |last| last.seq),
+                    segments: fusion::fuse(&observations, self.args.fusion_tolerance_m),
+                    observations,
+                };
+            }
+            return;
+        }
+        self.map.seq = seq;
+        self.map.observations.push(StoredObservation {
+            seq,
+            observation: observation.clone(),
+        });
+        let segments = fusion::fuse(&self.map.observations, self.args.fusion_tolerance_m);
+        let changed = fusion::changed(&self.map.segments, &segments);
+        self.map.segments = segments;
+        let update = MaterialMapUpdate {
+            seq,
+            observation,
+            segments: changed,
+        };
+        if let Err(err) = self.updates.put(&update).await {
+            // Subscribers that miss it see a gap at the next update and re-query.
+            tracing::warn!("map update {seq} not published: {err}");
+        }
+    }
+
+    async fn on_grid_query(&self, query: TypedQuery) {
+        let result = match &self.grid {
+            Some(grid) => query.reply(grid).await,
+            None => query.refuse("the mapper holds no occupancy grid yet").await,
+        };
+        if let Err(err) = result {
+            tracing::warn!("occupancy reply failed: {err}");
+        }
+    }
+
+    async fn flush_grid(&mut self) {
+        if !self.grid_dirty {
+            return;
+        }
+        let Some(grid) = self.grid.clone() else {
+            return;
+        };
+        match with_store(&self.store, move |store| store.store_grid(&grid)).await {
+            Ok(()) => self.grid_dirty = false,
+            Err(err) => tracing::error!("cannot store the occupancy grid: {err}"),
+        }
+    }
+
+    async fn on_clean_clip(&mut self, clip: CleanClip) {
+        let tap_id = clip.context.tap_id.clone();
+        match with_store(&self.store, move |store| store.store_clean_clip(&clip)).await {
+            Ok(true) => self.clips += 1,
+            Ok(false) => tracing::debug!("clean clip {tap_id} already stored"),
+            Err(err) => tracing::error!("cannot store clean clip {tap_id}: {err}"),
+        }
+    }
+
+    async fn on_clip_query(&self, query: TypedQuery) {
+        let tap_id = match TapId::new(Keys::last_segment(query.key())) {
+            Ok(tap_id) => tap_id,
+            Err(err) => {
+                refuse(&query, &err.to_string()).await;
+                return;
+            }
+        };
+        let wanted = tap_id.clone();
+        match with_store(&self.store, move |store| store.clean_clip(&wanted)).await {
+            Ok(Some(clip)) => {
+                if let Err(err) = query.reply(&clip).await {
+                    tracing::warn!("clip reply failed: {err}");
+                }
+            }
+            Ok(None) => refuse(&query, &format!("no clean audio stored for tap {tap_id}")).await,
+            Err(err) => {
+                tracing::error!("cannot read clip {tap_id}: {err}");
+                refuse(&query, "the mapper's database failed").await;
+            }
+        }
+    }
+}
+
+async fn refuse(query: &TypedQuery, reason: &str) {
+    if let Err(err) = query.refuse(reason).await {
+        tracing::debug!("refusal not sent: {err}");
+    }
+}

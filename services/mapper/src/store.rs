@@ -1,0 +1,229 @@
+//! The mapper's database: SQLite (bundled), WAL journal, `synchronous = FULL`, so a committed
+//! observation survives `kill -9` and power loss alike. Every write is one transaction.
+//!
+//! Messages are stored as their wire encoding (with its version byte), plus the columns a
+//! person or a training script would query (`tap_id`, `label`, position). A wire-version bump
+//! needs a migration here.
+
+use std::path::Path;
+
+use rusqlite::{params, Connection, OptionalExtension};
+use tapmap_schemas::{
+    decode, encode, CleanClip, DecodeError, MaterialObservation, OccupancyGrid, StoredObservation,
+    TapId,
+};
+
+#[derive(Debug, thiserror::Error)]
+pub enum StoreError {
+    #[error("{path}: {source}")]
+    Io {
+        path: std::path::PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("database: {0}")]
+    Sqlite(#[from] rusqlite::Error),
+    #[error("stored record {what} does not decode (database written by another version?): {source}")]
+    Corrupt {
+        what: String,
+        #[source]
+        source: DecodeError,
+    },
+}
+
+/// The outcome of storing an observation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Stored {
+    pub seq: u64,
+    /// The tap id was already stored; the first copy is kept.
+    pub duplicate: bool,
+}
+
+pub struct Store {
+    connection: Connection,
+}
+
+const SCHEMA: &str = "
+CREATE TABLE IF NOT EXISTS observations (
+    seq         INTEGER PRIMARY KEY,
+    tap_id      TEXT NOT NULL UNIQUE,
+    label       TEXT NOT NULL,
+    x_m         REAL NOT NULL,
+    y_m         REAL NOT NULL,
+    model_id    TEXT NOT NULL,
+    stored_ns   INTEGER NOT NULL,
+    message     BLOB NOT NULL
+);
+CREATE TABLE IF NOT EXISTS occupancy (
+    id          INTEGER PRIMARY KEY CHECK (id = 1),
+    stamp_ns    INTEGER NOT NULL,
+    width       INTEGER NOT NULL,
+    height      INTEGER NOT NULL,
+    message     BLOB NOT NULL
+);
+CREATE TABLE IF NOT EXISTS clean_audio (
+    tap_id      TEXT PRIMARY KEY,
+    sample_rate INTEGER NOT NULL,
+    samples     INTEGER NOT NULL,
+    message     BLOB NOT NULL
+);
+";
+
+impl Store {
+    pub fn open(path: &Path) -> Result<Self, StoreError> {
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|source| StoreError::Io {
+                path: dir.to_path_buf(),
+                source,
+            })?;
+        }
+        let connection = Connection::open(path)?;
+        connection.pragma_update(None, "journal_mode", "WAL")?;
+        connection.pragma_update(None, "synchronous", "FULL")?;
+        connection.busy_timeout(std::time::Duration::from_secs(5))?;
+        connection.execute_batch(SCHEMA)?;
+        Ok(Self { connection })
+    }
+
+    /// Stores an observation once per tap id; a repeat returns the first one's sequence number.
+    pub fn insert_observation(
+        &mut self,
+        observation: &MaterialObservation,
+        stored_ns: u64,
+    ) -> Result<Stored, StoreError> {
+        let transaction = self.connection.transaction()?;
+        let tap_id = observation.tap_id().as_str();
+        let existing: Option<i64> = transaction
+            .query_row(
+                "SELECT seq FROM observations WHERE tap_id = ?1",
+                params![tap_id],
+                |row| row.get(0),
+            )
+            .optional()?;
+        if let Some(seq) = existing {
+            return Ok(Stored {
+                seq: seq as u64,
+                duplicate: true,
+            });
+        }
+        let seq: i64 = transaction.query_row(
+            "SELECT COALESCE(MAX(seq), 0) + 1 FROM observations",
+            [],
+            |row| row.get(0),
+        )?;
+        transaction.execute(
+            "INSERT INTO observations (seq, tap_id, label, x_m, y_m, model_id, stored_ns, message)
+             VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8)",
+            params![
+                seq,
+                tap_id,
+                observation.label.name(),
+                observation.context.tap_point.x_m,
+                observation.context.tap_point.y_m,
+                observation.model_id,
+                stored_ns as i64,
+                encode(observation),
+            ],
+        )?;
+        transaction.commit()?;
+        Ok(Stored {
+            seq: seq as u64,
+            duplicate: false,
+        })
+    }
+
+    /// Every observation, in the order it was stored.
+    pub fn observations(&self) -> Result<Vec<StoredObservation>, StoreError> {
+        let mut statement = self
+            .connection
+            .prepare("SELECT seq, tap_id, message FROM observations ORDER BY seq")?;
+        let rows = statement.query_map([], |row| {
+            Ok((
+                row.get::<_, i64>(0)?,
+                row.get::<_, String>(1)?,
+                row.get::<_, Vec<u8>>(2)?,
+            ))
+        })?;
+        let mut observations = Vec::new();
+        for row in rows {
+            let (seq, tap_id, bytes) = row?;
+            let observation = decode::<MaterialObservation>(&bytes).map_err(|source| {
+                StoreError::Corrupt {
+                    what: format!("observation {tap_id}"),
+                    source,
+                }
+            })?;
+            observations.push(StoredObservation {
+                seq: seq as u64,
+                observation,
+            });
+        }
+        Ok(observations)
+    }
+
+    /// Replaces the stored occupancy grid with `grid`.
+    pub fn store_grid(&mut self, grid: &OccupancyGrid) -> Result<(), StoreError> {
+        self.connection.execute(
+            "INSERT INTO occupancy (id, stamp_ns, width, height, message) VALUES (1, ?1, ?2, ?3, ?4)
+             ON CONFLICT(id) DO UPDATE SET stamp_ns = ?1, width = ?2, height = ?3, message = ?4",
+            params![grid.stamp_ns as i64, grid.width, grid.height, encode(grid)],
+        )?;
+        Ok(())
+    }
+
+    pub fn latest_grid(&self) -> Result<Option<OccupancyGrid>, StoreError> {
+        let bytes: Option<Vec<u8>> = self
+            .connection
+            .query_row("SELECT message FROM occupancy WHERE id = 1", [], |row| row.get(0))
+            .optional()?;
+        bytes
+            .map(|bytes| {
+                decode::<OccupancyGrid>(&bytes).map_err(|source| StoreError::Corrupt {
+                    what: "occupancy grid".into(),
+                    source,
+                })
+            })
+            .transpose()
+    }
+
+    /// Stores a tap's clean audio once (the training set a mission grows).
+    pub fn store_clean_clip(&mut self, clip: &CleanClip) -> Result<bool, StoreError> {
+        let inserted = self.connection.execute(
+            "INSERT OR IGNORE INTO clean_audio (tap_id, sample_rate, samples, message)
+             VALUES (?1, ?2, ?3, ?4)",
+            params![
+                clip.context.tap_id.as_str(),
+                clip.sample_rate_hz,
+                clip.samples.len() as i64,
+                encode(clip)
+            ],
+        )?;
+        Ok(inserted == 1)
+    }
+
+    pub fn clean_clip(&self, tap_id: &TapId) -> Result<Option<CleanClip>, StoreError> {
+        let bytes: Option<Vec<u8>> = self
+            .connection
+            .query_row(
+                "SELECT message FROM clean_audio WHERE tap_id = ?1",
+                params![tap_id.as_str()],
+                |row| row.get(0),
+            )
+            .optional()?;
+        bytes
+            .map(|bytes| {
+                decode::<CleanClip>(&bytes).map_err(|source| StoreError::Corrupt {
+                    what: format!("clip {tap_id}"),
+                    source,
+                })
+            })
+            .transpose()
+    }
+
+    pub fn clean_clip_count(&self) -> Result<u64, StoreError> {
+        Ok(self
+            .connection
+            .query_row("SELECT COUNT(*) FROM clean_audio", [], |row| row.get::<_, i64>(0))?
+            as u64)
+    }
+}

@@ -1,0 +1,30 @@
+use tapmap_schemas::{DecodeError, KeyError};
+
+/// What can go wrong between a service and the Zenoh network.
+#[derive(Debug, thiserror::Error)]
+pub enum RuntimeError {
+    #[error("zenoh: {0}")]
+    Zenoh(#[source] zenoh::Error),
+    #[error("zenoh configuration: {0}")]
+    Config(String),
+    #[error(transparent)]
+    Key(#[from] KeyError),
+    #[error("could not decode the message on {key}: {source}")]
+    Decode {
+        key: String,
+        #[source]
+        source: DecodeError,
+    },
+    #[error("no reply to the query on {key} within {timeout_ms} ms (is its service running?)")]
+    NoReply { key: String, timeout_ms: u64 },
+    #[error("the query on {key} was refused: {reason}")]
+    Refused { key: String, reason: String },
+    #[error("cancelled by shutdown")]
+    Cancelled,
+}
+
+impl From<zenoh::Error> for RuntimeError {
+    fn from(err: zenoh::Error) -> Self {
+        Self::Zenoh(err)
+    }
+}

@@ -1,0 +1,40 @@
+//! Loopback Zenoh networks for in-process tests: a router on a free port and clients of it,
+//! multicast off, so tests on a shared machine never see each other.
+
+use crate::{open_session, CommonArgs, Mode, RuntimeError};
+
+/// A TCP port on 127.0.0.1 that was free a moment ago.
+pub fn free_loopback_port() -> u16 {
+    std::net::TcpListener::bind("127.0.0.1:0")
+        .and_then(|listener| listener.local_addr())
+        .map(|addr| addr.port())
+        .unwrap_or(0)
+}
+
+/// A router session listening on a free loopback port, and the endpoint to connect to it.
+pub async fn loopback_router() -> Result<(zenoh::Session, String), RuntimeError> {
+    // A port can be taken between probing and binding; try a few.
+    let mut last_error = None;
+    for _ in 0..5 {
+        let endpoint = format!("tcp/127.0.0.1:{}", free_loopback_port());
+        let args = CommonArgs {
+            mode: Mode::Router,
+            listen: vec![endpoint.clone()],
+            ..CommonArgs::client_of(&endpoint, "test")
+        };
+        let args = CommonArgs {
+            connect: vec![],
+            ..args
+        };
+        match open_session(&args).await {
+            Ok(session) => return Ok((session, endpoint)),
+            Err(err) => last_error = Some(err),
+        }
+    }
+    Err(last_error.unwrap_or(RuntimeError::Config("no free port".into())))
+}
+
+/// A client session of the router at `endpoint`.
+pub async fn loopback_client(endpoint: &str) -> Result<zenoh::Session, RuntimeError> {
+    open_session(&CommonArgs::client_of(endpoint, "test")).await
+}

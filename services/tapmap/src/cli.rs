@@ -1,0 +1,68 @@
+use std::path::PathBuf;
+
+use clap::{Parser, Subcommand};
+use tapmap_runtime::CommonArgs;
+
+/// tapmap: map what a building is made of by tapping on it.
+///
+/// Every command talks Zenoh; by default it joins the router at tcp/127.0.0.1:7447 (the one
+/// `tapmap up` starts) as a client, for robot `robot1`. See the README for deployments.
+#[derive(Debug, Parser)]
+#[command(name = "tapmap", version, about, long_about)]
+pub struct Cli {
+    #[command(flatten)]
+    pub common: CommonArgs,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub enum Command {
+    /// Run a deployment profile: an in-process Zenoh router plus the profile's services as
+    /// supervised child processes (restarted per their policy). Ctrl-C stops everything.
+    Up {
+        /// The profile, e.g. deploy/local.toml.
+        #[arg(long)]
+        profile: PathBuf,
+    },
+    /// List the services that are alive (from their liveliness tokens) and what they report.
+    Status {
+        /// Print JSON for scripts.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Read, export or import the material map held by the mapper.
+    #[command(subcommand)]
+    Map(MapCommand),
+    /// Run one service in this process (what `tapmap up` starts as child processes).
+    #[command(subcommand)]
+    Service(ServiceCommand),
+}
+
+#[derive(Debug, Subcommand)]
+pub enum MapCommand {
+    /// Print the live material map: observations, fused segment labels, taps per material.
+    Get {
+        #[arg(long)]
+        json: bool,
+    },
+    /// Write the occupancy grid (map_server YAML + PGM), the material layer (YAML + indexed PNG
+    /// with a `classes:` table), an overlay picture, and the map as JSON, into a folder.
+    Export {
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Load a map_server map (trinary, scale or raw; negate) as the occupancy grid.
+    Import { file: PathBuf },
+}
+
+#[derive(Debug, Subcommand)]
+pub enum ServiceCommand {
+    /// The material map's system of record.
+    Mapper(tapmap_mapper::MapperArgs),
+}
+
+impl ServiceCommand {
+    /// The names `tapmap service` accepts, for checking profiles.
+    pub const NAMES: &'static [&'static str] = &["mapper"];
+}

@@ -1,0 +1,197 @@
+//! `tapmap up`: an in-process Zenoh router and the profile's services as supervised children.
+//!
+//! Each child is this same binary (`tapmap service <name>`), so `cargo run` alone is enough.
+//! Children get SIGTERM if the launcher dies (PR_SET_PDEATHSIG), and on Ctrl-C the launcher
+//! sends each SIGTERM, waits for it to stop cleanly, and kills what is left.
+
+use std::{
+    collections::VecDeque,
+    path::Path,
+    process::ExitStatus,
+    time::{Duration, Instant},
+};
+
+use anyhow::Context;
+use nix::sys::signal::{kill, Signal};
+use nix::unistd::Pid;
+use tapmap_runtime::{shutdown_on_signals, CancellationToken, CommonArgs, Mode};
+use tokio::process::{Child, Command};
+
+use crate::profile::{Profile, RestartPolicy, ServiceSpec};
+
+/// How long a child has to stop after SIGTERM before it is killed.
+const STOP_GRACE: Duration = Duration::from_secs(5);
+/// A child that ran this long before failing resets the backoff.
+const HEALTHY_RUN: Duration = Duration::from_secs(10);
+
+pub async fn up(profile_path: &Path, common: &CommonArgs) -> anyhow::Result<()> {
+    let profile = Profile::load(profile_path)?;
+    let robot_id = profile.robot_id.clone().unwrap_or_else(|| common.robot_id.clone());
+    tapmap_schemas::Keys::new(&robot_id).context("robot id")?;
+    let listen = if !common.listen.is_empty() {
+        common.listen.clone()
+    } else if !profile.router.listen.is_empty() {
+        profile.router.listen.clone()
+    } else {
+        vec!["tcp/127.0.0.1:7447".to_string()]
+    };
+    let router_args = CommonArgs {
+        robot_id: robot_id.clone(),
+        mode: Mode::Router,
+        connect: profile.router.connect.clone(),
+        listen: listen.clone(),
+        zenoh_config: profile.router.zenoh_config.clone(),
+        multicast_scouting: common.multicast_scouting,
+    };
+    let shutdown = shutdown_on_signals();
+    let router = tapmap_runtime::open_session(&router_args)
+        .await
+        .with_context(|| format!("cannot start the Zenoh router on {}", listen.join(", ")))?;
+    tracing::info!("router listening on {} for robot {robot_id}", listen.join(", "));
+
+    let child_args = CommonArgs {
+        robot_id,
+        mode: Mode::Client,
+        connect: vec![local_endpoint(&listen[0])],
+        listen: vec![],
+        zenoh_config: None,
+        multicast_scouting: false,
+    };
+    let exe = std::env::current_exe().context("cannot find the tapmap executable")?;
+    let mut supervisors = tokio::task::JoinSet::new();
+    for spec in profile.services.clone() {
+        let mut argv = vec!["service".to_string(), spec.name.clone()];
+        argv.extend(child_args.to_flags());
+        argv.extend(spec.args.clone());
+        supervisors.spawn(supervise(exe.clone(), argv, spec, shutdown.clone()));
+    }
+    let mut failed = false;
+    while let Some(result) = supervisors.join_next().await {
+        match result {
+            Ok(Ok(())) => {}
+            Ok(Err(err)) => {
+                tracing::error!("{err:#}");
+                failed = true;
+            }
+            Err(err) => {
+                tracing::error!("supervisor crashed: {err}");
+                failed = true;
+            }
+        }
+    }
+    router.close().await.ok();
+    if failed && !shutdown.is_cancelled() {
+        anyhow::bail!("a service could not be kept running");
+    }
+    Ok(())
+}
+
+/// The address a local child dials to reach a router listening on `endpoint`.
+fn local_endpoint(endpoint: &str) -> String {
+    endpoint
+        .replace("/0.0.0.0:", "/127.0.0.1:")
+        .replace("/[::]:", "/[::1]:")
+}
+
+async fn supervise(
+    exe: std::path::PathBuf,
+    argv: Vec<String>,
+    spec: ServiceSpec,
+    shutdown: CancellationToken,
+) -> anyhow::Result<()> {
+    let name = spec.name.as_str();
+    let mut restarts: VecDeque<Instant> = VecDeque::new();
+    let mut quick_failures = 0u32;
+    loop {
+        let started = Instant::now();
+        let mut child = spawn(&exe, &argv).with_context(|| format!("cannot start {name}"))?;
+        tracing::info!("started {name} (pid {})", child.id().unwrap_or(0));
+        let status = tokio::select! {
+            status = child.wait() => status.with_context(|| format!("waiting for {name}"))?,
+            _ = shutdown.cancelled() => {
+                stop(name, &mut child).await;
+                return Ok(());
+            }
+        };
+        let failed = !status.success();
+        let restart = match spec.restart {
+            RestartPolicy::Never => false,
+            RestartPolicy::OnFailure => failed,
+            RestartPolicy::Always => true,
+        };
+        log_exit(name, status, restart);
+        if !restart {
+            return if failed {
+                Err(anyhow::anyhow!("{name} failed ({status}) and is not restarted"))
+            } else {
+                Ok(())
+            };
+        }
+        let now = Instant::now();
+        let window = Duration::from_secs(spec.backoff.window_s);
+        while restarts.front().is_some_and(|t| now.duration_since(*t) > window) {
+            restarts.pop_front();
+        }
+        if restarts.len() as u32 >= spec.backoff.max_restarts {
+            anyhow::bail!(
+                "{name} restarted {} times within {} s; giving up",
+                restarts.len(),
+                spec.backoff.window_s
+            );
+        }
+        restarts.push_back(now);
+        quick_failures = if started.elapsed() >= HEALTHY_RUN { 1 } else { quick_failures + 1 };
+        let delay = spec.backoff.delay(quick_failures);
+        tokio::select! {
+            _ = tokio::time::sleep(delay) => {}
+            _ = shutdown.cancelled() => return Ok(()),
+        }
+    }
+}
+
+fn spawn(exe: &Path, argv: &[String]) -> std::io::Result<Child> {
+    let mut command = Command::new(exe);
+    command.args(argv).kill_on_drop(true);
+    // SAFETY: the closure runs in the forked child before exec and calls only prctl(2), which
+    // is async-signal-safe.
+    unsafe {
+        command.pre_exec(|| {
+            nix::sys::prctl::set_pdeathsig(Signal::SIGTERM).map_err(std::io::Error::from)
+        });
+    }
+    command.spawn()
+}
+
+fn log_exit(name: &str, status: ExitStatus, restart: bool) {
+    let then = if restart { "; restarting" } else { "" };
+    if status.success() {
+        tracing::info!("{name} exited{then}");
+    } else {
+        tracing::warn!("{name} failed ({status}){then}");
+    }
+}
+
+/// SIGTERM, a grace period, then SIGKILL.
+async fn stop(name: &str, child: &mut Child) {
+    if let Some(pid) = child.id() {
+        let _ = kill(Pid::from_raw(pid as i32), Signal::SIGTERM);
+        match tokio::time::timeout(STOP_GRACE, child.wait()).await {
+            Ok(Ok(status)) => {
+                tracing::info!("{name} stopped ({status})");
+                return;
+            }
+            Ok(Err(err)) => tracing::warn!("waiting for {name}: {err}"),
+            Err(_) => tracing::warn!("{name} did not stop within {STOP_GRACE:?}; killing it"),
+        }
+    }
+    let _ = child.kill().await;
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn wildcard_listeners_are_dialled_on_loopback() {
+        assert_eq!(super::local_endpoint("tcp/0.0.0.0:7447"), "tcp/127.0.0.1:7447");
+        assert_eq!(super::local_endpoint("tcp/127.0.0.1:9"), "tcp/127.0.0.1:9");
+    }
+}

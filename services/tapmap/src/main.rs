@@ -1,0 +1,47 @@
+//! `tapmap`: one CLI for the whole system. `tapmap up` runs a deployment profile (a Zenoh router
+//! in-process and each service as a child process of this same binary, `tapmap service <name>`),
+//! `tapmap status` lists what is alive, `tapmap map …` reads and writes the material map.
+
+use anyhow::Context;
+use clap::Parser;
+use tapmap::cli::{Cli, Command, MapCommand, ServiceCommand};
+
+fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    tapmap_runtime::init_tracing();
+    let runtime = match tokio::runtime::Runtime::new() {
+        Ok(runtime) => runtime,
+        Err(err) => {
+            eprintln!("error: cannot start the async runtime: {err}");
+            return std::process::ExitCode::FAILURE;
+        }
+    };
+    match runtime.block_on(dispatch(cli)) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(err) => {
+            eprintln!("error: {err:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+async fn dispatch(cli: Cli) -> anyhow::Result<()> {
+    let common = cli.common;
+    match cli.command {
+        Command::Up { profile } => tapmap::launcher::up(&profile, &common).await,
+        Command::Status { json } => tapmap::status::print(&common, json).await,
+        Command::Map(MapCommand::Get { json }) => tapmap::map_cmd::get(&common, json).await,
+        Command::Map(MapCommand::Export { out }) => tapmap::map_cmd::export(&common, &out).await,
+        Command::Map(MapCommand::Import { file }) => tapmap::map_cmd::import(&common, &file).await,
+        Command::Service(ServiceCommand::Mapper(args)) => {
+            let (session, keys, shutdown) = tapmap_runtime::start(&common)
+                .await
+                .context("cannot join the Zenoh network")?;
+            tapmap_mapper::run(session.clone(), keys, args, shutdown)
+                .await
+                .context("mapper failed")?;
+            session.close().await.ok();
+            Ok(())
+        }
+    }
+}
