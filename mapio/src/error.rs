@@ -2,25 +2,25 @@ use std::path::PathBuf;
 
 #[derive(Debug, thiserror::Error)]
 pub enum MapIoError {
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io {
         path: PathBuf,
         #[source]
         source: std::io::Error,
     },
-    #[error("{path}: not a map_server YAML: {source}")]
+    #[error("{path}: not a map_server YAML")]
     Yaml {
         path: PathBuf,
         #[source]
         source: serde_yaml_ng::Error,
     },
-    #[error("{path}: {source}")]
+    #[error("{path}: cannot read or write the image")]
     Image {
         path: PathBuf,
         #[source]
         source: image::ImageError,
     },
-    #[error("{path}: cannot write PNG: {source}")]
+    #[error("{path}: cannot write PNG")]
     PngEncode {
         path: PathBuf,
         #[source]

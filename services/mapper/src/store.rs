@@ -15,7 +15,7 @@ use tapmap_schemas::{
 
 #[derive(Debug, thiserror::Error)]
 pub enum StoreError {
-    #[error("{path}: {source}")]
+    #[error("cannot create {path}")]
     Io {
         path: std::path::PathBuf,
         #[source]
@@ -23,7 +23,7 @@ pub enum StoreError {
     },
     #[error("database: {0}")]
     Sqlite(#[from] rusqlite::Error),
-    #[error("stored record {what} does not decode (database written by another version?): {source}")]
+    #[error("stored record {what} does not decode (database written by another version?)")]
     Corrupt {
         what: String,
         #[source]

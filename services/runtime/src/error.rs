@@ -9,7 +9,7 @@ pub enum RuntimeError {
     Config(String),
     #[error(transparent)]
     Key(#[from] KeyError),
-    #[error("could not decode the message on {key}: {source}")]
+    #[error("could not decode the message on {key}")]
     Decode {
         key: String,
         #[source]

@@ -1,0 +1,226 @@
+//! The mapper in-process, over two Zenoh sessions on loopback.
+
+use std::time::Duration;
+
+use tapmap_mapper::{
+    client::{fetch_map, send_observation, MapFollower},
+    MapperArgs,
+};
+use tapmap_runtime::{
+    testing::{loopback_client, loopback_router},
+    typed::{self, TypedPublisher},
+    CancellationToken, RetryPolicy, RuntimeError, Session,
+};
+use tapmap_schemas::*;
+
+const WAIT: Duration = Duration::from_secs(20);
+
+fn observation(n: u32, x: f64, label: Material) -> MaterialObservation {
+    let mut probabilities = vec![0.0f32; Material::COUNT];
+    probabilities[label.index()] = 0.9;
+    probabilities[Material::Empty.index()] = 0.1;
+    MaterialObservation {
+        stamp_ns: n as u64,
+        context: TapContext {
+            tap_id: TapId::new(format!("tap-{n:04}")).unwrap(),
+            tap_point: Point2::new(x, 0.0),
+            tap_yaw_rad: -std::f64::consts::FRAC_PI_2,
+            map_from_base_link: Pose2D::new(x, 0.4, -std::f64::consts::FRAC_PI_2),
+            segment: Some(SegmentRef {
+                segment_id: 1,
+                start: Point2::new(0.0, 0.0),
+                end: Point2::new(5.0, 0.0),
+            }),
+            ground_truth: Some(label),
+        },
+        probabilities,
+        label,
+        model_id: "test-model".into(),
+    }
+}
+
+struct Running {
+    shutdown: CancellationToken,
+    task: tokio::task::JoinHandle<()>,
+}
+
+impl Running {
+    async fn stop(self) {
+        self.shutdown.cancel();
+        tokio::time::timeout(WAIT, self.task).await.expect("mapper did not stop").unwrap();
+    }
+}
+
+async fn start_mapper(session: &Session, keys: &Keys, db: std::path::PathBuf) -> Running {
+    let shutdown = CancellationToken::new();
+    let args = MapperArgs { grid_flush_ms: 50, ..MapperArgs::with_db(db) };
+    let task = tokio::spawn({
+        let (session, keys, shutdown) = (session.clone(), keys.clone(), shutdown.clone());
+        async move { tapmap_mapper::run(session, keys, args, shutdown).await.unwrap() }
+    });
+    // Ready once its liveliness token is visible.
+    tokio::time::timeout(WAIT, async {
+        loop {
+            let replies = session.liveliness().get(keys.alive("mapper").unwrap()).await.unwrap();
+            if replies.recv_async().await.is_ok() {
+                return;
+            }
+            tokio::time::sleep(Duration::from_millis(20)).await;
+        }
+    })
+    .await
+    .expect("mapper never became alive");
+    Running { shutdown, task }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn observations_are_stored_once_served_and_survive_a_restart() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("map.sqlite");
+    let (router, endpoint) = loopback_router().await.unwrap();
+    let client = loopback_client(&endpoint).await.unwrap();
+    let keys = Keys::new("m1").unwrap();
+    let mapper = start_mapper(&router, &keys, db.clone()).await;
+    let shutdown = CancellationToken::new();
+    let policy = RetryPolicy::default();
+
+    let mut follower = MapFollower::start(&client, &keys, WAIT).await.unwrap();
+    let first = observation(1, 1.0, Material::Wall);
+    let ack = send_observation(&client, &keys, &first, policy, &shutdown).await.unwrap();
+    assert_eq!((ack.seq, ack.duplicate), (1, false));
+    let retry = send_observation(&client, &keys, &first, policy, &shutdown).await.unwrap();
+    assert_eq!((retry.seq, retry.duplicate), (1, true), "a retried observation is stored once");
+    for (n, x, label) in [(2, 2.0, Material::Wood), (3, 3.0, Material::Wood)] {
+        send_observation(&client, &keys, &observation(n, x, label), policy, &shutdown).await.unwrap();
+    }
+    let live = tokio::time::timeout(WAIT, async {
+        loop {
+            let map = follower.next().await.unwrap();
+            if map.seq == 3 {
+                return map.clone();
+            }
+        }
+    })
+    .await
+    .unwrap();
+    let served = fetch_map(&client, &keys, WAIT).await.unwrap();
+    assert_eq!(live, served, "the live copy equals the served map");
+    assert_eq!(served.observations.len(), 3);
+    assert_eq!(served.segments.len(), 1);
+    let spans: Vec<_> = served.segments[0].spans.iter().map(|s| s.material).collect();
+    assert_eq!(spans, vec![Material::Wall, Material::Wood]);
+
+    // A wrong key, an empty query and garbage are refused, and the mapper keeps serving.
+    let wrong = typed::query::<_, ObservationAck>(
+        &client,
+        &keys.observation(&TapId::new("other").unwrap()),
+        Some(&first),
+        WAIT,
+    )
+    .await;
+    assert!(matches!(wrong, Err(RuntimeError::Refused { .. })), "{wrong:?}");
+    let garbage = client
+        .get(keys.observation(&TapId::new("g").unwrap()))
+        .payload(vec![9u8, 9, 9])
+        .await
+        .unwrap();
+    let reply = garbage.recv_async().await.unwrap();
+    assert!(reply.result().is_err());
+
+    // The occupancy grid and clean audio are stored and served.
+    let grid = OccupancyGrid::new(7, 0.05, 3, 1, Pose2D::default(), vec![0, 100, -1]).unwrap();
+    let grids = TypedPublisher::declare(&client, &keys.occupancy()).await.unwrap();
+    let clips = TypedPublisher::declare(&client, &keys.audio_clean_all().replace('*', "tap-0001")).await.unwrap();
+    let clip = CleanClip {
+        stamp_ns: 1,
+        context: first.context.clone(),
+        sample_rate_hz: 22_050,
+        samples: Samples::from_f32(&[0.1, -0.2, 0.3]),
+        noise_reduction_db: 6.0,
+    };
+    tokio::time::timeout(WAIT, async {
+        loop {
+            grids.put(&grid).await.unwrap();
+            clips.put(&clip).await.unwrap();
+            let got_grid = typed::get::<OccupancyGrid>(&client, &keys.occupancy(), WAIT).await;
+            let got_clip = typed::get::<CleanClip>(&client, &keys.audio_clean(first.tap_id()), WAIT).await;
+            if let (Ok(g), Ok(c)) = (got_grid, got_clip) {
+                if g == grid && c == clip {
+                    return;
+                }
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+    })
+    .await
+    .expect("grid and clip never served");
+    let missing = typed::get::<CleanClip>(&client, &keys.audio_clean(&TapId::new("none").unwrap()), WAIT).await;
+    assert!(matches!(missing, Err(RuntimeError::Refused { .. })));
+
+    // A restarted mapper serves exactly what it served before.
+    mapper.stop().await;
+    let mapper = start_mapper(&router, &keys, db.clone()).await;
+    let after = fetch_map(&client, &keys, WAIT).await.unwrap();
+    assert_eq!(after, served);
+    let grid_after = typed::get::<OccupancyGrid>(&client, &keys.occupancy(), WAIT).await.unwrap();
+    assert_eq!(grid_after, grid);
+    let next = send_observation(&client, &keys, &observation(4, 4.0, Material::Glass), policy, &shutdown)
+        .await
+        .unwrap();
+    assert_eq!(next.seq, 4, "sequence numbers continue across restarts");
+    mapper.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_observation_sent_while_the_mapper_is_down_is_stored_when_it_is_back() {
+    let dir = tempfile::tempdir().unwrap();
+    let (router, endpoint) = loopback_router().await.unwrap();
+    let client = loopback_client(&endpoint).await.unwrap();
+    let keys = Keys::new("m2").unwrap();
+    let shutdown = CancellationToken::new();
+    let policy = RetryPolicy {
+        attempt_timeout: Duration::from_millis(500),
+        ..RetryPolicy::default()
+    };
+    let sending = tokio::spawn({
+        let (client, keys, shutdown) = (client.clone(), keys.clone(), shutdown.clone());
+        async move { send_observation(&client, &keys, &observation(1, 1.0, Material::Metal), policy, &shutdown).await }
+    });
+    tokio::time::sleep(Duration::from_millis(800)).await; // the sender is retrying against nobody
+    assert!(!sending.is_finished());
+    let mapper = start_mapper(&router, &keys, dir.path().join("m.sqlite")).await;
+    let ack = tokio::time::timeout(WAIT, sending).await.unwrap().unwrap().unwrap();
+    assert_eq!(ack.seq, 1);
+    assert_eq!(fetch_map(&client, &keys, WAIT).await.unwrap().observations.len(), 1);
+    mapper.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_follower_that_sees_a_gap_re_queries() {
+    let dir = tempfile::tempdir().unwrap();
+    let (router, endpoint) = loopback_router().await.unwrap();
+    let client = loopback_client(&endpoint).await.unwrap();
+    let keys = Keys::new("m3").unwrap();
+    let mapper = start_mapper(&router, &keys, dir.path().join("m.sqlite")).await;
+    let shutdown = CancellationToken::new();
+    let policy = RetryPolicy::default();
+    for n in 1..=3 {
+        send_observation(&client, &keys, &observation(n, n as f64, Material::Concrete), policy, &shutdown)
+            .await
+            .unwrap();
+    }
+    let mut follower = MapFollower::start(&client, &keys, WAIT).await.unwrap();
+    assert_eq!(follower.map().seq, 3, "a late joiner gets everything");
+    // An update far ahead (as if several were lost) forces a re-query of the whole map.
+    let bogus = MaterialMapUpdate { seq: 10, observation: observation(99, 0.5, Material::Glass), segments: vec![] };
+    let updates = TypedPublisher::declare(&client, &keys.material_map()).await.unwrap();
+    updates.put(&bogus).await.unwrap();
+    let map = tokio::time::timeout(WAIT, follower.next()).await.unwrap().unwrap().clone();
+    assert_eq!(map.seq, 3);
+    assert_eq!(follower.requeries(), 1);
+    send_observation(&client, &keys, &observation(4, 4.0, Material::Concrete), policy, &shutdown).await.unwrap();
+    let map = tokio::time::timeout(WAIT, follower.next()).await.unwrap().unwrap().clone();
+    assert_eq!(map.seq, 4);
+    assert_eq!(map, fetch_map(&client, &keys, WAIT).await.unwrap());
+    mapper.stop().await;
+}
