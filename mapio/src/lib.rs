@@ -9,8 +9,8 @@
 //!   `classes:` table names each index, and [`save_overlay`] a picture of both for people.
 
 mod error;
-mod material;
 mod mapserver;
+mod material;
 
 pub use error::MapIoError;
 pub use mapserver::{load_map, save_map, MapMetadata, MapMode, SaveThresholds};

@@ -162,8 +162,8 @@ fn pixel_to_cell(average: f64, alpha: f64, metadata: &MapMetadata) -> Option<i8>
     } else if metadata.mode == MapMode::Trinary || alpha < 1.0 {
         CELL_UNKNOWN
     } else {
-        let ratio = (occupancy - metadata.free_thresh)
-            / (metadata.occupied_thresh - metadata.free_thresh);
+        let ratio =
+            (occupancy - metadata.free_thresh) / (metadata.occupied_thresh - metadata.free_thresh);
         (1.0 + 98.0 * ratio).round() as i8
     })
 }
@@ -217,8 +217,11 @@ pub fn save_map(
             205
         };
     }
-    let mut pgm = format!("P5\n# CREATOR: tapmap {:.3} m/pix\n{width} {height}\n255\n", grid.resolution_m)
-        .into_bytes();
+    let mut pgm = format!(
+        "P5\n# CREATOR: tapmap {:.3} m/pix\n{width} {height}\n255\n",
+        grid.resolution_m
+    )
+    .into_bytes();
     pgm.extend_from_slice(&pixels);
     write_file(&pgm_path, &pgm)?;
     let yaml = format!(
@@ -273,7 +276,11 @@ mod tests {
         // occupancy 0.5 lies between the thresholds.
         let value = pixel_to_cell(127.5, 1.0, &m).unwrap();
         assert!((1..99).contains(&value), "{value}");
-        assert_eq!(pixel_to_cell(127.5, 0.5, &m), Some(-1), "transparent is unknown");
+        assert_eq!(
+            pixel_to_cell(127.5, 0.5, &m),
+            Some(-1),
+            "transparent is unknown"
+        );
     }
 
     #[test]

@@ -17,7 +17,10 @@ fn cell_of(grid: &OccupancyGrid, point: Point2) -> Option<(u32, u32)> {
     let (dx, dy) = (point.x_m - grid.origin.x_m, point.y_m - grid.origin.y_m);
     let (local_x, local_y) = (dx * cos - dy * sin, dx * sin + dy * cos);
     let resolution = grid.resolution_m as f64;
-    let (column, row) = ((local_x / resolution).floor(), (local_y / resolution).floor());
+    let (column, row) = (
+        (local_x / resolution).floor(),
+        (local_y / resolution).floor(),
+    );
     if column < 0.0 || row < 0.0 || column >= grid.width as f64 || row >= grid.height as f64 {
         return None;
     }
@@ -117,7 +120,11 @@ pub fn save_material_layer(
     let counts = map.counts();
     yaml.push_str("taps:\n");
     for material in Material::ALL {
-        yaml.push_str(&format!("  {}: {}\n", material.name(), counts[material.index()]));
+        yaml.push_str(&format!(
+            "  {}: {}\n",
+            material.name(),
+            counts[material.index()]
+        ));
     }
     write_file(yaml_path, yaml.as_bytes())
 }
@@ -165,7 +172,16 @@ pub fn save_overlay(
         let observation = &stored.observation;
         if let Some((column, row)) = cell_of(grid, observation.context.tap_point) {
             let color = observation.label.color_rgb();
-            disc(&mut picture, column, row, grid.height, scale, marker, color, observation.label.is_material());
+            disc(
+                &mut picture,
+                column,
+                row,
+                grid.height,
+                scale,
+                marker,
+                color,
+                observation.label.is_material(),
+            );
         }
     }
     let mut bytes = std::io::Cursor::new(Vec::new());

@@ -8,12 +8,20 @@ use tapmap_schemas::{OccupancyGrid, Pose2D};
 fn shared_maps() -> Vec<PathBuf> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/maps");
     let mut maps: Vec<PathBuf> = std::fs::read_dir(&dir)
-        .unwrap_or_else(|err| panic!("{}: {err} (shared/ must sit beside the checkout)", dir.display()))
+        .unwrap_or_else(|err| {
+            panic!(
+                "{}: {err} (shared/ must sit beside the checkout)",
+                dir.display()
+            )
+        })
         .filter_map(|entry| entry.ok().map(|e| e.path()))
         .filter(|path| path.extension().is_some_and(|ext| ext == "yaml"))
         .collect();
     maps.sort();
-    assert!(maps.len() >= 5, "expected the five shared maps, found {maps:?}");
+    assert!(
+        maps.len() >= 5,
+        "expected the five shared maps, found {maps:?}"
+    );
     maps
 }
 
@@ -30,7 +38,11 @@ fn every_shared_map_round_trips_cell_for_cell() {
             }] += 1;
             c
         });
-        assert!(counts[1] > 0 && counts[2] > 0, "{}: no free or no occupied cells", yaml.display());
+        assert!(
+            counts[1] > 0 && counts[2] > 0,
+            "{}: no free or no occupied cells",
+            yaml.display()
+        );
         let name = yaml.file_name().unwrap();
         let saved = out.path().join(name);
         save_map(&grid, &saved, SaveThresholds::default()).unwrap();
@@ -85,20 +97,47 @@ fn bad_files_give_clear_errors() {
     assert!(missing.to_string().contains("nope.yaml"), "{missing}");
 
     std::fs::write(dir.join("bad.yaml"), "image: [unclosed").unwrap();
-    assert!(matches!(load_map(&dir.join("bad.yaml")), Err(MapIoError::Yaml { .. })));
+    assert!(matches!(
+        load_map(&dir.join("bad.yaml")),
+        Err(MapIoError::Yaml { .. })
+    ));
 
-    std::fs::write(dir.join("noimg.yaml"), "image: gone.pgm\nresolution: 0.05\norigin: [0, 0, 0]\n").unwrap();
-    assert!(matches!(load_map(&dir.join("noimg.yaml")), Err(MapIoError::Io { .. })));
+    std::fs::write(
+        dir.join("noimg.yaml"),
+        "image: gone.pgm\nresolution: 0.05\norigin: [0, 0, 0]\n",
+    )
+    .unwrap();
+    assert!(matches!(
+        load_map(&dir.join("noimg.yaml")),
+        Err(MapIoError::Io { .. })
+    ));
 
     std::fs::write(dir.join("corrupt.pgm"), b"P5\n100 100\n255\n\x00").unwrap();
-    std::fs::write(dir.join("corrupt.yaml"), "image: corrupt.pgm\nresolution: 0.05\norigin: [0, 0, 0]\n").unwrap();
-    assert!(matches!(load_map(&dir.join("corrupt.yaml")), Err(MapIoError::Image { .. })));
+    std::fs::write(
+        dir.join("corrupt.yaml"),
+        "image: corrupt.pgm\nresolution: 0.05\norigin: [0, 0, 0]\n",
+    )
+    .unwrap();
+    assert!(matches!(
+        load_map(&dir.join("corrupt.yaml")),
+        Err(MapIoError::Image { .. })
+    ));
 
     std::fs::write(dir.join("ok.pgm"), b"P5\n1 1\n255\n\x00").unwrap();
-    std::fs::write(dir.join("res.yaml"), "image: ok.pgm\nresolution: -1\norigin: [0, 0, 0]\n").unwrap();
-    assert!(matches!(load_map(&dir.join("res.yaml")), Err(MapIoError::Invalid { .. })));
+    std::fs::write(
+        dir.join("res.yaml"),
+        "image: ok.pgm\nresolution: -1\norigin: [0, 0, 0]\n",
+    )
+    .unwrap();
+    assert!(matches!(
+        load_map(&dir.join("res.yaml")),
+        Err(MapIoError::Invalid { .. })
+    ));
     std::fs::write(dir.join("thr.yaml"), "image: ok.pgm\nresolution: 0.05\norigin: [0, 0, 0]\nfree_thresh: 0.9\noccupied_thresh: 0.1\n").unwrap();
-    assert!(matches!(load_map(&dir.join("thr.yaml")), Err(MapIoError::Invalid { .. })));
+    assert!(matches!(
+        load_map(&dir.join("thr.yaml")),
+        Err(MapIoError::Invalid { .. })
+    ));
 }
 
 #[test]

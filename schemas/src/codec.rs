@@ -115,14 +115,18 @@ pub fn encode<M: Message>(message: &M) -> Vec<u8> {
 pub fn decode<M: Message>(bytes: &[u8]) -> Result<M, DecodeError> {
     let (header, body) = match bytes {
         [version, kind, body @ ..] => ([*version, *kind], body),
-        _ => return Err(DecodeError::Truncated("shorter than the 2-byte envelope header")),
+        _ => {
+            return Err(DecodeError::Truncated(
+                "shorter than the 2-byte envelope header",
+            ))
+        }
     };
     debug_assert_eq!(header.len(), HEADER_LEN);
     if header[0] != WIRE_VERSION {
         return Err(DecodeError::UnknownVersion { found: header[0] });
     }
-    let found = MessageKind::from_byte(header[1])
-        .ok_or(DecodeError::UnknownKind { found: header[1] })?;
+    let found =
+        MessageKind::from_byte(header[1]).ok_or(DecodeError::UnknownKind { found: header[1] })?;
     if found != M::KIND {
         return Err(DecodeError::WrongKind {
             expected: M::KIND,
@@ -144,12 +148,10 @@ pub fn decode<M: Message>(bytes: &[u8]) -> Result<M, DecodeError> {
             count: rest.len(),
         });
     }
-    message
-        .validate()
-        .map_err(|source| DecodeError::Invalid {
-            kind: M::KIND,
-            source,
-        })?;
+    message.validate().map_err(|source| DecodeError::Invalid {
+        kind: M::KIND,
+        source,
+    })?;
     Ok(message)
 }
 
@@ -158,6 +160,8 @@ pub(crate) fn finite(name: &str, value: f64) -> Result<(), InvalidMessage> {
     if value.is_finite() {
         Ok(())
     } else {
-        Err(InvalidMessage::new(format!("{name} is not finite ({value})")))
+        Err(InvalidMessage::new(format!(
+            "{name} is not finite ({value})"
+        )))
     }
 }

@@ -53,7 +53,13 @@ impl OccupancyGrid {
     }
 
     /// A grid of `width * height` unknown cells.
-    pub fn unknown(stamp_ns: u64, resolution_m: f32, width: u32, height: u32, origin: Pose2D) -> Self {
+    pub fn unknown(
+        stamp_ns: u64,
+        resolution_m: f32,
+        width: u32,
+        height: u32,
+        origin: Pose2D,
+    ) -> Self {
         Self {
             stamp_ns,
             resolution_m,

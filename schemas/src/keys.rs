@@ -164,8 +164,14 @@ mod tests {
         assert_eq!(keys.occupancy(), "tapmap/jackal-1/map/occupancy");
         assert_eq!(keys.material_map(), "tapmap/jackal-1/material/map");
         let tap = TapId::new("m1-0007").unwrap();
-        assert_eq!(keys.audio_clean(&tap), "tapmap/jackal-1/audio/clean/m1-0007");
-        assert_eq!(keys.alive("mapper").unwrap(), "tapmap/jackal-1/alive/mapper");
+        assert_eq!(
+            keys.audio_clean(&tap),
+            "tapmap/jackal-1/audio/clean/m1-0007"
+        );
+        assert_eq!(
+            keys.alive("mapper").unwrap(),
+            "tapmap/jackal-1/alive/mapper"
+        );
         assert_eq!(Keys::last_segment(&keys.audio_raw(&tap)), "m1-0007");
     }
 

@@ -11,11 +11,11 @@
 //! Units are SI and frames REP-103 (x forward, y left, yaw counter-clockwise); every position is
 //! in the `map` frame unless its name says otherwise.
 
-pub mod codec;
-pub mod keys;
 mod audio;
+pub mod codec;
 mod geometry;
 mod grid;
+pub mod keys;
 mod material;
 mod nav;
 mod plan;

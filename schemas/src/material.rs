@@ -61,13 +61,13 @@ impl Material {
     /// The paper's palette (Fig. 6), as RGB. Empty taps are drawn grey.
     pub fn color_rgb(self) -> [u8; 3] {
         match self {
-            Self::Metal => [135, 206, 235],    // sky blue
-            Self::Plastic => [0, 166, 81],     // green
-            Self::Concrete => [237, 28, 36],   // red
-            Self::Glass => [128, 0, 128],      // purple
-            Self::Cardboard => [0, 0, 255],    // blue
-            Self::Wall => [255, 215, 0],       // yellow
-            Self::Wood => [150, 90, 40],       // brown (sepia)
+            Self::Metal => [135, 206, 235],  // sky blue
+            Self::Plastic => [0, 166, 81],   // green
+            Self::Concrete => [237, 28, 36], // red
+            Self::Glass => [128, 0, 128],    // purple
+            Self::Cardboard => [0, 0, 255],  // blue
+            Self::Wall => [255, 215, 0],     // yellow
+            Self::Wood => [150, 90, 40],     // brown (sepia)
             Self::Empty => [128, 128, 128],
         }
     }

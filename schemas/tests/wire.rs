@@ -49,7 +49,11 @@ fn sample_grid() -> OccupancyGrid {
 fn golden_bytes() {
     let cases: Vec<(&str, Vec<u8>, &str)> = vec![
         ("grid", encode(&sample_grid()), GOLDEN_GRID),
-        ("observation", encode(&sample_observation()), GOLDEN_OBSERVATION),
+        (
+            "observation",
+            encode(&sample_observation()),
+            GOLDEN_OBSERVATION,
+        ),
         (
             "nav status",
             encode(&NavStatus {
@@ -87,19 +91,21 @@ fn golden_bytes() {
             failures.push(format!("{name}: got {}", hex(&bytes)));
         }
     }
-    assert!(failures.is_empty(), "wire bytes changed:\n{}", failures.join("\n"));
+    assert!(
+        failures.is_empty(),
+        "wire bytes changed:\n{}",
+        failures.join("\n")
+    );
 }
 
 const GOLDEN_GRID: &str =
     "010105cdcc4c3d0302000000000000f0bf0000000000000040000000000000000006ff00643200ff";
 const GOLDEN_OBSERVATION: &str =
     "01092a076d312d30303033000000000000f83f000000000000d0bf000000000000f03f000000000000f83f000000000000e8bf000000000000f03f01070000000000000000000000000000000000000000000000400000000000000000010108000000000000403f000000000000003e00000000000000000000003e000000000105636e6e2d31";
-const GOLDEN_NAV_STATUS: &str =
-    "0104ac02010307626c6f636b6564";
+const GOLDEN_NAV_STATUS: &str = "0104ac02010307626c6f636b6564";
 const GOLDEN_RAW_CLIP: &str =
     "010709076d312d30303033000000000000f83f000000000000d0bf000000000000f03f000000000000f83f000000000000e8bf000000000000f03f010700000000000000000000000000000000000000000000004000000000000000000101a2ac01080000003f000080bf08000000000000803e";
-const GOLDEN_ACK: &str =
-    "010a027431800101";
+const GOLDEN_ACK: &str = "010a027431800101";
 
 #[test]
 fn envelope_starts_with_version_and_kind() {
@@ -113,13 +119,20 @@ fn every_truncation_is_an_error_not_a_panic() {
     let bytes = encode(&sample_observation());
     for len in 0..bytes.len() {
         let result = decode::<MaterialObservation>(&bytes[..len]);
-        assert!(result.is_err(), "decoded from {len} of {} bytes", bytes.len());
+        assert!(
+            result.is_err(),
+            "decoded from {len} of {} bytes",
+            bytes.len()
+        );
     }
     assert!(matches!(
         decode::<MaterialObservation>(&bytes[..bytes.len() - 1]),
         Err(DecodeError::Truncated(_))
     ));
-    assert!(matches!(decode::<MaterialObservation>(&[]), Err(DecodeError::Truncated(_))));
+    assert!(matches!(
+        decode::<MaterialObservation>(&[]),
+        Err(DecodeError::Truncated(_))
+    ));
 }
 
 #[test]
@@ -214,7 +227,10 @@ fn material_map_applies_updates_in_order_and_reports_gaps() {
         segments: vec![],
     };
     assert!(map.apply(&update(1)));
-    assert!(map.apply(&update(1)), "a repeated update is ignored, not a gap");
+    assert!(
+        map.apply(&update(1)),
+        "a repeated update is ignored, not a gap"
+    );
     assert_eq!(map.observations.len(), 1);
     assert!(!map.apply(&update(3)), "a gap must be reported");
     assert_eq!(map.seq, 1);

@@ -44,7 +44,11 @@ pub struct MapFollower {
 impl MapFollower {
     /// Subscribes first, then fetches the map, so no update falls between the two. When the
     /// mapper does not answer yet, it starts empty and catches up at the first update.
-    pub async fn start(session: &Session, keys: &Keys, timeout: Duration) -> Result<Self, RuntimeError> {
+    pub async fn start(
+        session: &Session,
+        keys: &Keys,
+        timeout: Duration,
+    ) -> Result<Self, RuntimeError> {
         let updates = TypedSubscriber::declare(session, &keys.material_map()).await?;
         let mut follower = Self {
             session: session.clone(),
@@ -67,7 +71,11 @@ impl MapFollower {
             }
             Ok(map) => {
                 // A mapper serving less than we saw lost data or is another mapper: say so once.
-                tracing::warn!("the mapper serves seq {} but seq {} was seen", map.seq, self.map.seq);
+                tracing::warn!(
+                    "the mapper serves seq {} but seq {} was seen",
+                    map.seq,
+                    self.map.seq
+                );
                 self.map = map;
                 self.requeries += 1;
             }
@@ -79,7 +87,11 @@ impl MapFollower {
     pub async fn next(&mut self) -> Option<&MaterialMap> {
         let update = self.updates.recv().await?.message;
         if !self.map.apply(&update) {
-            tracing::debug!("gap: map at seq {}, update {}; re-querying", self.map.seq, update.seq);
+            tracing::debug!(
+                "gap: map at seq {}, update {}; re-querying",
+                self.map.seq,
+                update.seq
+            );
             self.requery().await;
             // The update may be newer than the reply (it was in flight); apply it if it follows.
             self.map.apply(&update);

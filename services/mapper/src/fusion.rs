@@ -95,7 +95,9 @@ pub fn fuse(observations: &[StoredObservation], tolerance_m: f64) -> Vec<FusedSe
             }
         };
         let group = &mut groups[group_index];
-        let along = group.along(context.tap_point).clamp(group.from_m, group.to_m);
+        let along = group
+            .along(context.tap_point)
+            .clamp(group.from_m, group.to_m);
         group.taps.push((along, index));
     }
     groups
@@ -182,7 +184,13 @@ mod tests {
     use super::*;
     use tapmap_schemas::{Material, MaterialObservation, Pose2D, SegmentRef, TapContext, TapId};
 
-    fn tap(seq: u64, x: f64, y: f64, label: Material, segment: ((f64, f64), (f64, f64))) -> StoredObservation {
+    fn tap(
+        seq: u64,
+        x: f64,
+        y: f64,
+        label: Material,
+        segment: ((f64, f64), (f64, f64)),
+    ) -> StoredObservation {
         let mut probabilities = vec![0.02f32; Material::COUNT];
         probabilities[label.index()] = 0.86;
         StoredObservation {
@@ -222,7 +230,10 @@ mod tests {
         assert_eq!(segments.len(), 1);
         let spans = &segments[0].spans;
         let materials: Vec<_> = spans.iter().map(|s| s.material).collect();
-        assert_eq!(materials, vec![Material::Wall, Material::Wood, Material::Wall]);
+        assert_eq!(
+            materials,
+            vec![Material::Wall, Material::Wood, Material::Wall]
+        );
         assert!((spans[0].to_m - 2.0).abs() < 1e-9);
         assert!((spans[1].to_m - 4.0).abs() < 1e-9);
         assert!((spans[2].to_m - 6.0).abs() < 1e-9);
@@ -242,7 +253,11 @@ mod tests {
         ];
         let segments = fuse(&observations, DEFAULT_TOLERANCE_M);
         assert_eq!(segments.len(), 2);
-        assert!((segments[0].end.x_m - 4.0).abs() < 0.06, "{:?}", segments[0]);
+        assert!(
+            (segments[0].end.x_m - 4.0).abs() < 0.06,
+            "{:?}",
+            segments[0]
+        );
         assert_eq!(segments[0].spans.len(), 1);
         assert_eq!(segments[0].spans[0].taps, 2);
         assert_eq!(segments[1].spans[0].material, Material::Cardboard);
@@ -264,7 +279,10 @@ mod tests {
     #[test]
     fn changed_reports_only_new_or_different_segments() {
         let wall = ((0.0, 0.0), (6.0, 0.0));
-        let first = fuse(&[tap(1, 0.5, 0.0, Material::Wall, wall)], DEFAULT_TOLERANCE_M);
+        let first = fuse(
+            &[tap(1, 0.5, 0.0, Material::Wall, wall)],
+            DEFAULT_TOLERANCE_M,
+        );
         let observations = vec![
             tap(1, 0.5, 0.0, Material::Wall, wall),
             tap(2, 1.0, 3.0, Material::Glass, ((0.0, 3.0), (2.0, 3.0))),

@@ -80,7 +80,9 @@ async fn with_store<T: Send + 'static>(
 ) -> Result<T, MapperError> {
     let store = Arc::clone(store);
     let result = tokio::task::spawn_blocking(move || {
-        let mut guard = store.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        let mut guard = store
+            .lock()
+            .unwrap_or_else(|poisoned| poisoned.into_inner());
         work(&mut guard)
     })
     .await?;
@@ -110,7 +112,11 @@ pub async fn run(
         tokio::task::spawn_blocking(move || Store::open(&db)).await??,
     ));
     let (observations, grid, clips) = with_store(&store, |store| {
-        Ok((store.observations()?, store.latest_grid()?, store.clean_clip_count()?))
+        Ok((
+            store.observations()?,
+            store.latest_grid()?,
+            store.clean_clip_count()?,
+        ))
     })
     .await?;
     let map = MaterialMap {
@@ -124,8 +130,10 @@ pub async fn run(
         map.observations.len(),
         map.segments.len(),
         clips,
-        grid.as_ref()
-            .map_or("none".to_string(), |g| format!("{} x {}", g.width, g.height))
+        grid.as_ref().map_or("none".to_string(), |g| format!(
+            "{} x {}",
+            g.width, g.height
+        ))
     );
 
     let updates = TypedPublisher::declare(&session, &keys.material_map()).await?;
@@ -133,7 +141,8 @@ pub async fn run(
     let observation_queries = TypedQueryable::declare(&session, &keys.observation_all()).await?;
     let grids = TypedSubscriber::<OccupancyGrid>::declare(&session, &keys.occupancy()).await?;
     let grid_queries = TypedQueryable::declare(&session, &keys.occupancy()).await?;
-    let clean_clips = TypedSubscriber::<CleanClip>::declare(&session, &keys.audio_clean_all()).await?;
+    let clean_clips =
+        TypedSubscriber::<CleanClip>::declare(&session, &keys.audio_clean_all()).await?;
     let clip_queries = TypedQueryable::declare(&session, &keys.audio_clean_all()).await?;
 
     let mut mapper = Mapper {
@@ -181,7 +190,9 @@ pub async fn run(
             else => break,
         }
     }
-    status.set_state(ServiceState::Stopping, "shutting down").await;
+    status
+        .set_state(ServiceState::Stopping, "shutting down")
+        .await;
     mapper.flush_grid().await;
     tracing::info!("mapper stopped at seq {}", mapper.map.seq);
     Ok(())
@@ -234,7 +245,11 @@ impl Mapper {
         };
         if stored.duplicate {
             self.duplicates += 1;
-            tracing::debug!("observation {} already stored (seq {})", observation.tap_id(), stored.seq);
+            tracing::debug!(
+                "observation {} already stored (seq {})",
+                observation.tap_id(),
+                stored.seq
+            );
         } else {
             self.insert(stored.seq, observation.clone()).await;
         }
@@ -244,7 +259,10 @@ impl Mapper {
             duplicate: stored.duplicate,
         };
         if let Err(err) = query.reply(&ack).await {
-            tracing::debug!("ack for {} not sent ({err}); the sender will retry", ack.tap_id);
+            tracing::debug!(
+                "ack for {} not sent ({err}); the sender will retry",
+                ack.tap_id
+            );
         }
     }
 
@@ -252,7 +270,10 @@ impl Mapper {
     async fn insert(&mut self, seq: u64, observation: MaterialObservation) {
         if seq != self.map.seq + 1 {
             // Only this process writes the database, so this means a bug; recover by reloading.
-            tracing::error!("stored seq {seq} does not follow {}; reloading the map", self.map.seq);
+            tracing::error!(
+                "stored seq {seq} does not follow {}; reloading the map",
+                self.map.seq
+            );
             if let Ok(observations) = with_store(&self.store, |store| store.observations()).await {
                 self.map = MaterialMap {
                     seq: observations.last().map_or(0, |last| last.seq),

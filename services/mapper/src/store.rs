@@ -147,12 +147,11 @@ impl Store {
         let mut observations = Vec::new();
         for row in rows {
             let (seq, tap_id, bytes) = row?;
-            let observation = decode::<MaterialObservation>(&bytes).map_err(|source| {
-                StoreError::Corrupt {
+            let observation =
+                decode::<MaterialObservation>(&bytes).map_err(|source| StoreError::Corrupt {
                     what: format!("observation {tap_id}"),
                     source,
-                }
-            })?;
+                })?;
             observations.push(StoredObservation {
                 seq: seq as u64,
                 observation,
@@ -174,7 +173,9 @@ impl Store {
     pub fn latest_grid(&self) -> Result<Option<OccupancyGrid>, StoreError> {
         let bytes: Option<Vec<u8>> = self
             .connection
-            .query_row("SELECT message FROM occupancy WHERE id = 1", [], |row| row.get(0))
+            .query_row("SELECT message FROM occupancy WHERE id = 1", [], |row| {
+                row.get(0)
+            })
             .optional()?;
         bytes
             .map(|bytes| {
@@ -223,7 +224,8 @@ impl Store {
     pub fn clean_clip_count(&self) -> Result<u64, StoreError> {
         Ok(self
             .connection
-            .query_row("SELECT COUNT(*) FROM clean_audio", [], |row| row.get::<_, i64>(0))?
-            as u64)
+            .query_row("SELECT COUNT(*) FROM clean_audio", [], |row| {
+                row.get::<_, i64>(0)
+            })? as u64)
     }
 }

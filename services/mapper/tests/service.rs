@@ -47,21 +47,35 @@ struct Running {
 impl Running {
     async fn stop(self) {
         self.shutdown.cancel();
-        tokio::time::timeout(WAIT, self.task).await.expect("mapper did not stop").unwrap();
+        tokio::time::timeout(WAIT, self.task)
+            .await
+            .expect("mapper did not stop")
+            .unwrap();
     }
 }
 
 async fn start_mapper(session: &Session, keys: &Keys, db: std::path::PathBuf) -> Running {
     let shutdown = CancellationToken::new();
-    let args = MapperArgs { grid_flush_ms: 50, ..MapperArgs::with_db(db) };
+    let args = MapperArgs {
+        grid_flush_ms: 50,
+        ..MapperArgs::with_db(db)
+    };
     let task = tokio::spawn({
         let (session, keys, shutdown) = (session.clone(), keys.clone(), shutdown.clone());
-        async move { tapmap_mapper::run(session, keys, args, shutdown).await.unwrap() }
+        async move {
+            tapmap_mapper::run(session, keys, args, shutdown)
+                .await
+                .unwrap()
+        }
     });
     // Ready once its liveliness token is visible.
     tokio::time::timeout(WAIT, async {
         loop {
-            let replies = session.liveliness().get(keys.alive("mapper").unwrap()).await.unwrap();
+            let replies = session
+                .liveliness()
+                .get(keys.alive("mapper").unwrap())
+                .await
+                .unwrap();
             if replies.recv_async().await.is_ok() {
                 return;
             }
@@ -86,12 +100,22 @@ async fn observations_are_stored_once_served_and_survive_a_restart() {
 
     let mut follower = MapFollower::start(&client, &keys, WAIT).await.unwrap();
     let first = observation(1, 1.0, Material::Wall);
-    let ack = send_observation(&client, &keys, &first, policy, &shutdown).await.unwrap();
+    let ack = send_observation(&client, &keys, &first, policy, &shutdown)
+        .await
+        .unwrap();
     assert_eq!((ack.seq, ack.duplicate), (1, false));
-    let retry = send_observation(&client, &keys, &first, policy, &shutdown).await.unwrap();
-    assert_eq!((retry.seq, retry.duplicate), (1, true), "a retried observation is stored once");
+    let retry = send_observation(&client, &keys, &first, policy, &shutdown)
+        .await
+        .unwrap();
+    assert_eq!(
+        (retry.seq, retry.duplicate),
+        (1, true),
+        "a retried observation is stored once"
+    );
     for (n, x, label) in [(2, 2.0, Material::Wood), (3, 3.0, Material::Wood)] {
-        send_observation(&client, &keys, &observation(n, x, label), policy, &shutdown).await.unwrap();
+        send_observation(&client, &keys, &observation(n, x, label), policy, &shutdown)
+            .await
+            .unwrap();
     }
     let live = tokio::time::timeout(WAIT, async {
         loop {
@@ -107,7 +131,11 @@ async fn observations_are_stored_once_served_and_survive_a_restart() {
     assert_eq!(live, served, "the live copy equals the served map");
     assert_eq!(served.observations.len(), 3);
     assert_eq!(served.segments.len(), 1);
-    let spans: Vec<_> = served.segments[0].spans.iter().map(|s| s.material).collect();
+    let spans: Vec<_> = served.segments[0]
+        .spans
+        .iter()
+        .map(|s| s.material)
+        .collect();
     assert_eq!(spans, vec![Material::Wall, Material::Wood]);
 
     // A wrong key, an empty query and garbage are refused, and the mapper keeps serving.
@@ -118,7 +146,10 @@ async fn observations_are_stored_once_served_and_survive_a_restart() {
         WAIT,
     )
     .await;
-    assert!(matches!(wrong, Err(RuntimeError::Refused { .. })), "{wrong:?}");
+    assert!(
+        matches!(wrong, Err(RuntimeError::Refused { .. })),
+        "{wrong:?}"
+    );
     let garbage = client
         .get(keys.observation(&TapId::new("g").unwrap()))
         .payload(vec![9u8, 9, 9])
@@ -129,8 +160,12 @@ async fn observations_are_stored_once_served_and_survive_a_restart() {
 
     // The occupancy grid and clean audio are stored and served.
     let grid = OccupancyGrid::new(7, 0.05, 3, 1, Pose2D::default(), vec![0, 100, -1]).unwrap();
-    let grids = TypedPublisher::declare(&client, &keys.occupancy()).await.unwrap();
-    let clips = TypedPublisher::declare(&client, &keys.audio_clean_all().replace('*', "tap-0001")).await.unwrap();
+    let grids = TypedPublisher::declare(&client, &keys.occupancy())
+        .await
+        .unwrap();
+    let clips = TypedPublisher::declare(&client, &keys.audio_clean_all().replace('*', "tap-0001"))
+        .await
+        .unwrap();
     let clip = CleanClip {
         stamp_ns: 1,
         context: first.context.clone(),
@@ -143,7 +178,8 @@ async fn observations_are_stored_once_served_and_survive_a_restart() {
             grids.put(&grid).await.unwrap();
             clips.put(&clip).await.unwrap();
             let got_grid = typed::get::<OccupancyGrid>(&client, &keys.occupancy(), WAIT).await;
-            let got_clip = typed::get::<CleanClip>(&client, &keys.audio_clean(first.tap_id()), WAIT).await;
+            let got_clip =
+                typed::get::<CleanClip>(&client, &keys.audio_clean(first.tap_id()), WAIT).await;
             if let (Ok(g), Ok(c)) = (got_grid, got_clip) {
                 if g == grid && c == clip {
                     return;
@@ -154,7 +190,12 @@ async fn observations_are_stored_once_served_and_survive_a_restart() {
     })
     .await
     .expect("grid and clip never served");
-    let missing = typed::get::<CleanClip>(&client, &keys.audio_clean(&TapId::new("none").unwrap()), WAIT).await;
+    let missing = typed::get::<CleanClip>(
+        &client,
+        &keys.audio_clean(&TapId::new("none").unwrap()),
+        WAIT,
+    )
+    .await;
     assert!(matches!(missing, Err(RuntimeError::Refused { .. })));
 
     // A restarted mapper serves exactly what it served before.
@@ -162,11 +203,19 @@ async fn observations_are_stored_once_served_and_survive_a_restart() {
     let mapper = start_mapper(&router, &keys, db.clone()).await;
     let after = fetch_map(&client, &keys, WAIT).await.unwrap();
     assert_eq!(after, served);
-    let grid_after = typed::get::<OccupancyGrid>(&client, &keys.occupancy(), WAIT).await.unwrap();
-    assert_eq!(grid_after, grid);
-    let next = send_observation(&client, &keys, &observation(4, 4.0, Material::Glass), policy, &shutdown)
+    let grid_after = typed::get::<OccupancyGrid>(&client, &keys.occupancy(), WAIT)
         .await
         .unwrap();
+    assert_eq!(grid_after, grid);
+    let next = send_observation(
+        &client,
+        &keys,
+        &observation(4, 4.0, Material::Glass),
+        policy,
+        &shutdown,
+    )
+    .await
+    .unwrap();
     assert_eq!(next.seq, 4, "sequence numbers continue across restarts");
     mapper.stop().await;
 }
@@ -184,14 +233,34 @@ async fn an_observation_sent_while_the_mapper_is_down_is_stored_when_it_is_back(
     };
     let sending = tokio::spawn({
         let (client, keys, shutdown) = (client.clone(), keys.clone(), shutdown.clone());
-        async move { send_observation(&client, &keys, &observation(1, 1.0, Material::Metal), policy, &shutdown).await }
+        async move {
+            send_observation(
+                &client,
+                &keys,
+                &observation(1, 1.0, Material::Metal),
+                policy,
+                &shutdown,
+            )
+            .await
+        }
     });
     tokio::time::sleep(Duration::from_millis(800)).await; // the sender is retrying against nobody
     assert!(!sending.is_finished());
     let mapper = start_mapper(&router, &keys, dir.path().join("m.sqlite")).await;
-    let ack = tokio::time::timeout(WAIT, sending).await.unwrap().unwrap().unwrap();
+    let ack = tokio::time::timeout(WAIT, sending)
+        .await
+        .unwrap()
+        .unwrap()
+        .unwrap();
     assert_eq!(ack.seq, 1);
-    assert_eq!(fetch_map(&client, &keys, WAIT).await.unwrap().observations.len(), 1);
+    assert_eq!(
+        fetch_map(&client, &keys, WAIT)
+            .await
+            .unwrap()
+            .observations
+            .len(),
+        1
+    );
     mapper.stop().await;
 }
 
@@ -205,21 +274,49 @@ async fn a_follower_that_sees_a_gap_re_queries() {
     let shutdown = CancellationToken::new();
     let policy = RetryPolicy::default();
     for n in 1..=3 {
-        send_observation(&client, &keys, &observation(n, n as f64, Material::Concrete), policy, &shutdown)
-            .await
-            .unwrap();
+        send_observation(
+            &client,
+            &keys,
+            &observation(n, n as f64, Material::Concrete),
+            policy,
+            &shutdown,
+        )
+        .await
+        .unwrap();
     }
     let mut follower = MapFollower::start(&client, &keys, WAIT).await.unwrap();
     assert_eq!(follower.map().seq, 3, "a late joiner gets everything");
     // An update far ahead (as if several were lost) forces a re-query of the whole map.
-    let bogus = MaterialMapUpdate { seq: 10, observation: observation(99, 0.5, Material::Glass), segments: vec![] };
-    let updates = TypedPublisher::declare(&client, &keys.material_map()).await.unwrap();
+    let bogus = MaterialMapUpdate {
+        seq: 10,
+        observation: observation(99, 0.5, Material::Glass),
+        segments: vec![],
+    };
+    let updates = TypedPublisher::declare(&client, &keys.material_map())
+        .await
+        .unwrap();
     updates.put(&bogus).await.unwrap();
-    let map = tokio::time::timeout(WAIT, follower.next()).await.unwrap().unwrap().clone();
+    let map = tokio::time::timeout(WAIT, follower.next())
+        .await
+        .unwrap()
+        .unwrap()
+        .clone();
     assert_eq!(map.seq, 3);
     assert_eq!(follower.requeries(), 1);
-    send_observation(&client, &keys, &observation(4, 4.0, Material::Concrete), policy, &shutdown).await.unwrap();
-    let map = tokio::time::timeout(WAIT, follower.next()).await.unwrap().unwrap().clone();
+    send_observation(
+        &client,
+        &keys,
+        &observation(4, 4.0, Material::Concrete),
+        policy,
+        &shutdown,
+    )
+    .await
+    .unwrap();
+    let map = tokio::time::timeout(WAIT, follower.next())
+        .await
+        .unwrap()
+        .unwrap()
+        .clone();
     assert_eq!(map.seq, 4);
     assert_eq!(map, fetch_map(&client, &keys, WAIT).await.unwrap());
     mapper.stop().await;

@@ -25,7 +25,11 @@ pub struct StatusReporter {
 }
 
 impl StatusReporter {
-    pub async fn start(session: &Session, keys: &Keys, service: &str) -> Result<Self, RuntimeError> {
+    pub async fn start(
+        session: &Session,
+        keys: &Keys,
+        service: &str,
+    ) -> Result<Self, RuntimeError> {
         let status_key = keys.status(service)?;
         let status = Arc::new(Mutex::new(ServiceStatus {
             service: service.to_string(),
@@ -107,7 +111,9 @@ impl Drop for StatusReporter {
 
 fn lock(status: &Mutex<ServiceStatus>) -> std::sync::MutexGuard<'_, ServiceStatus> {
     // A panic while holding the lock leaves plain data behind; keep serving it.
-    status.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+    status
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner())
 }
 
 /// How a sender retries until its receiver acknowledges.

@@ -13,12 +13,12 @@ pub fn zenoh_config(args: &CommonArgs) -> Result<zenoh::Config, RuntimeError> {
             .map_err(|err| RuntimeError::Config(format!("{key} = {value}: {err}")))
     };
     set("mode", json_string(args.mode.as_str()))?;
-    let connect = if args.connect.is_empty() && args.zenoh_config.is_none() && args.mode != Mode::Router
-    {
-        vec![DEFAULT_ROUTER_ENDPOINT.to_string()]
-    } else {
-        args.connect.clone()
-    };
+    let connect =
+        if args.connect.is_empty() && args.zenoh_config.is_none() && args.mode != Mode::Router {
+            vec![DEFAULT_ROUTER_ENDPOINT.to_string()]
+        } else {
+            args.connect.clone()
+        };
     if !connect.is_empty() {
         set("connect/endpoints", json_list(&connect))?;
     }

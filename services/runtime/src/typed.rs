@@ -26,7 +26,11 @@ pub struct Received<M> {
 }
 
 /// Publishes one message once (for rare messages; declare a [`TypedPublisher`] for streams).
-pub async fn put<M: Message>(session: &Session, key: &str, message: &M) -> Result<(), RuntimeError> {
+pub async fn put<M: Message>(
+    session: &Session,
+    key: &str,
+    message: &M,
+) -> Result<(), RuntimeError> {
     session
         .put(key, encode(message))
         .congestion_control(CongestionControl::Block)

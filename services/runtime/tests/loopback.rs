@@ -44,18 +44,23 @@ async fn a_16_mb_grid_arrives_whole_and_bad_bytes_are_skipped() {
     let subscriber = TypedSubscriber::<OccupancyGrid>::declare(&router, &keys.occupancy())
         .await
         .unwrap();
-    let publisher = TypedPublisher::declare(&client, &keys.occupancy()).await.unwrap();
+    let publisher = TypedPublisher::declare(&client, &keys.occupancy())
+        .await
+        .unwrap();
 
     let small = OccupancyGrid::unknown(1, 0.05, 4, 4, Pose2D::default());
     until_received(&publisher, &subscriber, &small).await;
     // Drain the warm-up copies.
-    while let Ok(Some(_)) = tokio::time::timeout(Duration::from_millis(300), subscriber.recv()).await {}
+    while let Ok(Some(_)) =
+        tokio::time::timeout(Duration::from_millis(300), subscriber.recv()).await
+    {}
 
     // Garbage on the key is logged and skipped; the next good message still comes through.
     client.put(keys.occupancy(), vec![1u8, 2, 3]).await.unwrap();
     let side = 4000;
     let cells: Vec<i8> = (0..side * side).map(|i| (i % 101) as i8).collect();
-    let big = OccupancyGrid::new(2, 0.05, side as u32, side as u32, Pose2D::default(), cells).unwrap();
+    let big =
+        OccupancyGrid::new(2, 0.05, side as u32, side as u32, Pose2D::default(), cells).unwrap();
     publisher.put(&big).await.unwrap();
     let received = with_timeout(subscriber.recv()).await.unwrap();
     assert_eq!(received.key, keys.occupancy());
@@ -67,11 +72,18 @@ async fn queries_reply_refuse_and_time_out() {
     let (router, endpoint) = loopback_router().await.unwrap();
     let client = loopback_client(&endpoint).await.unwrap();
     let keys = Keys::new("t2").unwrap();
-    let queryable = TypedQueryable::declare(&router, &keys.nav_goal()).await.unwrap();
+    let queryable = TypedQueryable::declare(&router, &keys.nav_goal())
+        .await
+        .unwrap();
     tokio::spawn(async move {
         while let Some(query) = queryable.recv().await {
             match query.payload::<NavGoal>() {
-                Some(Ok(goal)) => query.reply(&NavCancel { goal_id: goal.goal_id }).await.unwrap(),
+                Some(Ok(goal)) => query
+                    .reply(&NavCancel {
+                        goal_id: goal.goal_id,
+                    })
+                    .await
+                    .unwrap(),
                 Some(Err(err)) => query.refuse(&err.to_string()).await.unwrap(),
                 None => query.refuse("no goal").await.unwrap(),
             }
@@ -86,21 +98,46 @@ async fn queries_reply_refuse_and_time_out() {
     };
     // The queryable's declaration reaches the client shortly; deliver_until_acked waits for it.
     let shutdown = CancellationToken::new();
-    let ack: NavCancel =
-        with_timeout(deliver_until_acked(&client, &keys.nav_goal(), &goal, RetryPolicy::default(), &shutdown))
-            .await
-            .unwrap();
+    let ack: NavCancel = with_timeout(deliver_until_acked(
+        &client,
+        &keys.nav_goal(),
+        &goal,
+        RetryPolicy::default(),
+        &shutdown,
+    ))
+    .await
+    .unwrap();
     assert_eq!(ack.goal_id, 77);
 
     let refused = typed::get::<NavCancel>(&client, &keys.nav_goal(), WAIT).await;
-    assert!(matches!(refused, Err(RuntimeError::Refused { ref reason, .. }) if reason == "no goal"), "{refused:?}");
+    assert!(
+        matches!(refused, Err(RuntimeError::Refused { ref reason, .. }) if reason == "no goal"),
+        "{refused:?}"
+    );
     // A refusal is final: delivery does not retry it forever.
-    let bad = NavGoal { position_tolerance_m: -1.0, ..goal };
-    let refused = deliver_until_acked::<_, NavCancel>(&client, &keys.nav_goal(), &bad, RetryPolicy::default(), &shutdown).await;
-    assert!(matches!(refused, Err(RuntimeError::Refused { .. })), "{refused:?}");
+    let bad = NavGoal {
+        position_tolerance_m: -1.0,
+        ..goal
+    };
+    let refused = deliver_until_acked::<_, NavCancel>(
+        &client,
+        &keys.nav_goal(),
+        &bad,
+        RetryPolicy::default(),
+        &shutdown,
+    )
+    .await;
+    assert!(
+        matches!(refused, Err(RuntimeError::Refused { .. })),
+        "{refused:?}"
+    );
 
-    let nobody = typed::get::<NavCancel>(&client, &keys.nav_status(), Duration::from_millis(300)).await;
-    assert!(matches!(nobody, Err(RuntimeError::NoReply { .. })), "{nobody:?}");
+    let nobody =
+        typed::get::<NavCancel>(&client, &keys.nav_status(), Duration::from_millis(300)).await;
+    assert!(
+        matches!(nobody, Err(RuntimeError::NoReply { .. })),
+        "{nobody:?}"
+    );
     // Delivery to nobody gives up only when told to.
     let cancel = CancellationToken::new();
     let trigger = cancel.clone();
@@ -108,9 +145,17 @@ async fn queries_reply_refuse_and_time_out() {
         tokio::time::sleep(Duration::from_millis(500)).await;
         trigger.cancel();
     });
-    let policy = RetryPolicy { attempt_timeout: Duration::from_millis(100), ..RetryPolicy::default() };
-    let cancelled = deliver_until_acked::<_, NavCancel>(&client, &keys.nav_status(), &goal, policy, &cancel).await;
-    assert!(matches!(cancelled, Err(RuntimeError::Cancelled)), "{cancelled:?}");
+    let policy = RetryPolicy {
+        attempt_timeout: Duration::from_millis(100),
+        ..RetryPolicy::default()
+    };
+    let cancelled =
+        deliver_until_acked::<_, NavCancel>(&client, &keys.nav_status(), &goal, policy, &cancel)
+            .await;
+    assert!(
+        matches!(cancelled, Err(RuntimeError::Cancelled)),
+        "{cancelled:?}"
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -118,7 +163,9 @@ async fn a_service_is_alive_and_reports_its_status() {
     let (router, endpoint) = loopback_router().await.unwrap();
     let client = loopback_client(&endpoint).await.unwrap();
     let keys = Keys::new("t3").unwrap();
-    let reporter = StatusReporter::start(&client, &keys, "probe").await.unwrap();
+    let reporter = StatusReporter::start(&client, &keys, "probe")
+        .await
+        .unwrap();
     reporter.set_counter("taps", 5);
     let alive = with_timeout(async {
         loop {
@@ -137,7 +184,9 @@ async fn a_service_is_alive_and_reports_its_status() {
     })
     .await;
     assert_eq!(alive, vec!["probe".to_string()]);
-    let status: ServiceStatus = typed::get(&router, &keys.status("probe").unwrap(), WAIT).await.unwrap();
+    let status: ServiceStatus = typed::get(&router, &keys.status("probe").unwrap(), WAIT)
+        .await
+        .unwrap();
     assert_eq!(status.pid, std::process::id());
     assert_eq!(status.counters[0].value, 5);
     drop(reporter);

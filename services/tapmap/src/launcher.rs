@@ -26,7 +26,10 @@ const HEALTHY_RUN: Duration = Duration::from_secs(10);
 
 pub async fn up(profile_path: &Path, common: &CommonArgs) -> anyhow::Result<()> {
     let profile = Profile::load(profile_path)?;
-    let robot_id = profile.robot_id.clone().unwrap_or_else(|| common.robot_id.clone());
+    let robot_id = profile
+        .robot_id
+        .clone()
+        .unwrap_or_else(|| common.robot_id.clone());
     tapmap_schemas::Keys::new(&robot_id).context("robot id")?;
     let listen = if !common.listen.is_empty() {
         common.listen.clone()
@@ -47,7 +50,10 @@ pub async fn up(profile_path: &Path, common: &CommonArgs) -> anyhow::Result<()> 
     let router = tapmap_runtime::open_session(&router_args)
         .await
         .with_context(|| format!("cannot start the Zenoh router on {}", listen.join(", ")))?;
-    tracing::info!("router listening on {} for robot {robot_id}", listen.join(", "));
+    tracing::info!(
+        "router listening on {} for robot {robot_id}",
+        listen.join(", ")
+    );
 
     let child_args = CommonArgs {
         robot_id,
@@ -122,14 +128,19 @@ async fn supervise(
         log_exit(name, status, restart);
         if !restart {
             return if failed {
-                Err(anyhow::anyhow!("{name} failed ({status}) and is not restarted"))
+                Err(anyhow::anyhow!(
+                    "{name} failed ({status}) and is not restarted"
+                ))
             } else {
                 Ok(())
             };
         }
         let now = Instant::now();
         let window = Duration::from_secs(spec.backoff.window_s);
-        while restarts.front().is_some_and(|t| now.duration_since(*t) > window) {
+        while restarts
+            .front()
+            .is_some_and(|t| now.duration_since(*t) > window)
+        {
             restarts.pop_front();
         }
         if restarts.len() as u32 >= spec.backoff.max_restarts {
@@ -140,7 +151,11 @@ async fn supervise(
             );
         }
         restarts.push_back(now);
-        quick_failures = if started.elapsed() >= HEALTHY_RUN { 1 } else { quick_failures + 1 };
+        quick_failures = if started.elapsed() >= HEALTHY_RUN {
+            1
+        } else {
+            quick_failures + 1
+        };
         let delay = spec.backoff.delay(quick_failures);
         tokio::select! {
             _ = tokio::time::sleep(delay) => {}
@@ -191,7 +206,10 @@ async fn stop(name: &str, child: &mut Child) {
 mod tests {
     #[test]
     fn wildcard_listeners_are_dialled_on_loopback() {
-        assert_eq!(super::local_endpoint("tcp/0.0.0.0:7447"), "tcp/127.0.0.1:7447");
+        assert_eq!(
+            super::local_endpoint("tcp/0.0.0.0:7447"),
+            "tcp/127.0.0.1:7447"
+        );
         assert_eq!(super::local_endpoint("tcp/127.0.0.1:9"), "tcp/127.0.0.1:9");
     }
 }

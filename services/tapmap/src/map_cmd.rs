@@ -73,24 +73,43 @@ pub fn map_json(map: &MaterialMap) -> Value {
 
 pub async fn get(common: &CommonArgs, json: bool) -> anyhow::Result<()> {
     let (session, keys) = connect(common).await?;
-    let map = fetch_map(&session, &keys, TIMEOUT).await.context("cannot get the material map")?;
+    let map = fetch_map(&session, &keys, TIMEOUT)
+        .await
+        .context("cannot get the material map")?;
     session.close().await.ok();
     if json {
         println!("{}", serde_json::to_string_pretty(&map_json(&map))?);
         return Ok(());
     }
-    println!("material map of robot {} at seq {}: {} taps", common.robot_id, map.seq, map.observations.len());
+    println!(
+        "material map of robot {} at seq {}: {} taps",
+        common.robot_id,
+        map.seq,
+        map.observations.len()
+    );
     let counts = map.counts();
     for material in Material::ALL {
         if counts[material.index()] > 0 {
-            println!("  {:<10} {:>5} taps", material.name(), counts[material.index()]);
+            println!(
+                "  {:<10} {:>5} taps",
+                material.name(),
+                counts[material.index()]
+            );
         }
     }
     for segment in &map.segments {
         let spans: Vec<String> = segment
             .spans
             .iter()
-            .map(|s| format!("{} {:.1}-{:.1} m ({:.0} %)", s.material, s.from_m, s.to_m, s.confidence * 100.0))
+            .map(|s| {
+                format!(
+                    "{} {:.1}-{:.1} m ({:.0} %)",
+                    s.material,
+                    s.from_m,
+                    s.to_m,
+                    s.confidence * 100.0
+                )
+            })
             .collect();
         println!(
             "  segment {:>3} ({:.2}, {:.2}) -> ({:.2}, {:.2}): {}",
@@ -99,7 +118,11 @@ pub async fn get(common: &CommonArgs, json: bool) -> anyhow::Result<()> {
             segment.start.y_m,
             segment.end.x_m,
             segment.end.y_m,
-            if spans.is_empty() { "only empty taps".to_string() } else { spans.join(", ") }
+            if spans.is_empty() {
+                "only empty taps".to_string()
+            } else {
+                spans.join(", ")
+            }
         );
     }
     Ok(())
@@ -107,7 +130,9 @@ pub async fn get(common: &CommonArgs, json: bool) -> anyhow::Result<()> {
 
 pub async fn export(common: &CommonArgs, out: &Path) -> anyhow::Result<()> {
     let (session, keys) = connect(common).await?;
-    let map = fetch_map(&session, &keys, TIMEOUT).await.context("cannot get the material map")?;
+    let map = fetch_map(&session, &keys, TIMEOUT)
+        .await
+        .context("cannot get the material map")?;
     let grid = match typed::get::<OccupancyGrid>(&session, &keys.occupancy(), TIMEOUT).await {
         Ok(grid) => grid,
         Err(RuntimeError::Refused { reason, .. }) => {
@@ -120,8 +145,11 @@ pub async fn export(common: &CommonArgs, out: &Path) -> anyhow::Result<()> {
     tapmap_mapio::save_map(&grid, &out.join("occupancy.yaml"), Default::default())?;
     tapmap_mapio::save_material_layer(&grid, &map, &out.join("materials.yaml"))?;
     tapmap_mapio::save_overlay(&grid, &map, &out.join("overlay.png"))?;
-    std::fs::write(out.join("material_map.json"), serde_json::to_string_pretty(&map_json(&map))?)
-        .with_context(|| format!("cannot write {}", out.display()))?;
+    std::fs::write(
+        out.join("material_map.json"),
+        serde_json::to_string_pretty(&map_json(&map))?,
+    )
+    .with_context(|| format!("cannot write {}", out.display()))?;
     println!(
         "exported {} x {} cells and {} taps to {} (occupancy.yaml/.pgm, materials.yaml/.png, overlay.png, material_map.json)",
         grid.width,
@@ -140,17 +168,26 @@ pub async fn import(common: &CommonArgs, file: &Path) -> anyhow::Result<()> {
     // Confirm by reading it back from the mapper, the system of record.
     let deadline = tokio::time::Instant::now() + TIMEOUT;
     loop {
-        match typed::get::<OccupancyGrid>(&session, &keys.occupancy(), Duration::from_secs(2)).await {
+        match typed::get::<OccupancyGrid>(&session, &keys.occupancy(), Duration::from_secs(2)).await
+        {
             Ok(stored) if stored.stamp_ns == grid.stamp_ns => break,
             Ok(_) | Err(RuntimeError::Refused { .. }) | Err(RuntimeError::NoReply { .. }) => {}
             Err(err) => return Err(err.into()),
         }
         if tokio::time::Instant::now() >= deadline {
-            bail!("the mapper did not confirm the imported grid within {TIMEOUT:?} (is it running?)");
+            bail!(
+                "the mapper did not confirm the imported grid within {TIMEOUT:?} (is it running?)"
+            );
         }
         tokio::time::sleep(Duration::from_millis(100)).await;
     }
     session.close().await.ok();
-    println!("imported {} ({} x {} cells at {} m)", file.display(), grid.width, grid.height, grid.resolution_m);
+    println!(
+        "imported {} ({} x {} cells at {} m)",
+        file.display(),
+        grid.width,
+        grid.height,
+        grid.resolution_m
+    );
     Ok(())
 }

@@ -19,7 +19,10 @@
 //! window_s = 60                     # ... within this many seconds
 //! ```
 
-use std::{path::{Path, PathBuf}, time::Duration};
+use std::{
+    path::{Path, PathBuf},
+    time::Duration,
+};
 
 use anyhow::{bail, Context};
 use serde::Deserialize;
@@ -101,7 +104,9 @@ impl Profile {
             .with_context(|| format!("cannot read profile {}", path.display()))?;
         let profile: Profile = toml::from_str(&text)
             .with_context(|| format!("{} is not a valid profile", path.display()))?;
-        profile.check().with_context(|| format!("profile {}", path.display()))?;
+        profile
+            .check()
+            .with_context(|| format!("profile {}", path.display()))?;
         Ok(profile)
     }
 
@@ -118,9 +123,13 @@ impl Profile {
             if !seen.insert(&service.name) {
                 bail!("service {:?} is listed twice", service.name);
             }
-            if service.backoff.initial_ms == 0 || service.backoff.max_ms < service.backoff.initial_ms
+            if service.backoff.initial_ms == 0
+                || service.backoff.max_ms < service.backoff.initial_ms
             {
-                bail!("service {:?}: backoff needs 0 < initial_ms <= max_ms", service.name);
+                bail!(
+                    "service {:?}: backoff needs 0 < initial_ms <= max_ms",
+                    service.name
+                );
             }
         }
         Ok(())
@@ -150,7 +159,10 @@ mod tests {
         assert_eq!(ok.services[0].restart, RestartPolicy::Always);
         let unknown: Profile = toml::from_str("[[services]]\nname = \"nope\"\n").unwrap();
         assert!(unknown.check().is_err());
-        assert!(toml::from_str::<Profile>("[[services]]\nname = \"mapper\"\nrestrat = \"x\"\n").is_err());
+        assert!(
+            toml::from_str::<Profile>("[[services]]\nname = \"mapper\"\nrestrat = \"x\"\n")
+                .is_err()
+        );
     }
 
     #[test]

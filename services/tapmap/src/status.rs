@@ -25,7 +25,11 @@ pub struct StatusReport {
 }
 
 /// The services alive for `common`'s robot, with their status reports.
-pub async fn collect(session: &tapmap_runtime::Session, keys: &Keys, robot_id: &str) -> anyhow::Result<StatusReport> {
+pub async fn collect(
+    session: &tapmap_runtime::Session,
+    keys: &Keys,
+    robot_id: &str,
+) -> anyhow::Result<StatusReport> {
     let replies = session
         .liveliness()
         .get(keys.alive_all())
@@ -43,13 +47,18 @@ pub async fn collect(session: &tapmap_runtime::Session, keys: &Keys, robot_id: &
     let mut services = Vec::new();
     for name in names {
         let status = match keys.status(&name) {
-            Ok(key) => typed::get::<ServiceStatus>(session, &key, TIMEOUT).await.ok(),
+            Ok(key) => typed::get::<ServiceStatus>(session, &key, TIMEOUT)
+                .await
+                .ok(),
             Err(_) => None,
         };
         services.push(ServiceRow {
             pid: status.as_ref().map(|s| s.pid),
             state: status.as_ref().map(|s| format!("{:?}", s.state)),
-            detail: status.as_ref().map(|s| s.detail.clone()).unwrap_or_default(),
+            detail: status
+                .as_ref()
+                .map(|s| s.detail.clone())
+                .unwrap_or_default(),
             counters: status
                 .map(|s| {
                     s.counters
@@ -85,14 +94,22 @@ pub async fn print(common: &CommonArgs, json: bool) -> anyhow::Result<()> {
     println!("robot {}", report.robot_id);
     println!("{:<14} {:>8}  {:<9} counters", "service", "pid", "state");
     for row in &report.services {
-        let counters: Vec<String> = row.counters.iter().map(|(k, v)| format!("{k}={v}")).collect();
+        let counters: Vec<String> = row
+            .counters
+            .iter()
+            .map(|(k, v)| format!("{k}={v}"))
+            .collect();
         println!(
             "{:<14} {:>8}  {:<9} {}{}",
             row.name,
             row.pid.map_or("-".into(), |p| p.to_string()),
             row.state.as_deref().unwrap_or("?"),
             counters.join(" "),
-            if row.detail.is_empty() { String::new() } else { format!("  ({})", row.detail) }
+            if row.detail.is_empty() {
+                String::new()
+            } else {
+                format!("  ({})", row.detail)
+            }
         );
     }
     Ok(())

@@ -45,7 +45,10 @@ impl Launcher {
             if let Ok(Some(status)) = self.0.try_wait() {
                 return status;
             }
-            assert!(Instant::now() < deadline, "tapmap up did not stop on SIGTERM");
+            assert!(
+                Instant::now() < deadline,
+                "tapmap up did not stop on SIGTERM"
+            );
             std::thread::sleep(Duration::from_millis(50));
         }
     }
@@ -92,8 +95,12 @@ async fn connect(endpoint: &str) -> Session {
 async fn mapper_pid(session: &Session, keys: &Keys, not: Option<u32>) -> u32 {
     let deadline = Instant::now() + WAIT;
     loop {
-        if let Ok(status) =
-            typed::get::<ServiceStatus>(session, &keys.status("mapper").unwrap(), Duration::from_secs(2)).await
+        if let Ok(status) = typed::get::<ServiceStatus>(
+            session,
+            &keys.status("mapper").unwrap(),
+            Duration::from_secs(2),
+        )
+        .await
         {
             if Some(status.pid) != not {
                 return status.pid;
@@ -170,13 +177,19 @@ async fn the_mapper_killed_mid_stream_loses_nothing_and_stores_nothing_twice() {
     });
     let mut acked = 0;
     while acked < KILL_AFTER {
-        tokio::time::timeout(WAIT, acked_rx.recv()).await.unwrap().unwrap();
+        tokio::time::timeout(WAIT, acked_rx.recv())
+            .await
+            .unwrap()
+            .unwrap();
         acked += 1;
     }
     kill(Pid::from_raw(first_pid as i32), Signal::SIGKILL).unwrap();
     let second_pid = mapper_pid(&session, &keys, Some(first_pid)).await;
     assert_ne!(first_pid, second_pid);
-    tokio::time::timeout(WAIT, sender).await.expect("sender stuck").unwrap();
+    tokio::time::timeout(WAIT, sender)
+        .await
+        .expect("sender stuck")
+        .unwrap();
 
     let output = cli(&endpoint, &["map", "get", "--json"]);
     let map: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
@@ -187,13 +200,18 @@ async fn the_mapper_killed_mid_stream_loses_nothing_and_stores_nothing_twice() {
         .map(|o| o["tap_id"].as_str().unwrap())
         .collect();
     let unique: BTreeSet<&str> = tap_ids.iter().copied().collect();
-    assert_eq!(tap_ids.len(), TOTAL as usize, "every observation exactly once");
+    assert_eq!(
+        tap_ids.len(),
+        TOTAL as usize,
+        "every observation exactly once"
+    );
     assert_eq!(unique.len(), TOTAL as usize);
     let expected: BTreeSet<String> = (0..TOTAL).map(|n| format!("e2e-{n:04}")).collect();
     assert!(unique.iter().all(|id| expected.contains(*id)));
     assert_eq!(map["seq"], TOTAL as u64);
 
-    let status: serde_json::Value = serde_json::from_slice(&cli(&endpoint, &["status", "--json"]).stdout).unwrap();
+    let status: serde_json::Value =
+        serde_json::from_slice(&cli(&endpoint, &["status", "--json"]).stdout).unwrap();
     let services = status["services"].as_array().unwrap();
     assert_eq!(services.len(), 1);
     assert_eq!(services[0]["name"], "mapper");
@@ -201,14 +219,24 @@ async fn the_mapper_killed_mid_stream_loses_nothing_and_stores_nothing_twice() {
     assert_eq!(services[0]["counters"]["observations"], TOTAL as u64);
 
     // Import a real map, export everything, and read the export back.
-    let shared = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/maps/tb3_world_gmapping.yaml");
+    let shared =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/maps/tb3_world_gmapping.yaml");
     cli(&endpoint, &["map", "import", shared.to_str().unwrap()]);
     let out = dir.path().join("export");
-    cli(&endpoint, &["map", "export", "--out", out.to_str().unwrap()]);
+    cli(
+        &endpoint,
+        &["map", "export", "--out", out.to_str().unwrap()],
+    );
     let original = tapmap_mapio::load_map(&shared).unwrap();
     let exported = tapmap_mapio::load_map(&out.join("occupancy.yaml")).unwrap();
     assert_eq!(exported.cell_bytes(), original.cell_bytes());
-    for file in ["occupancy.pgm", "materials.yaml", "materials.png", "overlay.png", "material_map.json"] {
+    for file in [
+        "occupancy.pgm",
+        "materials.yaml",
+        "materials.png",
+        "overlay.png",
+        "material_map.json",
+    ] {
         assert!(out.join(file).is_file(), "{file} missing");
     }
     let materials = std::fs::read_to_string(out.join("materials.yaml")).unwrap();
@@ -224,8 +252,15 @@ fn a_bad_profile_is_a_clear_error() {
     let dir = tempfile::tempdir().unwrap();
     let profile = dir.path().join("bad.toml");
     std::fs::write(&profile, "[[services]]\nname = \"warp-drive\"\n").unwrap();
-    let output = tapmap().args(["up", "--profile"]).arg(&profile).output().unwrap();
+    let output = tapmap()
+        .args(["up", "--profile"])
+        .arg(&profile)
+        .output()
+        .unwrap();
     assert!(!output.status.success());
     let stderr = String::from_utf8_lossy(&output.stderr);
-    assert!(stderr.contains("unknown service \"warp-drive\""), "{stderr}");
+    assert!(
+        stderr.contains("unknown service \"warp-drive\""),
+        "{stderr}"
+    );
 }
