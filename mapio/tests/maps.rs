@@ -149,3 +149,90 @@ fn graded_cells_export_by_threshold() {
     let back = load_map(&yaml).unwrap();
     assert_eq!(back.cells_i8().collect::<Vec<_>>(), vec![0, 0, -1, 100]);
 }
+
+#[test]
+fn the_material_layer_marks_spans_and_taps_in_palette_order() {
+    use tapmap_schemas::*;
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/maps");
+    let grid = load_map(&dir.join("tb3_world_gmapping.yaml")).unwrap();
+    let tap = |n: u32, x: f64, y: f64, label: Material| {
+        let mut probabilities = vec![0.0f32; Material::COUNT];
+        probabilities[label.index()] = 1.0;
+        StoredObservation {
+            seq: n as u64,
+            observation: MaterialObservation {
+                stamp_ns: 0,
+                context: TapContext {
+                    tap_id: TapId::new(format!("t{n}")).unwrap(),
+                    tap_point: Point2::new(x, y),
+                    tap_yaw_rad: 0.0,
+                    map_from_base_link: Pose2D::new(x - 0.3, y, 0.0),
+                    segment: None,
+                    ground_truth: None,
+                },
+                probabilities,
+                label,
+                model_id: "t".into(),
+            },
+        }
+    };
+    let map = MaterialMap {
+        seq: 3,
+        observations: vec![
+            tap(1, 1.0, 0.5, Material::Wood),
+            tap(2, -1.0, -0.5, Material::Metal),
+            tap(3, 0.0, 1.5, Material::Empty),
+        ],
+        segments: vec![FusedSegment {
+            segment_id: 1,
+            start: Point2::new(-1.5, -1.8),
+            end: Point2::new(1.5, -1.8),
+            spans: vec![
+                MaterialSpan {
+                    from_m: 0.0,
+                    to_m: 1.0,
+                    material: Material::Wall,
+                    confidence: 0.9,
+                    taps: 1,
+                },
+                MaterialSpan {
+                    from_m: 1.0,
+                    to_m: 3.0,
+                    material: Material::Glass,
+                    confidence: 0.8,
+                    taps: 2,
+                },
+            ],
+        }],
+    };
+    let layer = material_layer(&grid, &map);
+    // Cell of a map point: origin (-10, -10), 0.05 m cells (the f32 resolution, as on the wire).
+    let resolution = grid.resolution_m as f64;
+    let at = |x: f64, y: f64| {
+        let (c, r) = (
+            ((x + 10.0) / resolution) as usize,
+            ((y + 10.0) / resolution) as usize,
+        );
+        layer[r * grid.width as usize + c]
+    };
+    assert_eq!(at(1.0, 0.5), Material::Wood.index() as u8 + 1);
+    assert_eq!(at(-1.0, -0.5), Material::Metal.index() as u8 + 1);
+    assert_eq!(at(0.0, 1.5), 0, "empty taps do not paint the layer");
+    assert_eq!(at(-1.2, -1.8), Material::Wall.index() as u8 + 1);
+    assert_eq!(at(1.0, -1.8), Material::Glass.index() as u8 + 1);
+    assert_eq!(at(5.0, 5.0), 0);
+
+    // TAPMAP_TEST_OUT keeps the pictures for a person to look at.
+    let kept = std::env::var_os("TAPMAP_TEST_OUT").map(PathBuf::from);
+    let scratch = tempfile::tempdir().unwrap();
+    let out = kept.unwrap_or_else(|| scratch.path().to_path_buf());
+    save_material_layer(&grid, &map, &out.join("materials.yaml")).unwrap();
+    save_overlay(&grid, &map, &out.join("overlay.png")).unwrap();
+    let png = image::open(out.join("materials.png")).unwrap();
+    assert_eq!((png.width(), png.height()), (grid.width, grid.height));
+    let yaml = std::fs::read_to_string(out.join("materials.yaml")).unwrap();
+    assert!(
+        yaml.contains("{index: 1, name: metal, color: [135, 206, 235]}"),
+        "{yaml}"
+    );
+}
