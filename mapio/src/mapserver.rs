@@ -196,39 +196,57 @@ pub fn save_map(
     yaml_path: &Path,
     thresholds: SaveThresholds,
 ) -> Result<(), MapIoError> {
-    let stem = yaml_path
-        .file_stem()
-        .and_then(|s| s.to_str())
-        .ok_or_else(|| MapIoError::invalid(yaml_path, "the YAML path has no file name"))?;
-    let pgm_name = format!("{stem}.pgm");
-    let pgm_path = yaml_path.with_file_name(&pgm_name);
-    let (width, height) = (grid.width as usize, grid.height as usize);
-    let mut pixels = vec![205u8; width * height];
-    for (index, cell) in grid.cells_i8().enumerate() {
-        let (column, grid_row) = (index % width, index / width);
-        let image_row = height - 1 - grid_row;
-        pixels[image_row * width + column] = if cell < 0 {
-            205
-        } else if cell <= thresholds.free_max {
-            254
-        } else if cell >= thresholds.occupied_min {
-            0
-        } else {
-            205
-        };
-    }
+    let (pgm_name, pgm_path) = image_beside(yaml_path, "pgm")?;
+    let pixels: Vec<u8> = grid
+        .cells_i8()
+        .map(|cell| {
+            if cell < 0 {
+                205
+            } else if cell <= thresholds.free_max {
+                254
+            } else if cell >= thresholds.occupied_min {
+                0
+            } else {
+                205
+            }
+        })
+        .collect();
+    let (width, height) = (grid.width, grid.height);
     let mut pgm = format!(
         "P5\n# CREATOR: tapmap {:.3} m/pix\n{width} {height}\n255\n",
         grid.resolution_m
     )
     .into_bytes();
-    pgm.extend_from_slice(&pixels);
+    pgm.extend_from_slice(&flip_rows(&pixels, width as usize, height as usize));
     write_file(&pgm_path, &pgm)?;
     let yaml = format!(
         "image: {pgm_name}\nresolution: {:.6}\norigin: [{:.6}, {:.6}, {:.6}]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n",
         grid.resolution_m, grid.origin.x_m, grid.origin.y_m, grid.origin.yaw_rad
     );
     write_file(yaml_path, yaml.as_bytes())
+}
+
+/// The name and path of the image that goes beside a map YAML: `<stem>.<extension>`.
+pub(crate) fn image_beside(
+    yaml_path: &Path,
+    extension: &str,
+) -> Result<(String, PathBuf), MapIoError> {
+    let stem = yaml_path
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .ok_or_else(|| MapIoError::invalid(yaml_path, "the YAML path has no file name"))?;
+    let name = format!("{stem}.{extension}");
+    let path = yaml_path.with_file_name(&name);
+    Ok((name, path))
+}
+
+/// Grid rows (row 0 at the bottom) to picture rows (row 0 at the top), or back.
+pub(crate) fn flip_rows(cells: &[u8], width: usize, height: usize) -> Vec<u8> {
+    let mut flipped = Vec::with_capacity(cells.len());
+    for row in (0..height).rev() {
+        flipped.extend_from_slice(&cells[row * width..(row + 1) * width]);
+    }
+    flipped
 }
 
 /// Writes a file through a temporary sibling and a rename, so a crash never leaves half a map.

@@ -2,7 +2,10 @@ use std::path::Path;
 
 use tapmap_schemas::{Material, MaterialMap, OccupancyGrid, Point2};
 
-use crate::{mapserver::write_file, MapIoError};
+use crate::{
+    mapserver::{flip_rows, image_beside, write_file},
+    MapIoError,
+};
 
 /// Index 0 of the material layer: no material known in that cell.
 const NONE_INDEX: u8 = 0;
@@ -77,12 +80,7 @@ pub fn save_material_layer(
     map: &MaterialMap,
     yaml_path: &Path,
 ) -> Result<(), MapIoError> {
-    let stem = yaml_path
-        .file_stem()
-        .and_then(|s| s.to_str())
-        .ok_or_else(|| MapIoError::invalid(yaml_path, "the YAML path has no file name"))?;
-    let png_name = format!("{stem}.png");
-    let png_path = yaml_path.with_file_name(&png_name);
+    let (png_name, png_path) = image_beside(yaml_path, "png")?;
     let layer = material_layer(grid, map);
     let flipped = flip_rows(&layer, grid.width as usize, grid.height as usize);
     let mut palette = vec![255u8, 255, 255];
@@ -127,14 +125,6 @@ pub fn save_material_layer(
         ));
     }
     write_file(yaml_path, yaml.as_bytes())
-}
-
-fn flip_rows(cells: &[u8], width: usize, height: usize) -> Vec<u8> {
-    let mut flipped = Vec::with_capacity(cells.len());
-    for row in (0..height).rev() {
-        flipped.extend_from_slice(&cells[row * width..(row + 1) * width]);
-    }
-    flipped
 }
 
 /// A picture for people: the occupancy grid in grey (free white, occupied black, unknown grey),

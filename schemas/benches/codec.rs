@@ -51,6 +51,12 @@ fn bench(c: &mut Criterion) {
             decode::<OccupancyGrid>(black_box(&bytes)).unwrap()
         })
     });
+    group.bench_function(BenchmarkId::new("encode", "grid 4000x4000"), |b| {
+        b.iter(|| encode(black_box(&grid)))
+    });
+    group.bench_function(BenchmarkId::new("decode", "grid 4000x4000"), |b| {
+        b.iter(|| decode::<OccupancyGrid>(black_box(&grid_bytes)).unwrap())
+    });
     group.bench_function(BenchmarkId::new("baseline copy", "grid 4000x4000"), |b| {
         b.iter(|| black_box(grid.cell_bytes()).to_vec())
     });

@@ -229,3 +229,73 @@ impl Store {
             })? as u64)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tapmap_schemas::{Material, Point2, Pose2D, TapContext};
+
+    fn observation(tap: &str) -> MaterialObservation {
+        MaterialObservation {
+            stamp_ns: 1,
+            context: TapContext {
+                tap_id: TapId::new(tap).unwrap(),
+                tap_point: Point2::new(1.0, 2.0),
+                tap_yaw_rad: 0.0,
+                map_from_base_link: Pose2D::default(),
+                segment: None,
+                ground_truth: None,
+            },
+            probabilities: vec![0.125; Material::COUNT],
+            label: Material::Glass,
+            model_id: "m".into(),
+        }
+    }
+
+    #[test]
+    fn writes_are_idempotent_and_durable_across_reopen() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("nested/map.sqlite");
+        {
+            let mut store = Store::open(&path).unwrap();
+            let first = Stored {
+                seq: 1,
+                duplicate: false,
+            };
+            assert_eq!(
+                store.insert_observation(&observation("a"), 1).unwrap(),
+                first
+            );
+            let second = Stored {
+                seq: 2,
+                duplicate: false,
+            };
+            assert_eq!(
+                store.insert_observation(&observation("b"), 2).unwrap(),
+                second
+            );
+            let retry = Stored {
+                seq: 1,
+                duplicate: true,
+            };
+            assert_eq!(
+                store.insert_observation(&observation("a"), 3).unwrap(),
+                retry
+            );
+        }
+        let store = Store::open(&path).unwrap();
+        let stored = store.observations().unwrap();
+        assert_eq!(stored.iter().map(|s| s.seq).collect::<Vec<_>>(), vec![1, 2]);
+        assert_eq!(stored[0].observation, observation("a"));
+        assert_eq!(store.latest_grid().unwrap(), None);
+    }
+
+    #[test]
+    fn a_file_that_is_not_a_database_is_a_clear_error() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("junk.sqlite");
+        std::fs::write(&path, vec![0x42u8; 8192]).unwrap();
+        let err = Store::open(&path).err().expect("junk opened as a database");
+        assert!(err.to_string().contains("not a database"), "{err}");
+    }
+}

@@ -166,7 +166,9 @@ async fn supervise(
 
 fn spawn(exe: &Path, argv: &[String]) -> std::io::Result<Child> {
     let mut command = Command::new(exe);
-    command.args(argv).kill_on_drop(true);
+    // Its own process group: a terminal's Ctrl-C reaches only the launcher, which then stops
+    // the children itself (and does not mistake their exit for a failure to restart).
+    command.args(argv).kill_on_drop(true).process_group(0);
     // SAFETY: the closure runs in the forked child before exec and calls only prctl(2), which
     // is async-signal-safe.
     unsafe {
@@ -204,12 +206,132 @@ async fn stop(name: &str, child: &mut Child) {
 
 #[cfg(test)]
 mod tests {
+    use super::*;
+    use crate::profile::Backoff;
+
     #[test]
     fn wildcard_listeners_are_dialled_on_loopback() {
-        assert_eq!(
-            super::local_endpoint("tcp/0.0.0.0:7447"),
-            "tcp/127.0.0.1:7447"
-        );
-        assert_eq!(super::local_endpoint("tcp/127.0.0.1:9"), "tcp/127.0.0.1:9");
+        assert_eq!(local_endpoint("tcp/0.0.0.0:7447"), "tcp/127.0.0.1:7447");
+        assert_eq!(local_endpoint("tcp/127.0.0.1:9"), "tcp/127.0.0.1:9");
+    }
+
+    /// A service that is a shell script appending a line to `log` and exiting with `code`.
+    fn script(log: &Path, code: i32) -> (std::path::PathBuf, Vec<String>) {
+        (
+            "/bin/sh".into(),
+            vec![
+                "-c".into(),
+                format!("echo run >> {}; exit {code}", log.display()),
+            ],
+        )
+    }
+
+    fn spec(restart: RestartPolicy, max_restarts: u32) -> ServiceSpec {
+        ServiceSpec {
+            name: "probe".into(),
+            restart,
+            args: vec![],
+            backoff: Backoff {
+                initial_ms: 10,
+                max_ms: 40,
+                max_restarts,
+                window_s: 60,
+            },
+        }
+    }
+
+    fn runs(log: &Path) -> usize {
+        std::fs::read_to_string(log).map_or(0, |text| text.lines().count())
+    }
+
+    #[tokio::test]
+    async fn a_crash_looping_service_is_given_up_after_max_restarts() {
+        let dir = tempfile::tempdir().unwrap();
+        let log = dir.path().join("runs");
+        let (exe, argv) = script(&log, 3);
+        let result = supervise(
+            exe,
+            argv,
+            spec(RestartPolicy::OnFailure, 3),
+            CancellationToken::new(),
+        )
+        .await;
+        let err = result.unwrap_err().to_string();
+        assert!(err.contains("restarted 3 times"), "{err}");
+        assert_eq!(runs(&log), 4, "the first run and three restarts");
+    }
+
+    #[tokio::test]
+    async fn policies_decide_what_is_restarted() {
+        let dir = tempfile::tempdir().unwrap();
+        // on-failure: a clean exit is final.
+        let log = dir.path().join("clean");
+        let (exe, argv) = script(&log, 0);
+        supervise(
+            exe,
+            argv,
+            spec(RestartPolicy::OnFailure, 5),
+            CancellationToken::new(),
+        )
+        .await
+        .unwrap();
+        assert_eq!(runs(&log), 1);
+        // never: a failure is reported, not retried.
+        let log = dir.path().join("never");
+        let (exe, argv) = script(&log, 1);
+        let result = supervise(
+            exe,
+            argv,
+            spec(RestartPolicy::Never, 5),
+            CancellationToken::new(),
+        )
+        .await;
+        assert!(result.is_err());
+        assert_eq!(runs(&log), 1);
+        // always: even clean exits are restarted (until the cap).
+        let log = dir.path().join("always");
+        let (exe, argv) = script(&log, 0);
+        let result = supervise(
+            exe,
+            argv,
+            spec(RestartPolicy::Always, 2),
+            CancellationToken::new(),
+        )
+        .await;
+        assert!(result.is_err());
+        assert_eq!(runs(&log), 3);
+    }
+
+    #[tokio::test]
+    async fn shutdown_stops_a_running_child() {
+        let dir = tempfile::tempdir().unwrap();
+        let started = dir.path().join("started");
+        let argv = vec![
+            "-c".to_string(),
+            format!("touch {}; exec sleep 600", started.display()),
+        ];
+        let shutdown = CancellationToken::new();
+        let task = tokio::spawn(supervise(
+            "/bin/sh".into(),
+            argv,
+            spec(RestartPolicy::Always, 5),
+            shutdown.clone(),
+        ));
+        tokio::time::timeout(Duration::from_secs(30), async {
+            while !started.exists() {
+                tokio::time::sleep(Duration::from_millis(10)).await;
+            }
+        })
+        .await
+        .expect("the child never started");
+        shutdown.cancel();
+        // SIGTERM ends `sleep` at once, well within the grace period.
+        let stopped = Instant::now();
+        tokio::time::timeout(Duration::from_secs(30), task)
+            .await
+            .unwrap()
+            .unwrap()
+            .unwrap();
+        assert!(stopped.elapsed() < STOP_GRACE, "the child needed SIGKILL");
     }
 }
