@@ -139,7 +139,8 @@ pub async fn run(
     let updates = TypedPublisher::declare(&session, &keys.material_map()).await?;
     let map_queries = TypedQueryable::declare(&session, &keys.material_map()).await?;
     let observation_queries = TypedQueryable::declare(&session, &keys.observation_all()).await?;
-    let grids = TypedSubscriber::<OccupancyGrid>::declare(&session, &keys.occupancy()).await?;
+    let grids =
+        TypedSubscriber::<OccupancyGrid>::declare_latest(&session, &keys.occupancy()).await?;
     let grid_queries = TypedQueryable::declare(&session, &keys.occupancy()).await?;
     let clean_clips =
         TypedSubscriber::<CleanClip>::declare(&session, &keys.audio_clean_all()).await?;

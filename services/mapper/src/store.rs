@@ -93,14 +93,21 @@ impl Store {
     ) -> Result<Stored, StoreError> {
         let transaction = self.connection.transaction()?;
         let tap_id = observation.tap_id().as_str();
-        let existing: Option<i64> = transaction
+        let message = encode(observation);
+        let existing: Option<(i64, Vec<u8>)> = transaction
             .query_row(
-                "SELECT seq FROM observations WHERE tap_id = ?1",
+                "SELECT seq, message FROM observations WHERE tap_id = ?1",
                 params![tap_id],
-                |row| row.get(0),
+                |row| Ok((row.get(0)?, row.get(1)?)),
             )
             .optional()?;
-        if let Some(seq) = existing {
+        if let Some((seq, stored)) = existing {
+            if stored != message {
+                // A retry carries the same bytes; different ones mean two taps share an id.
+                tracing::warn!(
+                    "tap {tap_id} was sent again with different content; the first is kept"
+                );
+            }
             return Ok(Stored {
                 seq: seq as u64,
                 duplicate: true,
@@ -122,7 +129,7 @@ impl Store {
                 observation.context.tap_point.y_m,
                 observation.model_id,
                 stored_ns as i64,
-                encode(observation),
+                message,
             ],
         )?;
         transaction.commit()?;

@@ -9,12 +9,10 @@ pub enum RuntimeError {
     Config(String),
     #[error(transparent)]
     Key(#[from] KeyError),
-    #[error("could not decode the message on {key}")]
-    Decode {
-        key: String,
-        #[source]
-        source: DecodeError,
-    },
+    /// (The decode error is part of the message, not a `source`, so that a refusal sent back
+    /// to a peer says what was wrong.)
+    #[error("could not decode the message on {key}: {error}")]
+    Decode { key: String, error: DecodeError },
     #[error("no reply to the query on {key} within {timeout_ms} ms (is its service running?)")]
     NoReply { key: String, timeout_ms: u64 },
     #[error("the query on {key} was refused: {reason}")]

@@ -8,7 +8,7 @@ use std::{marker::PhantomData, time::Duration};
 
 use tapmap_schemas::{decode, encode, Message};
 use zenoh::{
-    handlers::FifoChannelHandler,
+    handlers::{FifoChannelHandler, RingChannel, RingChannelHandler},
     pubsub::{Publisher, Subscriber},
     qos::CongestionControl,
     query::{Query, QueryTarget, Queryable},
@@ -70,15 +70,37 @@ impl<M: Message> TypedPublisher<M> {
 
 /// A subscriber that hands out decoded messages.
 pub struct TypedSubscriber<M> {
-    subscriber: Subscriber<FifoChannelHandler<Sample>>,
+    inner: Inner,
     _message: PhantomData<fn() -> M>,
 }
 
+enum Inner {
+    /// Every message, in order (zenoh's FIFO channel: a slow receiver slows the sender).
+    Every(Subscriber<FifoChannelHandler<Sample>>),
+    /// Only the newest messages: older ones are dropped when the receiver falls behind.
+    Latest(Subscriber<RingChannelHandler<Sample>>),
+}
+
 impl<M: Message> TypedSubscriber<M> {
+    /// Receives every message.
     pub async fn declare(session: &Session, key: &str) -> Result<Self, RuntimeError> {
         let subscriber = session.declare_subscriber(key.to_string()).await?;
         Ok(Self {
-            subscriber,
+            inner: Inner::Every(subscriber),
+            _message: PhantomData,
+        })
+    }
+
+    /// Receives only the newest message when it falls behind: for state where only the latest
+    /// value matters (an occupancy grid), so a slow receiver never queues up hundreds of
+    /// 16 MB grids.
+    pub async fn declare_latest(session: &Session, key: &str) -> Result<Self, RuntimeError> {
+        let subscriber = session
+            .declare_subscriber(key.to_string())
+            .with(RingChannel::new(1))
+            .await?;
+        Ok(Self {
+            inner: Inner::Latest(subscriber),
             _message: PhantomData,
         })
     }
@@ -87,13 +109,14 @@ impl<M: Message> TypedSubscriber<M> {
     /// logged and skipped.
     pub async fn recv(&self) -> Option<Received<M>> {
         loop {
-            let sample = self.subscriber.recv_async().await.ok()?;
+            let sample = match &self.inner {
+                Inner::Every(subscriber) => subscriber.recv_async().await.ok()?,
+                Inner::Latest(subscriber) => subscriber.recv_async().await.ok()?,
+            };
             let key = sample.key_expr().as_str().to_string();
             match decode::<M>(&sample.payload().to_bytes()) {
                 Ok(message) => return Some(Received { key, message }),
-                Err(source) => {
-                    tracing::warn!("{}", RuntimeError::Decode { key, source });
-                }
+                Err(source) => tracing::warn!("could not decode the message on {key}: {source}"),
             }
         }
     }
@@ -141,11 +164,8 @@ async fn query_bytes<R: Message>(
             Ok(sample) => match decode::<R>(&sample.payload().to_bytes()) {
                 Ok(message) => return Ok(message),
                 Err(source) => tracing::warn!(
-                    "{}",
-                    RuntimeError::Decode {
-                        key: sample.key_expr().as_str().to_string(),
-                        source
-                    }
+                    "could not decode the reply from {}: {source}",
+                    sample.key_expr().as_str()
                 ),
             },
             Err(err) => {
@@ -183,7 +203,7 @@ pub async fn query_all<R: Message>(
             let key = sample.key_expr().as_str().to_string();
             match decode::<R>(&sample.payload().to_bytes()) {
                 Ok(message) => received.push(Received { key, message }),
-                Err(source) => tracing::warn!("{}", RuntimeError::Decode { key, source }),
+                Err(source) => tracing::warn!("could not decode the reply from {key}: {source}"),
             }
         }
     }
@@ -225,9 +245,9 @@ impl TypedQuery {
     /// The message the query carries, if any.
     pub fn payload<M: Message>(&self) -> Option<Result<M, RuntimeError>> {
         self.query.payload().map(|bytes| {
-            decode::<M>(&bytes.to_bytes()).map_err(|source| RuntimeError::Decode {
+            decode::<M>(&bytes.to_bytes()).map_err(|error| RuntimeError::Decode {
                 key: self.key().to_string(),
-                source,
+                error,
             })
         })
     }

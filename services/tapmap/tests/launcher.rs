@@ -264,3 +264,25 @@ fn a_bad_profile_is_a_clear_error() {
         "{stderr}"
     );
 }
+
+#[test]
+fn commands_without_a_router_fail_clearly() {
+    let endpoint = format!("tcp/127.0.0.1:{}", testing::free_loopback_port());
+    for args in [&["status"][..], &["map", "get"][..]] {
+        let output = tapmap()
+            .args(["--connect", &endpoint])
+            .args(args)
+            .stdin(Stdio::null())
+            .output()
+            .unwrap();
+        assert!(
+            !output.status.success(),
+            "{args:?} succeeded with no router"
+        );
+        let stderr = String::from_utf8_lossy(&output.stderr);
+        assert!(
+            stderr.contains("is `tapmap up` running?"),
+            "{args:?}: {stderr}"
+        );
+    }
+}
