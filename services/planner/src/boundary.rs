@@ -1,0 +1,143 @@
+//! Boundary cells, the boundary graph, and its connected components (Algorithm 1, lines 6–12).
+
+use petgraph::graph::{NodeIndex, UnGraph};
+
+use crate::grid::{CellClass, ClassifiedGrid};
+
+/// No node: the cell is not on the boundary.
+const NONE: u32 = u32::MAX;
+
+/// The boundary of a grid: every occupied cell with a free 8-neighbour, as a graph whose edges
+/// join 8-neighbouring boundary cells.
+pub struct Boundary {
+    /// Node weights are grid cell indices.
+    pub graph: UnGraph<usize, ()>,
+    /// Grid cell index -> node index (`u32::MAX` off the boundary).
+    node_of_cell: Vec<u32>,
+    /// Connected components with at least σ cells, each a list of grid cell indices, in a
+    /// deterministic order (by their smallest cell index).
+    pub components: Vec<Vec<usize>>,
+    /// Components dropped for being shorter than σ.
+    pub dropped_components: usize,
+}
+
+impl Boundary {
+    pub fn extract(grid: &ClassifiedGrid, sigma_cells: usize) -> Self {
+        let mut graph = UnGraph::<usize, ()>::default();
+        let mut node_of_cell = vec![NONE; grid.len()];
+        for index in 0..grid.len() {
+            if grid.class_at(index) != CellClass::Occupied {
+                continue;
+            }
+            let (x, y) = grid.coords(index);
+            if grid.has_neighbour(x, y, CellClass::Free) {
+                node_of_cell[index] = graph.add_node(index).index() as u32;
+            }
+        }
+        // Each edge once: to the right, and to the three neighbours in the next row.
+        for node in graph.node_indices().collect::<Vec<_>>() {
+            let index = graph[node];
+            let (x, y) = grid.coords(index);
+            for (dx, dy) in [(1, 0), (-1, 1), (0, 1), (1, 1)] {
+                let (nx, ny) = (x + dx, y + dy);
+                if nx < 0 || ny < 0 || nx >= grid.width as i32 || ny >= grid.height as i32 {
+                    continue;
+                }
+                let other = node_of_cell[grid.index(nx, ny)];
+                if other != NONE {
+                    graph.add_edge(node, NodeIndex::new(other as usize), ());
+                }
+            }
+        }
+        let mut components: Vec<Vec<usize>> = petgraph::algo::kosaraju_scc(&graph)
+            .into_iter()
+            .map(|nodes| {
+                let mut cells: Vec<usize> = nodes.into_iter().map(|n| graph[n]).collect();
+                cells.sort_unstable();
+                cells
+            })
+            .collect();
+        components.sort_unstable_by_key(|cells| cells[0]);
+        let total = components.len();
+        components.retain(|cells| cells.len() >= sigma_cells);
+        Self {
+            dropped_components: total - components.len(),
+            graph,
+            node_of_cell,
+            components,
+        }
+    }
+
+    /// The graph node of a boundary cell.
+    pub fn node(&self, cell: usize) -> Option<NodeIndex> {
+        match self.node_of_cell.get(cell) {
+            Some(&node) if node != NONE => Some(NodeIndex::new(node as usize)),
+            _ => None,
+        }
+    }
+
+    /// Boundary cells adjacent (8-connected) to a boundary cell.
+    pub fn neighbours(&self, cell: usize) -> impl Iterator<Item = usize> + '_ {
+        self.node(cell)
+            .into_iter()
+            .flat_map(move |node| self.graph.neighbors(node).map(move |n| self.graph[n]))
+    }
+
+    pub fn cell_count(&self) -> usize {
+        self.graph.node_count()
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod tests {
+    use super::*;
+    use crate::grid::Thresholds;
+    use tapmap_schemas::{OccupancyGrid, Pose2D};
+
+    /// Builds a grid from rows drawn top row first: '#' occupied, '.' free, '?' unknown.
+    pub(crate) fn draw(rows: &[&str]) -> ClassifiedGrid {
+        let height = rows.len() as u32;
+        let width = rows[0].len() as u32;
+        let mut cells = vec![-1i8; (width * height) as usize];
+        for (row_from_top, row) in rows.iter().enumerate() {
+            let y = height as usize - 1 - row_from_top;
+            for (x, c) in row.chars().enumerate() {
+                cells[y * width as usize + x] = match c {
+                    '#' => 100,
+                    '.' => 0,
+                    _ => -1,
+                };
+            }
+        }
+        let grid = OccupancyGrid::new(0, 0.1, width, height, Pose2D::default(), cells).unwrap();
+        ClassifiedGrid::new(&grid, Thresholds::default())
+    }
+
+    #[test]
+    fn boundary_cells_touch_free_space_and_short_components_drop() {
+        let grid = draw(&[
+            "##########",
+            "#........#",
+            "#...#....#",
+            "#........#",
+            "##########",
+        ]);
+        let boundary = Boundary::extract(&grid, 1);
+        // The room's wall (its corners see a free cell diagonally) and the one-cell obstacle.
+        assert_eq!(boundary.components.len(), 2);
+        assert_eq!(boundary.components[0].len(), 10 + 10 + 3 + 3);
+        assert_eq!(boundary.components[1].len(), 1);
+        let sigma = Boundary::extract(&grid, 2);
+        assert_eq!(sigma.components.len(), 1);
+        assert_eq!(sigma.dropped_components, 1);
+    }
+
+    #[test]
+    fn occupied_next_to_unknown_only_is_not_boundary() {
+        let grid = draw(&["????", "?##?", "....", "...."]);
+        let boundary = Boundary::extract(&grid, 1);
+        assert_eq!(boundary.cell_count(), 2);
+        let grid = draw(&["????", "?##?", "????"]);
+        assert_eq!(Boundary::extract(&grid, 1).cell_count(), 0);
+    }
+}

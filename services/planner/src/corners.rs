@@ -1,0 +1,221 @@
+//! Shi-Tomasi corners with OpenCV's `goodFeaturesToTrack` response and selection.
+//!
+//! The image is the occupied mask (255 occupied, 0 otherwise). As in OpenCV:
+//! `cornerMinEigenVal` (3×3 Sobel scaled by 1 / (4 · blockSize · 255), a non-normalised
+//! blockSize box filter of the gradient products, both with BORDER_REFLECT_101, the smaller
+//! eigenvalue of the 2×2 structure tensor), values at or below `qualityLevel · max` set to zero,
+//! 3×3 local maxima off the image border, sorted by response (ties: later cell first), then
+//! greedily thinned to `minDistance`.
+//!
+//! It is computed only where it can be non-zero: within a few cells of an edge of the mask.
+//! Elsewhere every gradient in reach is zero, so the result is the same as over the whole image.
+
+use crate::grid::{CellClass, ClassifiedGrid};
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CornerParams {
+    pub quality_level: f64,
+    /// Minimum distance between corners, cells.
+    pub min_distance_cells: f64,
+    pub block_size: u32,
+    /// 0: no limit.
+    pub max_corners: usize,
+}
+
+/// A corner: cell coordinates and its response.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Corner {
+    pub x: i32,
+    pub y: i32,
+    pub response: f32,
+}
+
+fn reflect101(i: i32, n: i32) -> i32 {
+    if n == 1 {
+        return 0;
+    }
+    let mut i = i;
+    loop {
+        if i < 0 {
+            i = -i;
+        } else if i >= n {
+            i = 2 * n - 2 - i;
+        } else {
+            return i;
+        }
+    }
+}
+
+pub fn good_features_to_track(grid: &ClassifiedGrid, params: CornerParams) -> Vec<Corner> {
+    let (width, height) = (grid.width as i32, grid.height as i32);
+    if width < 3 || height < 3 {
+        return Vec::new();
+    }
+    let intensity = |x: i32, y: i32| -> f32 {
+        let (x, y) = (reflect101(x, width), reflect101(y, height));
+        if grid.class(x, y) == CellClass::Occupied {
+            255.0
+        } else {
+            0.0
+        }
+    };
+    let block = params.block_size.max(1) as i32;
+    let (block_from, block_to) = (-(block / 2), block - 1 - block / 2);
+    let scale = 1.0 / (4.0 * block as f64 * 255.0) as f32;
+    let gradient = |x: i32, y: i32| -> (f32, f32) {
+        let dx = (intensity(x + 1, y - 1) + 2.0 * intensity(x + 1, y) + intensity(x + 1, y + 1))
+            - (intensity(x - 1, y - 1) + 2.0 * intensity(x - 1, y) + intensity(x - 1, y + 1));
+        let dy = (intensity(x - 1, y + 1) + 2.0 * intensity(x, y + 1) + intensity(x + 1, y + 1))
+            - (intensity(x - 1, y - 1) + 2.0 * intensity(x, y - 1) + intensity(x + 1, y - 1));
+        (dx * scale, dy * scale)
+    };
+    let min_eigen = |x: i32, y: i32| -> f32 {
+        let (mut a, mut b, mut c) = (0.0f32, 0.0f32, 0.0f32);
+        for by in block_from..=block_to {
+            for bx in block_from..=block_to {
+                let (gx, gy) = gradient(reflect101(x + bx, width), reflect101(y + by, height));
+                a += gx * gx;
+                b += gx * gy;
+                c += gy * gy;
+            }
+        }
+        let (a, c) = (a * 0.5, c * 0.5);
+        (a + c) - ((a - c) * (a - c) + b * b).sqrt()
+    };
+
+    // Cells where the response may be non-zero, plus one ring for the 3×3 local-max test.
+    let reach = 1 + block_from.abs().max(block_to) + 1 + 1;
+    let mut active = vec![false; grid.len()];
+    let mut active_cells = Vec::new();
+    for index in 0..grid.len() {
+        let (x, y) = grid.coords(index);
+        let occupied = grid.class_at(index) == CellClass::Occupied;
+        // An edge of the mask: an occupied cell with a non-occupied neighbour (or vice versa,
+        // which is always within one cell of such an occupied cell).
+        if !occupied || !crate::grid::NEIGHBOURS_8.iter().any(|(dx, dy)| {
+            let (nx, ny) = (reflect101(x + dx, width), reflect101(y + dy, height));
+            grid.class(nx, ny) != CellClass::Occupied
+        }) {
+            continue;
+        }
+        for ny in (y - reach).max(0)..=(y + reach).min(height - 1) {
+            for nx in (x - reach).max(0)..=(x + reach).min(width - 1) {
+                let cell = grid.index(nx, ny);
+                if !active[cell] {
+                    active[cell] = true;
+                    active_cells.push(cell);
+                }
+            }
+        }
+    }
+    let mut response = vec![0.0f32; grid.len()];
+    let mut max_response = 0.0f32;
+    for &cell in &active_cells {
+        let (x, y) = grid.coords(cell);
+        let value = min_eigen(x, y);
+        response[cell] = value;
+        max_response = max_response.max(value);
+    }
+    let threshold = (max_response as f64 * params.quality_level) as f32;
+    let kept = |value: f32| if value > threshold { value } else { 0.0 };
+
+    let mut candidates: Vec<(f32, usize)> = Vec::new();
+    for &cell in &active_cells {
+        let (x, y) = grid.coords(cell);
+        if x < 1 || y < 1 || x >= width - 1 || y >= height - 1 {
+            continue;
+        }
+        let value = kept(response[cell]);
+        if value == 0.0 {
+            continue;
+        }
+        let is_max = crate::grid::NEIGHBOURS_8
+            .iter()
+            .all(|(dx, dy)| kept(response[grid.index(x + dx, y + dy)]) <= value);
+        if is_max {
+            candidates.push((value, cell));
+        }
+    }
+    candidates.sort_unstable_by(|a, b| b.0.total_cmp(&a.0).then(b.1.cmp(&a.1)));
+
+    let mut corners: Vec<Corner> = Vec::new();
+    let min_distance_sq = params.min_distance_cells * params.min_distance_cells;
+    for (value, cell) in candidates {
+        let (x, y) = grid.coords(cell);
+        let too_close = min_distance_sq > 0.0
+            && corners.iter().any(|c| {
+                let (dx, dy) = ((c.x - x) as f64, (c.y - y) as f64);
+                dx * dx + dy * dy < min_distance_sq
+            });
+        if too_close {
+            continue;
+        }
+        corners.push(Corner {
+            x,
+            y,
+            response: value,
+        });
+        if params.max_corners > 0 && corners.len() >= params.max_corners {
+            break;
+        }
+    }
+    corners
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::boundary::tests::draw;
+
+    fn params() -> CornerParams {
+        CornerParams {
+            quality_level: 0.01,
+            min_distance_cells: 3.0,
+            block_size: 3,
+            max_corners: 0,
+        }
+    }
+
+    #[test]
+    fn a_box_has_four_corners_near_its_vertices() {
+        let grid = draw(&[
+            "................",
+            "................",
+            "....######......",
+            "....######......",
+            "....######......",
+            "....######......",
+            "................",
+            "................",
+        ]);
+        let corners = good_features_to_track(&grid, params());
+        assert_eq!(corners.len(), 4, "{corners:?}");
+        // Box cells x 4..=9, y 2..=5 (rows counted from the bottom).
+        for (vx, vy) in [(4, 2), (9, 2), (4, 5), (9, 5)] {
+            assert!(
+                corners.iter().any(|c| (c.x - vx).abs() <= 1 && (c.y - vy).abs() <= 1),
+                "no corner near ({vx}, {vy}): {corners:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_straight_wall_has_corners_only_at_its_ends() {
+        let grid = draw(&[
+            "........................",
+            "........................",
+            "########################",
+            "########################",
+            "........................",
+        ]);
+        let corners = good_features_to_track(&grid, params());
+        assert!(corners.is_empty(), "a wall through the image has no corner: {corners:?}");
+    }
+
+    #[test]
+    fn reflect101_mirrors_without_repeating_the_edge() {
+        assert_eq!(reflect101(-1, 5), 1);
+        assert_eq!(reflect101(5, 5), 3);
+        assert_eq!(reflect101(2, 5), 2);
+    }
+}

@@ -1,0 +1,151 @@
+//! Free, occupied and unknown, by thresholds: graded maps (Cartographer-style, 0..100) work.
+
+use tapmap_schemas::{OccupancyGrid, Point2};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum CellClass {
+    Unknown = 0,
+    Free = 1,
+    Occupied = 2,
+}
+
+/// A cell is free below `free_below`, occupied from `occupied_from` up; in between, and -1,
+/// it is unknown.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Thresholds {
+    pub free_below: i8,
+    pub occupied_from: i8,
+}
+
+impl Default for Thresholds {
+    /// map_server's 0.196 / 0.65 (the thresholds of every map in the wild).
+    fn default() -> Self {
+        Self {
+            free_below: 20,
+            occupied_from: 65,
+        }
+    }
+}
+
+/// The 8 neighbours of a cell, as (dx, dy).
+pub const NEIGHBOURS_8: [(i32, i32); 8] = [
+    (-1, -1),
+    (0, -1),
+    (1, -1),
+    (-1, 0),
+    (1, 0),
+    (-1, 1),
+    (0, 1),
+    (1, 1),
+];
+
+/// An occupancy grid reduced to three classes, with the grid's geometry.
+#[derive(Debug, Clone)]
+pub struct ClassifiedGrid {
+    pub width: u32,
+    pub height: u32,
+    pub resolution_m: f64,
+    pub origin_x_m: f64,
+    pub origin_y_m: f64,
+    classes: Vec<CellClass>,
+}
+
+impl ClassifiedGrid {
+    pub fn new(grid: &OccupancyGrid, thresholds: Thresholds) -> Self {
+        let classes = grid
+            .cells_i8()
+            .map(|cell| {
+                if cell < 0 {
+                    CellClass::Unknown
+                } else if cell < thresholds.free_below {
+                    CellClass::Free
+                } else if cell >= thresholds.occupied_from {
+                    CellClass::Occupied
+                } else {
+                    CellClass::Unknown
+                }
+            })
+            .collect();
+        Self {
+            width: grid.width,
+            height: grid.height,
+            resolution_m: grid.resolution_m as f64,
+            origin_x_m: grid.origin.x_m,
+            origin_y_m: grid.origin.y_m,
+            classes,
+        }
+    }
+
+    /// The class at (x, y); outside the grid is unknown.
+    pub fn class(&self, x: i32, y: i32) -> CellClass {
+        if x < 0 || y < 0 || x >= self.width as i32 || y >= self.height as i32 {
+            return CellClass::Unknown;
+        }
+        self.classes[y as usize * self.width as usize + x as usize]
+    }
+
+    pub fn class_at(&self, index: usize) -> CellClass {
+        self.classes[index]
+    }
+
+    pub fn len(&self) -> usize {
+        self.classes.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.classes.is_empty()
+    }
+
+    pub fn index(&self, x: i32, y: i32) -> usize {
+        y as usize * self.width as usize + x as usize
+    }
+
+    pub fn coords(&self, index: usize) -> (i32, i32) {
+        (
+            (index % self.width as usize) as i32,
+            (index / self.width as usize) as i32,
+        )
+    }
+
+    /// Map-frame centre of a cell. (The origin's yaw is ignored, as map_server does.)
+    pub fn centre(&self, x: f64, y: f64) -> Point2 {
+        Point2::new(
+            self.origin_x_m + (x + 0.5) * self.resolution_m,
+            self.origin_y_m + (y + 0.5) * self.resolution_m,
+        )
+    }
+
+    /// The cell holding a map-frame point, if it is on the grid.
+    pub fn cell_of(&self, point: Point2) -> Option<(i32, i32)> {
+        let x = ((point.x_m - self.origin_x_m) / self.resolution_m).floor();
+        let y = ((point.y_m - self.origin_y_m) / self.resolution_m).floor();
+        if x < 0.0 || y < 0.0 || x >= self.width as f64 || y >= self.height as f64 {
+            return None;
+        }
+        Some((x as i32, y as i32))
+    }
+
+    /// True when any 8-neighbour of (x, y) has class `class`.
+    pub fn has_neighbour(&self, x: i32, y: i32, class: CellClass) -> bool {
+        NEIGHBOURS_8
+            .iter()
+            .any(|(dx, dy)| self.class(x + dx, y + dy) == class)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tapmap_schemas::Pose2D;
+
+    #[test]
+    fn graded_cells_are_thresholded_not_compared_with_zero() {
+        let grid = OccupancyGrid::new(0, 0.1, 5, 1, Pose2D::default(), vec![0, 12, 50, 70, -1]).unwrap();
+        let classified = ClassifiedGrid::new(&grid, Thresholds::default());
+        let classes: Vec<_> = (0..5).map(|x| classified.class(x, 0)).collect();
+        use CellClass::*;
+        assert_eq!(classes, vec![Free, Free, Unknown, Occupied, Unknown]);
+        assert_eq!(classified.class(-1, 0), Unknown);
+    }
+}

@@ -1,0 +1,205 @@
+//! Tap points along segments (Algorithm 1, lines 18–25), their yaw, and approach poses.
+
+use std::collections::VecDeque;
+
+use tapmap_schemas::{Point2, Pose2D};
+
+use crate::{
+    grid::{CellClass, ClassifiedGrid, NEIGHBOURS_8},
+    segments::Segment,
+};
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TapParams {
+    /// Spacing of taps along a segment (γ).
+    pub gamma_m: f64,
+    /// Distance from the boundary to the robot's base when tapping.
+    pub standoff_m: f64,
+    /// No occupied cell may lie closer than this to the approach pose.
+    pub robot_radius_m: f64,
+}
+
+/// A planned tap.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TapPoint {
+    pub segment: u64,
+    /// Arc length along the segment, metres.
+    pub along_m: f64,
+    /// The boundary surface point to tap.
+    pub tap_point: Point2,
+    /// Heading that faces the boundary, perpendicular to it.
+    pub tap_yaw_rad: f64,
+    /// Where the base stands; `None` when no reachable free pose was found.
+    pub approach: Option<Pose2D>,
+}
+
+/// Where along a segment of `length_m` the taps go: its midpoint below 1.5 γ, otherwise
+/// points γ apart, centred on the segment.
+pub fn tap_offsets(length_m: f64, gamma_m: f64) -> Vec<f64> {
+    if length_m < 1.5 * gamma_m {
+        return vec![length_m / 2.0];
+    }
+    let count = (length_m / gamma_m).round().max(1.0) as usize;
+    let first = (length_m - (count - 1) as f64 * gamma_m) / 2.0;
+    (0..count).map(|i| first + i as f64 * gamma_m).collect()
+}
+
+/// Free cells reachable from `start` through free space (8-connected).
+pub fn reachable_from(grid: &ClassifiedGrid, start: (i32, i32)) -> Vec<bool> {
+    let mut reachable = vec![false; grid.len()];
+    if grid.class(start.0, start.1) != CellClass::Free {
+        return reachable;
+    }
+    let mut queue = VecDeque::from([start]);
+    reachable[grid.index(start.0, start.1)] = true;
+    while let Some((x, y)) = queue.pop_front() {
+        for (dx, dy) in NEIGHBOURS_8 {
+            let (nx, ny) = (x + dx, y + dy);
+            if grid.class(nx, ny) == CellClass::Free {
+                let index = grid.index(nx, ny);
+                if !reachable[index] {
+                    reachable[index] = true;
+                    queue.push_back((nx, ny));
+                }
+            }
+        }
+    }
+    reachable
+}
+
+/// Places taps on every segment. With `reachable`, approach poses must lie in it.
+pub fn place(
+    grid: &ClassifiedGrid,
+    segments: &[Segment],
+    params: TapParams,
+    reachable: Option<&[bool]>,
+) -> Vec<TapPoint> {
+    let mut taps = Vec::new();
+    for segment in segments {
+        for along in tap_offsets(segment.length_m, params.gamma_m) {
+            let index = segment
+                .along_m
+                .iter()
+                .position(|a| *a >= along - grid.resolution_m / 2.0)
+                .unwrap_or(segment.path.len() - 1);
+            let (tangent, normal) = frame(grid, segment, index);
+            let (x, y) = grid.coords(segment.path[index]);
+            let centre = grid.centre(x as f64, y as f64);
+            let surface = offset(centre, normal, grid.resolution_m / 2.0);
+            let (tap_point, approach) =
+                approach_pose(grid, surface, tangent, normal, params, reachable)
+                    .map_or((surface, None), |(p, a)| (p, Some(a)));
+            taps.push(TapPoint {
+                segment: segment.id,
+                along_m: along,
+                tap_point,
+                tap_yaw_rad: (-normal.y_m).atan2(-normal.x_m),
+                approach,
+            });
+        }
+    }
+    taps
+}
+
+fn offset(point: Point2, direction: Point2, distance: f64) -> Point2 {
+    Point2::new(
+        point.x_m + direction.x_m * distance,
+        point.y_m + direction.y_m * distance,
+    )
+}
+
+/// Unit tangent along the segment at path index `i`, and the unit normal pointing into free
+/// space.
+fn frame(grid: &ClassifiedGrid, segment: &Segment, i: usize) -> (Point2, Point2) {
+    const SPAN: usize = 3;
+    let (ax, ay) = grid.coords(segment.path[i.saturating_sub(SPAN)]);
+    let (bx, by) = grid.coords(segment.path[(i + SPAN).min(segment.path.len() - 1)]);
+    let (cx, cy) = grid.coords(segment.path[i]);
+    // The free side: the mean direction to free neighbours of the cell.
+    let (mut fx, mut fy) = (0.0, 0.0);
+    for (dx, dy) in NEIGHBOURS_8 {
+        if grid.class(cx + dx, cy + dy) == CellClass::Free {
+            fx += dx as f64;
+            fy += dy as f64;
+        }
+    }
+    let (tx, ty) = ((bx - ax) as f64, (by - ay) as f64);
+    let tangent_length = tx.hypot(ty);
+    if tangent_length < 1e-9 {
+        let free_length = fx.hypot(fy).max(1e-9);
+        let normal = Point2::new(fx / free_length, fy / free_length);
+        return (Point2::new(-normal.y_m, normal.x_m), normal);
+    }
+    let tangent = Point2::new(tx / tangent_length, ty / tangent_length);
+    let mut normal = Point2::new(-tangent.y_m, tangent.x_m);
+    if normal.x_m * fx + normal.y_m * fy < 0.0 {
+        normal = Point2::new(-normal.x_m, -normal.y_m);
+    }
+    (tangent, normal)
+}
+
+/// The first pose (standoff × {1, 1.25, 1.5, 0.8}, shifted along the boundary by 0, ±2, ±4
+/// cells) that is free, clear of obstacles by the robot radius and reachable. Returns the
+/// (possibly shifted) tap point with it.
+fn approach_pose(
+    grid: &ClassifiedGrid,
+    surface: Point2,
+    tangent: Point2,
+    normal: Point2,
+    params: TapParams,
+    reachable: Option<&[bool]>,
+) -> Option<(Point2, Pose2D)> {
+    let yaw = (-normal.y_m).atan2(-normal.x_m);
+    for factor in [1.0, 1.25, 1.5, 0.8] {
+        for shift_cells in [0.0, 2.0, -2.0, 4.0, -4.0] {
+            let tap_point = offset(surface, tangent, shift_cells * grid.resolution_m);
+            let base = offset(tap_point, normal, params.standoff_m * factor);
+            let Some((x, y)) = grid.cell_of(base) else {
+                continue;
+            };
+            if grid.class(x, y) != CellClass::Free {
+                continue;
+            }
+            if let Some(reachable) = reachable {
+                if !reachable[grid.index(x, y)] {
+                    continue;
+                }
+            }
+            if clear(grid, x, y, params.robot_radius_m) {
+                return Some((tap_point, Pose2D::new(base.x_m, base.y_m, yaw)));
+            }
+        }
+    }
+    None
+}
+
+/// True when no occupied cell lies within `radius_m` of cell (x, y).
+fn clear(grid: &ClassifiedGrid, x: i32, y: i32, radius_m: f64) -> bool {
+    let r = (radius_m / grid.resolution_m).ceil() as i32;
+    let r_sq = (radius_m / grid.resolution_m).powi(2);
+    for dy in -r..=r {
+        for dx in -r..=r {
+            if ((dx * dx + dy * dy) as f64) <= r_sq && grid.class(x + dx, y + dy) == CellClass::Occupied {
+                return false;
+            }
+        }
+    }
+    true
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn short_segments_get_their_midpoint_long_ones_gamma_spacing() {
+        assert_eq!(tap_offsets(1.4, 1.0), vec![0.7]);
+        assert_eq!(tap_offsets(3.0, 1.0), vec![0.5, 1.5, 2.5]);
+        let offsets = tap_offsets(10.2, 2.0);
+        assert_eq!(offsets.len(), 5);
+        for pair in offsets.windows(2) {
+            assert!((pair[1] - pair[0] - 2.0).abs() < 1e-9);
+        }
+        assert!((offsets[0] - (10.2 - offsets[4])).abs() < 1e-9, "centred");
+    }
+}
