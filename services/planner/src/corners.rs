@@ -46,11 +46,9 @@ fn reflect101(i: i32, n: i32) -> i32 {
     }
 }
 
-pub fn good_features_to_track(grid: &ClassifiedGrid, params: CornerParams) -> Vec<Corner> {
+/// OpenCV's `cornerMinEigenVal` (3×3 Sobel) of the occupied mask at cell (x, y).
+pub fn min_eigen_value(grid: &ClassifiedGrid, block_size: u32, x: i32, y: i32) -> f32 {
     let (width, height) = (grid.width as i32, grid.height as i32);
-    if width < 3 || height < 3 {
-        return Vec::new();
-    }
     let intensity = |x: i32, y: i32| -> f32 {
         let (x, y) = (reflect101(x, width), reflect101(y, height));
         if grid.class(x, y) == CellClass::Occupied {
@@ -59,8 +57,8 @@ pub fn good_features_to_track(grid: &ClassifiedGrid, params: CornerParams) -> Ve
             0.0
         }
     };
-    let block = params.block_size.max(1) as i32;
-    let (block_from, block_to) = (-(block / 2), block - 1 - block / 2);
+    let block = block_size.max(1) as i32;
+    let (block_from, block_to) = block_range(block);
     let scale = 1.0 / (4.0 * block as f64 * 255.0) as f32;
     let gradient = |x: i32, y: i32| -> (f32, f32) {
         let dx = (intensity(x + 1, y - 1) + 2.0 * intensity(x + 1, y) + intensity(x + 1, y + 1))
@@ -69,20 +67,30 @@ pub fn good_features_to_track(grid: &ClassifiedGrid, params: CornerParams) -> Ve
             - (intensity(x - 1, y - 1) + 2.0 * intensity(x, y - 1) + intensity(x + 1, y - 1));
         (dx * scale, dy * scale)
     };
-    let min_eigen = |x: i32, y: i32| -> f32 {
-        let (mut a, mut b, mut c) = (0.0f32, 0.0f32, 0.0f32);
-        for by in block_from..=block_to {
-            for bx in block_from..=block_to {
-                let (gx, gy) = gradient(reflect101(x + bx, width), reflect101(y + by, height));
-                a += gx * gx;
-                b += gx * gy;
-                c += gy * gy;
-            }
+    let (mut a, mut b, mut c) = (0.0f32, 0.0f32, 0.0f32);
+    for by in block_from..=block_to {
+        for bx in block_from..=block_to {
+            let (gx, gy) = gradient(reflect101(x + bx, width), reflect101(y + by, height));
+            a += gx * gx;
+            b += gx * gy;
+            c += gy * gy;
         }
-        let (a, c) = (a * 0.5, c * 0.5);
-        (a + c) - ((a - c) * (a - c) + b * b).sqrt()
-    };
+    }
+    let (a, c) = (a * 0.5, c * 0.5);
+    (a + c) - ((a - c) * (a - c) + b * b).sqrt()
+}
 
+/// The box filter's extent around its anchor (OpenCV anchors at ksize / 2).
+fn block_range(block: i32) -> (i32, i32) {
+    (-(block / 2), block - 1 - block / 2)
+}
+
+pub fn good_features_to_track(grid: &ClassifiedGrid, params: CornerParams) -> Vec<Corner> {
+    let (width, height) = (grid.width as i32, grid.height as i32);
+    if width < 3 || height < 3 {
+        return Vec::new();
+    }
+    let (block_from, block_to) = block_range(params.block_size.max(1) as i32);
     // Cells where the response may be non-zero, plus one ring for the 3×3 local-max test.
     let reach = 1 + block_from.abs().max(block_to) + 1 + 1;
     let mut active = vec![false; grid.len()];
@@ -92,10 +100,12 @@ pub fn good_features_to_track(grid: &ClassifiedGrid, params: CornerParams) -> Ve
         let occupied = grid.class_at(index) == CellClass::Occupied;
         // An edge of the mask: an occupied cell with a non-occupied neighbour (or vice versa,
         // which is always within one cell of such an occupied cell).
-        if !occupied || !crate::grid::NEIGHBOURS_8.iter().any(|(dx, dy)| {
-            let (nx, ny) = (reflect101(x + dx, width), reflect101(y + dy, height));
-            grid.class(nx, ny) != CellClass::Occupied
-        }) {
+        if !occupied
+            || !crate::grid::NEIGHBOURS_8.iter().any(|(dx, dy)| {
+                let (nx, ny) = (reflect101(x + dx, width), reflect101(y + dy, height));
+                grid.class(nx, ny) != CellClass::Occupied
+            })
+        {
             continue;
         }
         for ny in (y - reach).max(0)..=(y + reach).min(height - 1) {
@@ -112,36 +122,47 @@ pub fn good_features_to_track(grid: &ClassifiedGrid, params: CornerParams) -> Ve
     let mut max_response = 0.0f32;
     for &cell in &active_cells {
         let (x, y) = grid.coords(cell);
-        let value = min_eigen(x, y);
+        let value = min_eigen_value(grid, params.block_size, x, y);
         response[cell] = value;
         max_response = max_response.max(value);
     }
     let threshold = (max_response as f64 * params.quality_level) as f32;
-    let kept = |value: f32| if value > threshold { value } else { 0.0 };
+    // Responses are compared on a grid of 1e-5 of the maximum: OpenCV's float rounding differs
+    // from ours in the last bits, and symmetric corners it computes as exact ties (then taken
+    // in reverse cell order) come out here a few ulps apart.
+    let step = (max_response as f64 * 1e-5).max(f64::MIN_POSITIVE);
+    let level = |value: f32| -> i64 {
+        if value > threshold {
+            (value as f64 / step).round() as i64
+        } else {
+            0
+        }
+    };
 
-    let mut candidates: Vec<(f32, usize)> = Vec::new();
+    let mut candidates: Vec<(i64, usize)> = Vec::new();
     for &cell in &active_cells {
         let (x, y) = grid.coords(cell);
         if x < 1 || y < 1 || x >= width - 1 || y >= height - 1 {
             continue;
         }
-        let value = kept(response[cell]);
-        if value == 0.0 {
+        let value = level(response[cell]);
+        if value == 0 {
             continue;
         }
         let is_max = crate::grid::NEIGHBOURS_8
             .iter()
-            .all(|(dx, dy)| kept(response[grid.index(x + dx, y + dy)]) <= value);
+            .all(|(dx, dy)| level(response[grid.index(x + dx, y + dy)]) <= value);
         if is_max {
             candidates.push((value, cell));
         }
     }
-    candidates.sort_unstable_by(|a, b| b.0.total_cmp(&a.0).then(b.1.cmp(&a.1)));
+    candidates.sort_unstable_by(|a, b| b.0.cmp(&a.0).then(b.1.cmp(&a.1)));
 
     let mut corners: Vec<Corner> = Vec::new();
     let min_distance_sq = params.min_distance_cells * params.min_distance_cells;
-    for (value, cell) in candidates {
+    for (_, cell) in candidates {
         let (x, y) = grid.coords(cell);
+        let value = response[cell];
         let too_close = min_distance_sq > 0.0
             && corners.iter().any(|c| {
                 let (dx, dy) = ((c.x - x) as f64, (c.y - y) as f64);
@@ -193,7 +214,9 @@ mod tests {
         // Box cells x 4..=9, y 2..=5 (rows counted from the bottom).
         for (vx, vy) in [(4, 2), (9, 2), (4, 5), (9, 5)] {
             assert!(
-                corners.iter().any(|c| (c.x - vx).abs() <= 1 && (c.y - vy).abs() <= 1),
+                corners
+                    .iter()
+                    .any(|c| (c.x - vx).abs() <= 1 && (c.y - vy).abs() <= 1),
                 "no corner near ({vx}, {vy}): {corners:?}"
             );
         }
@@ -209,7 +232,10 @@ mod tests {
             "........................",
         ]);
         let corners = good_features_to_track(&grid, params());
-        assert!(corners.is_empty(), "a wall through the image has no corner: {corners:?}");
+        assert!(
+            corners.is_empty(),
+            "a wall through the image has no corner: {corners:?}"
+        );
     }
 
     #[test]

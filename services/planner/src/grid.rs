@@ -141,7 +141,8 @@ mod tests {
 
     #[test]
     fn graded_cells_are_thresholded_not_compared_with_zero() {
-        let grid = OccupancyGrid::new(0, 0.1, 5, 1, Pose2D::default(), vec![0, 12, 50, 70, -1]).unwrap();
+        let grid =
+            OccupancyGrid::new(0, 0.1, 5, 1, Pose2D::default(), vec![0, 12, 50, 70, -1]).unwrap();
         let classified = ClassifiedGrid::new(&grid, Thresholds::default());
         let classes: Vec<_> = (0..5).map(|x| classified.class(x, 0)).collect();
         use CellClass::*;

@@ -179,7 +179,9 @@ fn clear(grid: &ClassifiedGrid, x: i32, y: i32, radius_m: f64) -> bool {
     let r_sq = (radius_m / grid.resolution_m).powi(2);
     for dy in -r..=r {
         for dx in -r..=r {
-            if ((dx * dx + dy * dy) as f64) <= r_sq && grid.class(x + dx, y + dy) == CellClass::Occupied {
+            if ((dx * dx + dy * dy) as f64) <= r_sq
+                && grid.class(x + dx, y + dy) == CellClass::Occupied
+            {
                 return false;
             }
         }
