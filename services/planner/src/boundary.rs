@@ -25,13 +25,13 @@ impl Boundary {
     pub fn extract(grid: &ClassifiedGrid, sigma_cells: usize) -> Self {
         let mut graph = UnGraph::<usize, ()>::default();
         let mut node_of_cell = vec![NONE; grid.len()];
-        for index in 0..grid.len() {
+        for (index, node) in node_of_cell.iter_mut().enumerate() {
             if grid.class_at(index) != CellClass::Occupied {
                 continue;
             }
             let (x, y) = grid.coords(index);
             if grid.has_neighbour(x, y, CellClass::Free) {
-                node_of_cell[index] = graph.add_node(index).index() as u32;
+                *node = graph.add_node(index).index() as u32;
             }
         }
         // Each edge once: to the right, and to the three neighbours in the next row.
