@@ -28,7 +28,7 @@ impl Default for PlanParams {
             gamma_m: 1.0,
             sigma_cells: 25,
             corner_quality_level: 0.01,
-            corner_min_distance_m: 0.5,
+            corner_min_distance_m: 0.2,
             corner_block_size: 3,
             standoff_m: 0.35,
         }
