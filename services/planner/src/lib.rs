@@ -14,6 +14,7 @@
 
 pub mod boundary;
 pub mod corners;
+pub mod frontiers;
 pub mod grid;
 pub mod segments;
 pub mod taps;

@@ -1,0 +1,229 @@
+//! Frontier exploration (Yamauchi 1997), chosen the way explore_lite does, by path distance.
+//!
+//! A frontier cell is a free cell with an unknown 4-neighbour; frontiers are 8-connected
+//! clusters of at least `min_cells`. The goal is the frontier with the lowest cost
+//! `potential_scale · path_distance − gain_scale · size` (explore_lite's cost, with the path
+//! through free space instead of a straight line), and within it the cell nearest the robot.
+//! Frontiers no path reaches, and those near a blacklisted goal (one the robot failed to reach),
+//! are skipped; exploration is complete when none is left.
+
+use std::collections::{BinaryHeap, VecDeque};
+
+use tapmap_schemas::{Point2, Pose2D};
+
+use crate::grid::{CellClass, ClassifiedGrid, NEIGHBOURS_8};
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FrontierParams {
+    pub min_cells: usize,
+    pub potential_scale: f64,
+    pub gain_scale: f64,
+    /// A frontier with a cell this close to a blacklisted goal is skipped.
+    pub blacklist_radius_m: f64,
+}
+
+impl Default for FrontierParams {
+    fn default() -> Self {
+        Self {
+            min_cells: 10,
+            potential_scale: 3.0,
+            gain_scale: 1.0,
+            blacklist_radius_m: 0.5,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Frontier {
+    pub cells: Vec<usize>,
+    pub centroid: Point2,
+    pub size_m: f64,
+    /// Path distance from the robot to its nearest cell; `None` when unreachable.
+    pub distance_m: Option<f64>,
+    /// Its cell nearest the robot by path.
+    pub nearest: Point2,
+    pub cost: Option<f64>,
+    pub blacklisted: bool,
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Exploration {
+    pub frontiers: Vec<Frontier>,
+    /// Index into `frontiers` of the chosen one, and the goal pose at its nearest cell facing
+    /// its centroid; `None` when exploration is complete.
+    pub goal: Option<(usize, Pose2D)>,
+}
+
+/// Path distances (metres) from `start` through free cells, 8-connected; `f64::INFINITY`
+/// where no path goes.
+pub fn distances_from(grid: &ClassifiedGrid, start: (i32, i32)) -> Vec<f64> {
+    const STRAIGHT: u32 = 1000;
+    const DIAGONAL: u32 = 1414;
+    let mut cost = vec![u32::MAX; grid.len()];
+    if grid.class(start.0, start.1) != CellClass::Free {
+        return vec![f64::INFINITY; grid.len()];
+    }
+    let start_index = grid.index(start.0, start.1);
+    cost[start_index] = 0;
+    let mut heap = BinaryHeap::from([std::cmp::Reverse((0u32, start_index))]);
+    while let Some(std::cmp::Reverse((c, index))) = heap.pop() {
+        if c > cost[index] {
+            continue;
+        }
+        let (x, y) = grid.coords(index);
+        for (dx, dy) in NEIGHBOURS_8 {
+            let (nx, ny) = (x + dx, y + dy);
+            if grid.class(nx, ny) != CellClass::Free {
+                continue;
+            }
+            let step = if dx != 0 && dy != 0 { DIAGONAL } else { STRAIGHT };
+            let next = grid.index(nx, ny);
+            let candidate = c + step;
+            if candidate < cost[next] {
+                cost[next] = candidate;
+                heap.push(std::cmp::Reverse((candidate, next)));
+            }
+        }
+    }
+    cost.into_iter()
+        .map(|c| {
+            if c == u32::MAX {
+                f64::INFINITY
+            } else {
+                c as f64 / STRAIGHT as f64 * grid.resolution_m
+            }
+        })
+        .collect()
+}
+
+/// Finds the frontiers and chooses the next goal for a robot at `robot`.
+pub fn explore(
+    grid: &ClassifiedGrid,
+    robot: Pose2D,
+    params: FrontierParams,
+    blacklist: &[Point2],
+) -> Exploration {
+    let is_frontier = |x: i32, y: i32| {
+        grid.class(x, y) == CellClass::Free
+            && [(1, 0), (-1, 0), (0, 1), (0, -1)]
+                .iter()
+                .any(|(dx, dy)| grid.class(x + dx, y + dy) == CellClass::Unknown)
+    };
+    let distances = grid
+        .cell_of(robot.position())
+        .map(|start| distances_from(grid, start));
+    let mut visited = vec![false; grid.len()];
+    let mut frontiers = Vec::new();
+    for index in 0..grid.len() {
+        let (x, y) = grid.coords(index);
+        if visited[index] || !is_frontier(x, y) {
+            continue;
+        }
+        let mut cells = Vec::new();
+        visited[index] = true;
+        let mut queue = VecDeque::from([index]);
+        while let Some(cell) = queue.pop_front() {
+            cells.push(cell);
+            let (cx, cy) = grid.coords(cell);
+            for (dx, dy) in NEIGHBOURS_8 {
+                let (nx, ny) = (cx + dx, cy + dy);
+                if nx < 0 || ny < 0 || nx >= grid.width as i32 || ny >= grid.height as i32 {
+                    continue;
+                }
+                let next = grid.index(nx, ny);
+                if !visited[next] && is_frontier(nx, ny) {
+                    visited[next] = true;
+                    queue.push_back(next);
+                }
+            }
+        }
+        if cells.len() < params.min_cells {
+            continue;
+        }
+        let centre = |cell: usize| {
+            let (x, y) = grid.coords(cell);
+            grid.centre(x as f64, y as f64)
+        };
+        let (sum_x, sum_y) = cells.iter().fold((0.0, 0.0), |(sx, sy), c| {
+            let p = centre(*c);
+            (sx + p.x_m, sy + p.y_m)
+        });
+        let centroid = Point2::new(sum_x / cells.len() as f64, sum_y / cells.len() as f64);
+        let nearest_cell = match &distances {
+            Some(d) => *cells
+                .iter()
+                .min_by(|a, b| d[**a].total_cmp(&d[**b]))
+                .unwrap_or(&cells[0]),
+            None => cells[0],
+        };
+        let distance_m = distances
+            .as_ref()
+            .map(|d| d[nearest_cell])
+            .filter(|d| d.is_finite());
+        let size_m = cells.len() as f64 * grid.resolution_m;
+        let blacklisted = blacklist.iter().any(|bad| {
+            cells
+                .iter()
+                .any(|c| centre(*c).distance_to(bad) <= params.blacklist_radius_m)
+        });
+        frontiers.push(Frontier {
+            cost: distance_m.map(|d| params.potential_scale * d - params.gain_scale * size_m),
+            nearest: centre(nearest_cell),
+            cells,
+            centroid,
+            size_m,
+            distance_m,
+            blacklisted,
+        });
+    }
+    let goal = frontiers
+        .iter()
+        .enumerate()
+        .filter(|(_, f)| !f.blacklisted)
+        .filter_map(|(i, f)| f.cost.map(|c| (i, c)))
+        .min_by(|a, b| a.1.total_cmp(&b.1))
+        .map(|(i, _)| {
+            let f = &frontiers[i];
+            let yaw = (f.centroid.y_m - f.nearest.y_m).atan2(f.centroid.x_m - f.nearest.x_m);
+            (i, Pose2D::new(f.nearest.x_m, f.nearest.y_m, yaw))
+        });
+    Exploration { frontiers, goal }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::boundary::tests::draw;
+
+    #[test]
+    fn the_nearest_reachable_frontier_is_chosen_and_blacklists_work() {
+        // A corridor with unknown at both ends; the robot near the left end. A walled-off
+        // pocket on the right with its own unknown edge is unreachable.
+        let grid = draw(&[
+            "##################################",
+            "?...........................#...?",
+            "?...........................#...?",
+            "?...........................#...?",
+            "##################################",
+        ]);
+        let params = FrontierParams { min_cells: 2, ..FrontierParams::default() };
+        let robot = Pose2D::new(0.45, 0.25, 0.0);
+        let exploration = explore(&grid, robot, params, &[]);
+        assert_eq!(exploration.frontiers.len(), 2, "left end and the pocket's edge");
+        let (index, goal) = exploration.goal.expect("a goal");
+        assert!(goal.x_m < 0.2, "the left end: {goal:?}");
+        assert!(exploration.frontiers[index].distance_m.is_some());
+        assert!(exploration.frontiers.iter().any(|f| f.distance_m.is_none()), "the pocket is unreachable");
+        // Blacklisting the left end leaves only the unreachable pocket: complete.
+        let exploration = explore(&grid, robot, params, &[goal.position()]);
+        assert_eq!(exploration.goal, None);
+    }
+
+    #[test]
+    fn a_closed_map_has_no_frontier() {
+        let grid = draw(&["######", "#....#", "#....#", "######"]);
+        let exploration = explore(&grid, Pose2D::new(0.25, 0.15, 0.0), FrontierParams::default(), &[]);
+        assert!(exploration.frontiers.is_empty());
+        assert_eq!(exploration.goal, None);
+    }
+}
