@@ -126,6 +126,34 @@ impl ClassifiedGrid {
         Some((x as i32, y as i32))
     }
 
+    /// A grid of `factor` × `factor` blocks, each classed by `merge` from its cells' classes.
+    pub fn coarsened(&self, factor: u32, merge: impl Fn(&[CellClass]) -> CellClass) -> Self {
+        let factor = factor.max(1);
+        let width = self.width.div_ceil(factor);
+        let height = self.height.div_ceil(factor);
+        let mut classes = Vec::with_capacity((width * height) as usize);
+        let mut block = Vec::with_capacity((factor * factor) as usize);
+        for by in 0..height {
+            for bx in 0..width {
+                block.clear();
+                for y in by * factor..((by + 1) * factor).min(self.height) {
+                    for x in bx * factor..((bx + 1) * factor).min(self.width) {
+                        block.push(self.class(x as i32, y as i32));
+                    }
+                }
+                classes.push(merge(&block));
+            }
+        }
+        Self {
+            width,
+            height,
+            resolution_m: self.resolution_m * factor as f64,
+            origin_x_m: self.origin_x_m,
+            origin_y_m: self.origin_y_m,
+            classes,
+        }
+    }
+
     /// True when any 8-neighbour of (x, y) has class `class`.
     pub fn has_neighbour(&self, x: i32, y: i32, class: CellClass) -> bool {
         NEIGHBOURS_8

@@ -18,6 +18,7 @@ pub mod frontiers;
 pub mod grid;
 pub mod segments;
 pub mod taps;
+pub mod tour;
 
 pub use grid::{CellClass, ClassifiedGrid, Thresholds};
 
