@@ -76,7 +76,11 @@ pub fn distances_from(grid: &ClassifiedGrid, start: (i32, i32)) -> Vec<f64> {
             if grid.class(nx, ny) != CellClass::Free {
                 continue;
             }
-            let step = if dx != 0 && dy != 0 { DIAGONAL } else { STRAIGHT };
+            let step = if dx != 0 && dy != 0 {
+                DIAGONAL
+            } else {
+                STRAIGHT
+            };
             let next = grid.index(nx, ny);
             let candidate = c + step;
             if candidate < cost[next] {
@@ -206,14 +210,24 @@ mod tests {
             "?...........................#...?",
             "##################################",
         ]);
-        let params = FrontierParams { min_cells: 2, ..FrontierParams::default() };
+        let params = FrontierParams {
+            min_cells: 2,
+            ..FrontierParams::default()
+        };
         let robot = Pose2D::new(0.45, 0.25, 0.0);
         let exploration = explore(&grid, robot, params, &[]);
-        assert_eq!(exploration.frontiers.len(), 2, "left end and the pocket's edge");
+        assert_eq!(
+            exploration.frontiers.len(),
+            2,
+            "left end and the pocket's edge"
+        );
         let (index, goal) = exploration.goal.expect("a goal");
         assert!(goal.x_m < 0.2, "the left end: {goal:?}");
         assert!(exploration.frontiers[index].distance_m.is_some());
-        assert!(exploration.frontiers.iter().any(|f| f.distance_m.is_none()), "the pocket is unreachable");
+        assert!(
+            exploration.frontiers.iter().any(|f| f.distance_m.is_none()),
+            "the pocket is unreachable"
+        );
         // Blacklisting the left end leaves only the unreachable pocket: complete.
         let exploration = explore(&grid, robot, params, &[goal.position()]);
         assert_eq!(exploration.goal, None);
@@ -222,7 +236,12 @@ mod tests {
     #[test]
     fn a_closed_map_has_no_frontier() {
         let grid = draw(&["######", "#....#", "#....#", "######"]);
-        let exploration = explore(&grid, Pose2D::new(0.25, 0.15, 0.0), FrontierParams::default(), &[]);
+        let exploration = explore(
+            &grid,
+            Pose2D::new(0.25, 0.15, 0.0),
+            FrontierParams::default(),
+            &[],
+        );
         assert!(exploration.frontiers.is_empty());
         assert_eq!(exploration.goal, None);
     }

@@ -45,12 +45,14 @@ pub struct TapPlanning {
 }
 
 /// Algorithm 1, lines 6–25, on one grid. With a robot pose, approach poses must be reachable
-/// from it through free space.
+/// from it through free space. `tapped` are the points already tapped (from the mapper): only
+/// what they do not cover is planned.
 pub fn plan_taps(
     grid: &OccupancyGrid,
     params: &PlanParams,
     thresholds: Thresholds,
     robot: Option<Pose2D>,
+    tapped: &[tapmap_schemas::Point2],
 ) -> TapPlanning {
     let mut timings_ms = Vec::new();
     let mut clock = Instant::now();
@@ -86,6 +88,7 @@ pub fn plan_taps(
             robot_radius_m: DEFAULT_ROBOT_RADIUS_M,
         },
         reachable.as_deref(),
+        tapped,
     );
     lap("taps", &mut timings_ms);
     TapPlanning {

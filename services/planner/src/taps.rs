@@ -9,6 +9,9 @@ use crate::{
     segments::Segment,
 };
 
+/// How far (m) a tapped point may lie from a segment's boundary cells and still count on it.
+pub const ANCHOR_TOLERANCE_M: f64 = 0.25;
+
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TapParams {
     /// Spacing of taps along a segment (γ).
@@ -67,16 +70,84 @@ pub fn reachable_from(grid: &ClassifiedGrid, start: (i32, i32)) -> Vec<bool> {
     reachable
 }
 
-/// Places taps on every segment. With `reachable`, approach poses must lie in it.
+/// Where to tap a segment that already holds taps at `anchors` (arc positions, sorted): the
+/// continuation γ apart outwards from the outermost ones, and the gaps between them filled
+/// evenly when they are at least 1.5 γ (Algorithm 1's extended map: only what is new).
+pub fn extension_offsets(length_m: f64, gamma_m: f64, anchors: &[f64]) -> Vec<f64> {
+    let (Some(&first), Some(&last)) = (anchors.first(), anchors.last()) else {
+        return tap_offsets(length_m, gamma_m);
+    };
+    let mut offsets = Vec::new();
+    let mut along = first - gamma_m;
+    while along >= 0.0 {
+        offsets.push(along);
+        along -= gamma_m;
+    }
+    offsets.reverse();
+    for pair in anchors.windows(2) {
+        let gap = pair[1] - pair[0];
+        if gap >= 1.5 * gamma_m {
+            let count = (gap / gamma_m).round() as usize;
+            let step = gap / count as f64;
+            offsets.extend((1..count).map(|k| pair[0] + k as f64 * step));
+        }
+    }
+    let mut along = last + gamma_m;
+    while along <= length_m {
+        offsets.push(along);
+        along += gamma_m;
+    }
+    offsets
+}
+
+/// Arc positions of already-tapped points on each segment: a point belongs to the segment whose
+/// boundary cell is nearest, if within `tolerance_m`.
+pub fn anchors(
+    grid: &ClassifiedGrid,
+    segments: &[Segment],
+    tapped: &[Point2],
+    tolerance_m: f64,
+) -> Vec<Vec<f64>> {
+    let mut anchors = vec![Vec::new(); segments.len()];
+    for point in tapped {
+        let mut best: Option<(f64, usize, f64)> = None;
+        for (s, segment) in segments.iter().enumerate() {
+            for (cell, along) in segment.path.iter().zip(&segment.along_m) {
+                let (x, y) = grid.coords(*cell);
+                let d = grid.centre(x as f64, y as f64).distance_to(point);
+                if d <= tolerance_m && best.is_none_or(|b| d < b.0) {
+                    best = Some((d, s, *along));
+                }
+            }
+        }
+        if let Some((_, s, along)) = best {
+            anchors[s].push(along);
+        }
+    }
+    for list in &mut anchors {
+        list.sort_by(f64::total_cmp);
+    }
+    anchors
+}
+
+/// Places taps on every segment, skipping what `tapped` (points already tapped) covers. With
+/// `reachable`, approach poses must lie in it.
 pub fn place(
     grid: &ClassifiedGrid,
     segments: &[Segment],
     params: TapParams,
     reachable: Option<&[bool]>,
+    tapped: &[Point2],
 ) -> Vec<TapPoint> {
+    let anchors = anchors(
+        grid,
+        segments,
+        tapped,
+        ANCHOR_TOLERANCE_M.max(grid.resolution_m * 2.0),
+    );
     let mut taps = Vec::new();
-    for segment in segments {
-        for along in tap_offsets(segment.length_m, params.gamma_m) {
+    for (segment, anchors) in segments.iter().zip(&anchors) {
+        for along in extension_offsets(segment.length_m, params.gamma_m, anchors) {
             let index = segment
                 .along_m
                 .iter()
@@ -203,5 +274,20 @@ mod tests {
             assert!((pair[1] - pair[0] - 2.0).abs() < 1e-9);
         }
         assert!((offsets[0] - (10.2 - offsets[4])).abs() < 1e-9, "centred");
+    }
+
+    #[test]
+    fn a_grown_segment_is_tapped_only_where_it_is_new() {
+        // Tapped at 0.5 and 1.5 m when it was 2 m long; now it is 5 m.
+        assert_eq!(
+            extension_offsets(5.0, 1.0, &[0.5, 1.5]),
+            vec![2.5, 3.5, 4.5]
+        );
+        // A gap of 3 m between two taps gets two more; short gaps none.
+        assert_eq!(extension_offsets(4.0, 1.0, &[0.5, 3.5]), vec![1.5, 2.5]);
+        assert_eq!(extension_offsets(2.0, 1.0, &[0.6, 1.6]), Vec::<f64>::new());
+        // Growth at the start too.
+        assert_eq!(extension_offsets(3.0, 1.0, &[2.5]), vec![0.5, 1.5]);
+        assert_eq!(extension_offsets(3.0, 1.0, &[]), tap_offsets(3.0, 1.0));
     }
 }

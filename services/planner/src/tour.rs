@@ -19,7 +19,10 @@ pub const COARSE_CELL_M: f64 = 0.2;
 /// straight-line distance times `UNREACHABLE_PENALTY`, so a tour still exists.
 pub fn path_distances(grid: &ClassifiedGrid, stops: &[Point2]) -> Vec<Vec<f64>> {
     const UNREACHABLE_PENALTY: f64 = 10.0;
-    let coarse = coarsen(grid, (COARSE_CELL_M / grid.resolution_m).round().max(1.0) as u32);
+    let coarse = coarsen(
+        grid,
+        (COARSE_CELL_M / grid.resolution_m).round().max(1.0) as u32,
+    );
     let cells: Vec<Option<(i32, i32)>> = stops.iter().map(|p| nearest_free(&coarse, *p)).collect();
     let n = stops.len();
     let mut matrix = vec![vec![0.0; n]; n];
@@ -37,7 +40,9 @@ pub fn path_distances(grid: &ClassifiedGrid, stops: &[Point2]) -> Vec<Vec<f64>> 
             if i == j {
                 continue;
             }
-            let through = cells[j].map(|(x, y)| field[coarse.index(x, y)]).unwrap_or(f64::INFINITY);
+            let through = cells[j]
+                .map(|(x, y)| field[coarse.index(x, y)])
+                .unwrap_or(f64::INFINITY);
             matrix[i][j] = if through.is_finite() {
                 // Coarse distances run between cell centres; never shorter than straight.
                 through.max(stops[i].distance_to(&stops[j]))
@@ -202,7 +207,11 @@ fn or_move(d: &[Vec<f64>], order: &mut [usize], i: usize, run: usize) -> bool {
             continue;
         }
         for reversed in [false, true] {
-            let (head, tail) = if reversed { (last, first) } else { (first, last) };
+            let (head, tail) = if reversed {
+                (last, first)
+            } else {
+                (first, last)
+            };
             let cost = d[u][head] + v.map_or(0.0, |v| d[tail][v] - d[u][v]);
             if cost + 1e-9 < gain && best.is_none_or(|b| cost < b.0) {
                 best = Some((cost, at, reversed));

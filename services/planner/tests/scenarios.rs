@@ -7,6 +7,16 @@ use tapmap_schemas::{OccupancyGrid, PlanParams, Pose2D};
 
 const RESOLUTION: f32 = 0.05;
 
+/// A plan with no taps made yet.
+fn plan(
+    grid: &OccupancyGrid,
+    params: &PlanParams,
+    thresholds: Thresholds,
+    robot: Option<Pose2D>,
+) -> TapPlanning {
+    plan_taps(grid, params, thresholds, robot, &[])
+}
+
 /// A grid drawn top row first: '#' occupied, '.' free, '?' unknown; `occupied`/`free` set the
 /// values used (graded maps).
 fn draw(rows: &[String], occupied: i8, free: i8) -> OccupancyGrid {
@@ -83,7 +93,7 @@ fn a_box_against_a_wall_gives_its_three_sides_and_the_wall_either_side() {
     let rows = canvas(60, 40, &[(0, 0, 60, 3), (22, 3, 32, 12)]);
     let grid = draw(&rows, 100, 0);
     let robot = Pose2D::new(1.5, 1.5, 0.0);
-    let planning = plan_taps(&grid, &params(1.0), Thresholds::default(), Some(robot));
+    let planning = plan(&grid, &params(1.0), Thresholds::default(), Some(robot));
     assert_eq!(planning.components, 1, "box and wall touch: one boundary");
     assert_eq!(
         planning.segments.len(),
@@ -128,7 +138,7 @@ fn a_door_flush_with_a_wall_is_one_segment_tapped_every_gamma() {
     let rows = canvas(120, 30, &[(0, 0, 120, 3)]);
     let grid = draw(&rows, 100, 0);
     for (gamma, expected) in [(0.5, 12), (1.0, 6), (2.0, 3)] {
-        let planning = plan_taps(&grid, &params(gamma), Thresholds::default(), None);
+        let planning = plan(&grid, &params(gamma), Thresholds::default(), None);
         assert_eq!(planning.segments.len(), 1, "gamma {gamma}");
         assert_eq!(planning.taps.len(), expected, "gamma {gamma}");
         let xs: Vec<f64> = planning.taps.iter().map(|t| t.tap_point.x_m).collect();
@@ -164,7 +174,7 @@ fn an_l_shaped_room_splits_at_its_six_corners() {
     }
     rows = cells.into_iter().map(|r| r.into_iter().collect()).collect();
     let grid = draw(&rows, 100, 0);
-    let planning = plan_taps(
+    let planning = plan(
         &grid,
         &params(0.5),
         Thresholds::default(),
@@ -180,13 +190,13 @@ fn an_l_shaped_room_splits_at_its_six_corners() {
 #[test]
 fn a_graded_map_plans_like_its_trinary_twin() {
     let rows = canvas(60, 40, &[(0, 0, 60, 3), (22, 3, 32, 12)]);
-    let trinary = plan_taps(
+    let trinary = plan(
         &draw(&rows, 100, 0),
         &params(1.0),
         Thresholds::default(),
         None,
     );
-    let graded = plan_taps(
+    let graded = plan(
         &draw(&rows, 78, 7),
         &params(1.0),
         Thresholds::default(),
@@ -210,7 +220,7 @@ fn a_box_the_robot_cannot_reach_gets_no_approach() {
         ],
     );
     let grid = draw(&rows, 100, 0);
-    let planning = plan_taps(
+    let planning = plan(
         &grid,
         &params(1.0),
         Thresholds::default(),
@@ -241,7 +251,7 @@ fn every_shared_map_gets_tap_points_with_valid_approaches() {
             continue;
         }
         let grid = tapmap_mapio::load_map(&path).unwrap();
-        let planning = plan_taps(&grid, &PlanParams::default(), Thresholds::default(), None);
+        let planning = plan(&grid, &PlanParams::default(), Thresholds::default(), None);
         check_approaches(&grid, &planning);
         if path
             .file_name()
@@ -277,7 +287,7 @@ fn print_shared_map_stats() {
             continue;
         }
         let grid = tapmap_mapio::load_map(&path).unwrap();
-        let planning = plan_taps(&grid, &PlanParams::default(), Thresholds::default(), None);
+        let planning = plan(&grid, &PlanParams::default(), Thresholds::default(), None);
         let with_approach = planning
             .taps
             .iter()
@@ -290,4 +300,25 @@ fn print_shared_map_stats() {
             planning.corners.len(), planning.segments.len(), planning.taps.len(), with_approach, planning.timings_ms
         );
     }
+}
+
+#[test]
+fn a_wall_that_grew_is_tapped_only_where_it_is_new() {
+    // First the robot saw 3 m of wall and tapped it every metre; then the wall grew to 6 m.
+    let short = draw(&canvas(60, 30, &[(0, 0, 60, 3)]), 100, 0);
+    let first = plan(&short, &params(1.0), Thresholds::default(), None);
+    assert_eq!(first.taps.len(), 3);
+    let tapped: Vec<_> = first.taps.iter().map(|t| t.tap_point).collect();
+    let mut rows = canvas(120, 30, &[(0, 0, 120, 3)]);
+    // The new part was unknown before; now all of it is mapped.
+    rows.iter_mut().for_each(|r| r.truncate(120));
+    let long = draw(&rows, 100, 0);
+    let second = plan_taps(&long, &params(1.0), Thresholds::default(), None, &tapped);
+    let xs: Vec<f64> = second.taps.iter().map(|t| t.tap_point.x_m).collect();
+    assert_eq!(xs.len(), 3, "only the new 3 m: {xs:?}");
+    let last_old = tapped.iter().map(|p| p.x_m).fold(f64::MIN, f64::max);
+    assert!(
+        (xs[0] - last_old - 1.0).abs() < 0.08,
+        "spaced γ from the last tap: {xs:?} after {last_old}"
+    );
 }
