@@ -8,10 +8,12 @@
 //! * [`save_material_layer`] writes the material map as an indexed PNG with a YAML whose
 //!   `classes:` table names each index, and [`save_overlay`] a picture of both for people.
 
+mod canvas;
 mod error;
 mod mapserver;
 mod material;
 
+pub use canvas::Canvas;
 pub use error::MapIoError;
 pub use mapserver::{load_map, save_map, MapMetadata, MapMode, SaveThresholds};
 pub use material::{material_layer, save_material_layer, save_overlay};

@@ -101,3 +101,100 @@ pub fn plan_taps(
         timings_ms,
     }
 }
+
+/// A whole plan: the taps, the order to visit them, and where to explore next.
+#[derive(Debug, Clone)]
+pub struct Plan {
+    pub planning: TapPlanning,
+    /// Indices into `planning.taps` (only taps with an approach pose), in visiting order.
+    pub tour: Vec<usize>,
+    /// Path length from the robot through the tour's approach poses, metres.
+    pub tour_length_m: f64,
+    pub exploration: frontiers::Exploration,
+}
+
+/// Algorithm 1's planning for a robot at `robot`: tap points (only what `tapped` does not cover),
+/// the tour through them, and the next frontier (skipping `blacklist`ed goals).
+pub fn plan(
+    grid: &OccupancyGrid,
+    params: &PlanParams,
+    thresholds: Thresholds,
+    robot: Pose2D,
+    tapped: &[tapmap_schemas::Point2],
+    blacklist: &[tapmap_schemas::Point2],
+) -> Plan {
+    let mut planning = plan_taps(grid, params, thresholds, Some(robot), tapped);
+    let classified = ClassifiedGrid::new(grid, thresholds);
+    let clock = Instant::now();
+    let visitable: Vec<usize> = (0..planning.taps.len())
+        .filter(|i| planning.taps[*i].approach.is_some())
+        .collect();
+    let mut stops = vec![robot.position()];
+    stops.extend(
+        visitable
+            .iter()
+            .filter_map(|i| planning.taps[*i].approach.map(|a| a.position())),
+    );
+    let distances = tour::path_distances(&classified, &stops);
+    let order = tour::solve(&distances);
+    let tour_length_m = tour::length(&distances, &order);
+    let tour: Vec<usize> = order
+        .iter()
+        .skip(1)
+        .map(|node| visitable[node - 1])
+        .collect();
+    planning
+        .timings_ms
+        .push(("tour", clock.elapsed().as_secs_f64() * 1e3));
+    let clock = Instant::now();
+    let exploration = frontiers::explore(
+        &classified,
+        robot,
+        frontiers::FrontierParams::default(),
+        blacklist,
+    );
+    planning
+        .timings_ms
+        .push(("frontiers", clock.elapsed().as_secs_f64() * 1e3));
+    Plan {
+        planning,
+        tour,
+        tour_length_m,
+        exploration,
+    }
+}
+
+impl Plan {
+    /// The plan as the wire message the planner service answers with.
+    pub fn to_message(&self, map_stamp_ns: u64, params: PlanParams) -> tapmap_schemas::TapPlan {
+        let segments = &self.planning.segments;
+        let taps: Vec<tapmap_schemas::PlannedTap> = self
+            .tour
+            .iter()
+            .filter_map(|i| {
+                let tap = &self.planning.taps[*i];
+                let approach = tap.approach?;
+                let segment = &segments[tap.segment as usize];
+                Some(tapmap_schemas::PlannedTap {
+                    tap_point: tap.tap_point,
+                    tap_yaw_rad: tap.tap_yaw_rad,
+                    approach,
+                    segment: tapmap_schemas::SegmentRef {
+                        segment_id: segment.id,
+                        start: segment.start,
+                        end: segment.end,
+                    },
+                })
+            })
+            .collect();
+        tapmap_schemas::TapPlan {
+            map_stamp_ns,
+            params,
+            tour: (0..taps.len() as u32).collect(),
+            taps,
+            tour_length_m: self.tour_length_m,
+            frontier_goal: self.exploration.goal.map(|(_, pose)| pose),
+            exploration_complete: self.exploration.goal.is_none(),
+        }
+    }
+}

@@ -17,6 +17,9 @@ pub struct Segment {
     /// Arc length at each path cell, metres from the first.
     pub along_m: Vec<f64>,
     pub length_m: f64,
+    /// Map-frame centres of the first and last path cells.
+    pub start: tapmap_schemas::Point2,
+    pub end: tapmap_schemas::Point2,
 }
 
 /// Cuts every component at its corners (boundary cells within `cut_radius_cells` of a corner
@@ -85,8 +88,14 @@ pub fn split(
                 }
                 along_m.push(length);
             }
+            let centre = |cell: usize| {
+                let (x, y) = grid.coords(cell);
+                grid.centre(x as f64, y as f64)
+            };
             segments.push(Segment {
                 id: segments.len() as u64,
+                start: centre(path[0]),
+                end: centre(path[path.len() - 1]),
                 component: component_index,
                 path,
                 along_m,

@@ -17,6 +17,7 @@ pub const COARSE_CELL_M: f64 = 0.2;
 
 /// The symmetric matrix of path distances between `stops` (metres). Pairs no path joins get the
 /// straight-line distance times `UNREACHABLE_PENALTY`, so a tour still exists.
+#[allow(clippy::needless_range_loop)] // a symmetric matrix reads best by index
 pub fn path_distances(grid: &ClassifiedGrid, stops: &[Point2]) -> Vec<Vec<f64>> {
     const UNREACHABLE_PENALTY: f64 = 10.0;
     let coarse = coarsen(

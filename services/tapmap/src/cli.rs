@@ -31,6 +31,9 @@ pub enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Plan on a map_server map: tap points (boundaries, corners, segments, γ spacing), the tour
+    /// through them, and the next frontier. Needs no running service.
+    Plan(crate::plan_cmd::PlanArgs),
     /// Read, export or import the material map held by the mapper.
     #[command(subcommand)]
     Map(MapCommand),

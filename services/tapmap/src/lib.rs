@@ -3,5 +3,6 @@
 pub mod cli;
 pub mod launcher;
 pub mod map_cmd;
+pub mod plan_cmd;
 pub mod profile;
 pub mod status;
