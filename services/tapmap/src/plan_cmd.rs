@@ -17,7 +17,7 @@ pub struct PlanArgs {
     pub gamma: f64,
     /// The robot's pose `x,y[,yaw]` in the map frame (default: the free cell nearest the map's
     /// centre).
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     pub robot: Option<String>,
     /// Minimum boundary component length (σ), cells.
     #[arg(long, default_value_t = 25)]
