@@ -40,6 +40,8 @@ impl Default for PlanParams {
 pub struct PlanRequest {
     pub map_from_base_link: Pose2D,
     pub params: PlanParams,
+    /// Frontier goals the robot failed to reach: frontiers near them are skipped.
+    pub blacklist: Vec<Point2>,
 }
 
 impl Message for PlanRequest {
@@ -47,6 +49,9 @@ impl Message for PlanRequest {
 
     fn validate(&self) -> Result<(), InvalidMessage> {
         self.map_from_base_link.validate("map_from_base_link")?;
+        for point in &self.blacklist {
+            point.validate("blacklist")?;
+        }
         finite("gamma_m", self.params.gamma_m)?;
         if self.params.gamma_m <= 0.0 {
             return Err(InvalidMessage::new("gamma_m must be positive"));

@@ -17,6 +17,7 @@ pub mod corners;
 pub mod frontiers;
 pub mod grid;
 pub mod segments;
+pub mod service;
 pub mod taps;
 pub mod tour;
 

@@ -63,9 +63,11 @@ pub enum MapCommand {
 pub enum ServiceCommand {
     /// The material map's system of record.
     Mapper(tapmap_mapper::MapperArgs),
+    /// Tap plans and frontiers on query (stateless).
+    Planner(tapmap_planner::service::PlannerArgs),
 }
 
 impl ServiceCommand {
     /// The names `tapmap service` accepts, for checking profiles.
-    pub const NAMES: &'static [&'static str] = &["mapper"];
+    pub const NAMES: &'static [&'static str] = &["mapper", "planner"];
 }

@@ -34,15 +34,24 @@ async fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Map(MapCommand::Get { json }) => tapmap::map_cmd::get(&common, json).await,
         Command::Map(MapCommand::Export { out }) => tapmap::map_cmd::export(&common, &out).await,
         Command::Map(MapCommand::Import { file }) => tapmap::map_cmd::import(&common, &file).await,
-        Command::Service(ServiceCommand::Mapper(args)) => {
+        Command::Service(service) => {
             let (session, keys, shutdown) = tapmap_runtime::start(&common)
                 .await
                 .context("cannot join the Zenoh network")?;
-            tapmap_mapper::run(session.clone(), keys, args, shutdown)
-                .await
-                .context("mapper failed")?;
+            let result = match service {
+                ServiceCommand::Mapper(args) => {
+                    tapmap_mapper::run(session.clone(), keys, args, shutdown)
+                        .await
+                        .context("mapper failed")
+                }
+                ServiceCommand::Planner(args) => {
+                    tapmap_planner::service::run(session.clone(), keys, args, shutdown)
+                        .await
+                        .context("planner failed")
+                }
+            };
             session.close().await.ok();
-            Ok(())
+            result
         }
     }
 }
