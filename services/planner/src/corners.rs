@@ -46,10 +46,11 @@ fn reflect101(i: i32, n: i32) -> i32 {
     }
 }
 
-/// OpenCV's `cornerMinEigenVal` (3×3 Sobel) of the occupied mask at cell (x, y).
-pub fn min_eigen_value(grid: &ClassifiedGrid, block_size: u32, x: i32, y: i32) -> f32 {
+/// The scaled 3×3 Sobel gradient of the occupied mask, as OpenCV's cornerMinEigenVal takes it
+/// (scale 1 / (4 · blockSize · 255), BORDER_REFLECT_101).
+fn gradient_fn(grid: &ClassifiedGrid) -> impl Fn(i32, i32, u32) -> (f32, f32) + '_ {
     let (width, height) = (grid.width as i32, grid.height as i32);
-    let intensity = |x: i32, y: i32| -> f32 {
+    let intensity = move |x: i32, y: i32| -> f32 {
         let (x, y) = (reflect101(x, width), reflect101(y, height));
         if grid.class(x, y) == CellClass::Occupied {
             255.0
@@ -57,27 +58,41 @@ pub fn min_eigen_value(grid: &ClassifiedGrid, block_size: u32, x: i32, y: i32) -
             0.0
         }
     };
-    let block = block_size.max(1) as i32;
-    let (block_from, block_to) = block_range(block);
-    let scale = 1.0 / (4.0 * block as f64 * 255.0) as f32;
-    let gradient = |x: i32, y: i32| -> (f32, f32) {
+    move |x: i32, y: i32, block_size: u32| -> (f32, f32) {
+        let scale = 1.0 / (4.0 * block_size.max(1) as f64 * 255.0) as f32;
         let dx = (intensity(x + 1, y - 1) + 2.0 * intensity(x + 1, y) + intensity(x + 1, y + 1))
             - (intensity(x - 1, y - 1) + 2.0 * intensity(x - 1, y) + intensity(x - 1, y + 1));
         let dy = (intensity(x - 1, y + 1) + 2.0 * intensity(x, y + 1) + intensity(x + 1, y + 1))
             - (intensity(x - 1, y - 1) + 2.0 * intensity(x, y - 1) + intensity(x + 1, y - 1));
         (dx * scale, dy * scale)
-    };
+    }
+}
+
+/// The smaller eigenvalue of the structure tensor from its block sums, as OpenCV computes it.
+fn eigen_from_sums(a: f32, b: f32, c: f32) -> f32 {
+    let (a, c) = (a * 0.5, c * 0.5);
+    (a + c) - ((a - c) * (a - c) + b * b).sqrt()
+}
+
+/// OpenCV's `cornerMinEigenVal` (3×3 Sobel) of the occupied mask at cell (x, y).
+pub fn min_eigen_value(grid: &ClassifiedGrid, block_size: u32, x: i32, y: i32) -> f32 {
+    let (width, height) = (grid.width as i32, grid.height as i32);
+    let gradient = gradient_fn(grid);
+    let (block_from, block_to) = block_range(block_size.max(1) as i32);
     let (mut a, mut b, mut c) = (0.0f32, 0.0f32, 0.0f32);
     for by in block_from..=block_to {
         for bx in block_from..=block_to {
-            let (gx, gy) = gradient(reflect101(x + bx, width), reflect101(y + by, height));
+            let (gx, gy) = gradient(
+                reflect101(x + bx, width),
+                reflect101(y + by, height),
+                block_size,
+            );
             a += gx * gx;
             b += gx * gy;
             c += gy * gy;
         }
     }
-    let (a, c) = (a * 0.5, c * 0.5);
-    (a + c) - ((a - c) * (a - c) + b * b).sqrt()
+    eigen_from_sums(a, b, c)
 }
 
 /// The box filter's extent around its anchor (OpenCV anchors at ksize / 2).
@@ -118,11 +133,34 @@ pub fn good_features_to_track(grid: &ClassifiedGrid, params: CornerParams) -> Ve
             }
         }
     }
+    // Gradients once per cell that a block sum reads (the active cells' block neighbourhoods),
+    // then the block sums from them: each gradient is read by blockSize² cells.
+    let mut gradient_x = vec![0.0f32; grid.len()];
+    let mut gradient_y = vec![0.0f32; grid.len()];
+    let mut has_gradient = vec![false; grid.len()];
+    let gradient_of = gradient_fn(grid);
     let mut response = vec![0.0f32; grid.len()];
     let mut max_response = 0.0f32;
     for &cell in &active_cells {
         let (x, y) = grid.coords(cell);
-        let value = min_eigen_value(grid, params.block_size, x, y);
+        let (mut a, mut b, mut c) = (0.0f32, 0.0f32, 0.0f32);
+        for by in block_from..=block_to {
+            for bx in block_from..=block_to {
+                let (gx, gy) = (reflect101(x + bx, width), reflect101(y + by, height));
+                let at = grid.index(gx, gy);
+                if !has_gradient[at] {
+                    let (dx, dy) = gradient_of(gx, gy, params.block_size);
+                    gradient_x[at] = dx;
+                    gradient_y[at] = dy;
+                    has_gradient[at] = true;
+                }
+                let (dx, dy) = (gradient_x[at], gradient_y[at]);
+                a += dx * dx;
+                b += dx * dy;
+                c += dy * dy;
+            }
+        }
+        let value = eigen_from_sums(a, b, c);
         response[cell] = value;
         max_response = max_response.max(value);
     }
@@ -158,18 +196,34 @@ pub fn good_features_to_track(grid: &ClassifiedGrid, params: CornerParams) -> Ve
     }
     candidates.sort_unstable_by(|a, b| b.0.cmp(&a.0).then(b.1.cmp(&a.1)));
 
+    // minDistance as OpenCV applies it: accepted corners kept in buckets of that size, so a
+    // candidate is checked against the 3×3 buckets around it only.
     let mut corners: Vec<Corner> = Vec::new();
-    let min_distance_sq = params.min_distance_cells * params.min_distance_cells;
+    let min_distance = params.min_distance_cells;
+    let min_distance_sq = min_distance * min_distance;
+    let bucket = min_distance.max(1.0);
+    let bucket_of = |x: i32, y: i32| ((x as f64 / bucket) as i64, (y as f64 / bucket) as i64);
+    let mut buckets: std::collections::HashMap<(i64, i64), Vec<(i32, i32)>> =
+        std::collections::HashMap::new();
     for (_, cell) in candidates {
         let (x, y) = grid.coords(cell);
         let value = response[cell];
-        let too_close = min_distance_sq > 0.0
-            && corners.iter().any(|c| {
-                let (dx, dy) = ((c.x - x) as f64, (c.y - y) as f64);
-                dx * dx + dy * dy < min_distance_sq
+        if min_distance_sq > 0.0 {
+            let (bx, by) = bucket_of(x, y);
+            let too_close = (bx - 1..=bx + 1).any(|nx| {
+                (by - 1..=by + 1).any(|ny| {
+                    buckets.get(&(nx, ny)).is_some_and(|list| {
+                        list.iter().any(|(cx, cy)| {
+                            let (dx, dy) = ((cx - x) as f64, (cy - y) as f64);
+                            dx * dx + dy * dy < min_distance_sq
+                        })
+                    })
+                })
             });
-        if too_close {
-            continue;
+            if too_close {
+                continue;
+            }
+            buckets.entry((bx, by)).or_default().push((x, y));
         }
         corners.push(Corner {
             x,
