@@ -106,8 +106,11 @@ pub fn good_features_to_track(grid: &ClassifiedGrid, params: CornerParams) -> Ve
         return Vec::new();
     }
     let (block_from, block_to) = block_range(params.block_size.max(1) as i32);
-    // Cells where the response may be non-zero, plus one ring for the 3×3 local-max test.
-    let reach = 1 + block_from.abs().max(block_to) + 1 + 1;
+    // Cells where the response may be non-zero. A gradient is non-zero only within one cell of
+    // an edge cell (an occupied cell with a non-occupied neighbour), so a block sum only within
+    // 1 + the block's radius. Outside, the response is zero, which is also what the 3×3
+    // local-max test reads there.
+    let reach = 1 + block_from.abs().max(block_to);
     let mut active = vec![false; grid.len()];
     let mut active_cells = Vec::new();
     for index in 0..grid.len() {
