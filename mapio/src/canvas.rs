@@ -71,6 +71,17 @@ impl Canvas {
         }
     }
 
+    /// Paints grid cell (column, row) and `grow` pixels around it.
+    pub fn fill_cell(&mut self, column: u32, row: u32, grow: u32, color: [u8; 3]) {
+        let top = (self.grid_height - 1 - row.min(self.grid_height - 1)) * self.scale;
+        let left = column * self.scale;
+        for y in top as i64 - grow as i64..(top + self.scale + grow) as i64 {
+            for x in left as i64 - grow as i64..(left + self.scale + grow) as i64 {
+                self.put(x, y, color);
+            }
+        }
+    }
+
     /// A line `width` pixels wide.
     pub fn line(&mut self, from: Point2, to: Point2, width: u32, color: [u8; 3]) {
         let (x0, y0) = self.pixel(from);

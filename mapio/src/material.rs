@@ -4,7 +4,7 @@ use tapmap_schemas::{Material, MaterialMap, OccupancyGrid, Point2};
 
 use crate::{
     mapserver::{flip_rows, image_beside, write_file},
-    MapIoError,
+    Canvas, MapIoError,
 };
 
 /// Index 0 of the material layer: no material known in that cell.
@@ -135,112 +135,26 @@ pub fn save_overlay(
     map: &MaterialMap,
     png_path: &Path,
 ) -> Result<(), MapIoError> {
-    let scale = (1200 / grid.width.max(grid.height).max(1)).clamp(1, 8);
-    let (width, height) = (grid.width * scale, grid.height * scale);
-    let mut picture = image::RgbImage::new(width, height);
-    for (index, cell) in grid.cells_i8().enumerate() {
-        let (column, row) = (index as u32 % grid.width, index as u32 / grid.width);
-        let grey = match cell {
-            c if c < 0 => 180,
-            c if c >= 65 => 0,
-            c if c <= 19 => 255,
-            c => 255 - (c as u32 * 255 / 100) as u8,
-        };
-        fill(&mut picture, column, row, grid.height, scale, 0, [grey; 3]);
-    }
+    let mut canvas = Canvas::new(grid);
+    let scale = canvas.scale();
     let layer = material_layer(grid, map);
-    let materials = Material::ALL;
     for (index, value) in layer.iter().enumerate() {
         if *value != NONE_INDEX {
             let (column, row) = (index as u32 % grid.width, index as u32 / grid.width);
-            let color = materials[*value as usize - 1].color_rgb();
-            fill(&mut picture, column, row, grid.height, scale, scale, color);
+            let color = Material::ALL[*value as usize - 1].color_rgb();
+            canvas.fill_cell(column, row, scale, color);
         }
     }
     let marker = (3 * scale).max(3);
     for stored in &map.observations {
         let observation = &stored.observation;
-        if let Some((column, row)) = cell_of(grid, observation.context.tap_point) {
-            let color = observation.label.color_rgb();
-            disc(
-                &mut picture,
-                column,
-                row,
-                grid.height,
-                scale,
-                marker,
-                color,
-                observation.label.is_material(),
-            );
-        }
+        let label = observation.label;
+        canvas.disc(
+            observation.context.tap_point,
+            marker,
+            label.color_rgb(),
+            label.is_material(),
+        );
     }
-    let mut bytes = std::io::Cursor::new(Vec::new());
-    picture
-        .write_to(&mut bytes, image::ImageFormat::Png)
-        .map_err(|source| MapIoError::Image {
-            path: png_path.to_path_buf(),
-            source,
-        })?;
-    write_file(png_path, bytes.get_ref())
-}
-
-/// Paints grid cell (column, row) and `grow` pixels around it (picture rows flipped).
-fn fill(
-    picture: &mut image::RgbImage,
-    column: u32,
-    row: u32,
-    grid_height: u32,
-    scale: u32,
-    grow: u32,
-    color: [u8; 3],
-) {
-    let top = (grid_height - 1 - row) * scale;
-    let left = column * scale;
-    let (x0, y0) = (left.saturating_sub(grow), top.saturating_sub(grow));
-    let x1 = (left + scale + grow).min(picture.width());
-    let y1 = (top + scale + grow).min(picture.height());
-    for y in y0..y1 {
-        for x in x0..x1 {
-            picture.put_pixel(x, y, image::Rgb(color));
-        }
-    }
-}
-
-#[allow(clippy::too_many_arguments)]
-fn disc(
-    picture: &mut image::RgbImage,
-    column: u32,
-    row: u32,
-    grid_height: u32,
-    scale: u32,
-    radius: u32,
-    color: [u8; 3],
-    filled: bool,
-) {
-    let center_x = (column * scale + scale / 2) as i64;
-    let center_y = ((grid_height - 1 - row) * scale + scale / 2) as i64;
-    let r = radius as i64;
-    for dy in -r - 1..=r + 1 {
-        for dx in -r - 1..=r + 1 {
-            let d2 = dx * dx + dy * dy;
-            let (x, y) = (center_x + dx, center_y + dy);
-            if x < 0 || y < 0 || x >= picture.width() as i64 || y >= picture.height() as i64 {
-                continue;
-            }
-            let pixel = if d2 <= r * r {
-                if filled || d2 >= (r - 1) * (r - 1) {
-                    Some(color)
-                } else {
-                    None
-                }
-            } else if d2 <= (r + 1) * (r + 1) {
-                Some([0, 0, 0]) // outline, so a yellow marker shows on white
-            } else {
-                None
-            };
-            if let Some(pixel) = pixel {
-                picture.put_pixel(x as u32, y as u32, image::Rgb(pixel));
-            }
-        }
-    }
+    canvas.save(png_path)
 }

@@ -69,21 +69,11 @@ async fn start_mapper(session: &Session, keys: &Keys, db: std::path::PathBuf) ->
         }
     });
     // Ready once its liveliness token is visible.
-    tokio::time::timeout(WAIT, async {
-        loop {
-            let replies = session
-                .liveliness()
-                .get(keys.alive("mapper").unwrap())
-                .await
-                .unwrap();
-            if replies.recv_async().await.is_ok() {
-                return;
-            }
-            tokio::time::sleep(Duration::from_millis(20)).await;
-        }
-    })
-    .await
-    .expect("mapper never became alive");
+    let key = keys.alive("mapper").unwrap();
+    assert!(
+        tapmap_runtime::testing::wait_until_alive(session, &key, WAIT).await,
+        "mapper never became alive"
+    );
     Running { shutdown, task }
 }
 

@@ -21,17 +21,8 @@ fn wall_grid() -> OccupancyGrid {
 }
 
 async fn alive(session: &tapmap_runtime::Session, key: String) {
-    tokio::time::timeout(WAIT, async {
-        loop {
-            let replies = session.liveliness().get(key.clone()).await.unwrap();
-            if replies.recv_async().await.is_ok() {
-                return;
-            }
-            tokio::time::sleep(Duration::from_millis(20)).await;
-        }
-    })
-    .await
-    .expect("service never became alive");
+    let up = tapmap_runtime::testing::wait_until_alive(session, &key, WAIT).await;
+    assert!(up, "{key} never became alive");
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]

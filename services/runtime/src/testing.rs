@@ -38,3 +38,23 @@ pub async fn loopback_router() -> Result<(zenoh::Session, String), RuntimeError>
 pub async fn loopback_client(endpoint: &str) -> Result<zenoh::Session, RuntimeError> {
     open_session(&CommonArgs::client_of(endpoint, "test")).await
 }
+
+/// Waits until a liveliness token matching `key` is visible, polling every 20 ms; false when
+/// `timeout` passes first.
+pub async fn wait_until_alive(
+    session: &zenoh::Session,
+    key: &str,
+    timeout: std::time::Duration,
+) -> bool {
+    let poll = async {
+        loop {
+            if let Ok(replies) = session.liveliness().get(key.to_string()).await {
+                if replies.recv_async().await.is_ok() {
+                    return;
+                }
+            }
+            tokio::time::sleep(std::time::Duration::from_millis(20)).await;
+        }
+    };
+    tokio::time::timeout(timeout, poll).await.is_ok()
+}
