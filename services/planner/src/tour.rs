@@ -94,7 +94,10 @@ fn nearest_free(grid: &ClassifiedGrid, point: Point2) -> Option<(i32, i32)> {
 
 /// Length of the open path `order` (node indices) under `distances`.
 pub fn length(distances: &[Vec<f64>], order: &[usize]) -> f64 {
-    order.windows(2).map(|w| distances[w[0]][w[1]]).sum()
+    // fold from +0.0: an empty sum of f64 is -0.0, which prints as "-0.0 m"
+    order
+        .windows(2)
+        .fold(0.0, |total, w| total + distances[w[0]][w[1]])
 }
 
 /// An open tour over nodes 0..n starting at node 0 (the robot): nearest neighbour, then 2-opt
