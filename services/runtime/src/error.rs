@@ -15,6 +15,8 @@ pub enum RuntimeError {
     Decode { key: String, error: DecodeError },
     #[error("no reply to the query on {key} within {timeout_ms} ms (is its service running?)")]
     NoReply { key: String, timeout_ms: u64 },
+    #[error("the query on {key} failed in transit: {reason}")]
+    QueryFailed { key: String, reason: String },
     #[error("the query on {key} was refused: {reason}")]
     Refused { key: String, reason: String },
     #[error("cancelled by shutdown")]

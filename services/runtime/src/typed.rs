@@ -8,6 +8,7 @@ use std::{marker::PhantomData, time::Duration};
 
 use tapmap_schemas::{decode, encode, Message};
 use zenoh::{
+    bytes::Encoding,
     handlers::{FifoChannelHandler, RingChannel, RingChannelHandler},
     pubsub::{Publisher, Subscriber},
     qos::CongestionControl,
@@ -17,6 +18,11 @@ use zenoh::{
 };
 
 use crate::RuntimeError;
+
+/// The encoding that marks an error reply as a tapmap service's deliberate refusal.
+fn refusal_encoding() -> Encoding {
+    Encoding::TEXT_PLAIN.with_schema("tapmap-refusal")
+}
 
 /// A message and the key it arrived on.
 #[derive(Debug, Clone)]
@@ -158,7 +164,7 @@ async fn query_bytes<R: Message>(
         request = request.payload(payload);
     }
     let replies = request.await?;
-    let mut refusal = None;
+    let (mut refusal, mut failure) = (None, None);
     while let Ok(reply) = replies.recv_async().await {
         match reply.result() {
             Ok(sample) => match decode::<R>(&sample.payload().to_bytes()) {
@@ -169,17 +175,23 @@ async fn query_bytes<R: Message>(
                 ),
             },
             Err(err) => {
-                refusal = Some(String::from_utf8_lossy(&err.payload().to_bytes()).into_owned())
+                let text = String::from_utf8_lossy(&err.payload().to_bytes()).into_owned();
+                // Zenoh itself answers "Timeout" errors (from this session or a router) when a
+                // queryable is slow: those are worth retrying, a service's refusal is not.
+                if *err.encoding() == refusal_encoding() {
+                    refusal = Some(text);
+                } else {
+                    failure = Some(text);
+                }
             }
         }
     }
-    Err(match refusal {
-        Some(reason) => RuntimeError::Refused {
-            key: selector.to_string(),
-            reason,
-        },
-        None => RuntimeError::NoReply {
-            key: selector.to_string(),
+    let key = selector.to_string();
+    Err(match (refusal, failure) {
+        (Some(reason), _) => RuntimeError::Refused { key, reason },
+        (None, Some(reason)) => RuntimeError::QueryFailed { key, reason },
+        (None, None) => RuntimeError::NoReply {
+            key,
             timeout_ms: timeout.as_millis() as u64,
         },
     })
@@ -263,6 +275,7 @@ impl TypedQuery {
     pub async fn refuse(&self, reason: &str) -> Result<(), RuntimeError> {
         self.query
             .reply_err(reason.to_string())
+            .encoding(refusal_encoding())
             .await
             .map_err(RuntimeError::Zenoh)
     }

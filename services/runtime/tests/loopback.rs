@@ -202,3 +202,51 @@ async fn a_service_is_alive_and_reports_its_status() {
     })
     .await;
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_slow_receiver_is_retried_not_taken_for_a_refusal() {
+    let (router, endpoint) = loopback_router().await.unwrap();
+    let client = loopback_client(&endpoint).await.unwrap();
+    let keys = Keys::new("t4").unwrap();
+    let queryable = TypedQueryable::declare(&router, &keys.nav_goal())
+        .await
+        .unwrap();
+    tokio::spawn(async move {
+        let mut first = true;
+        while let Some(query) = queryable.recv().await {
+            if first {
+                // Too slow for the first attempt: the querier gets zenoh's own "Timeout" error.
+                first = false;
+                let late = tokio::spawn(async move {
+                    tokio::time::sleep(Duration::from_millis(800)).await;
+                    let _ = query.reply(&NavCancel { goal_id: 0 }).await;
+                });
+                drop(late);
+                continue;
+            }
+            query.reply(&NavCancel { goal_id: 9 }).await.unwrap();
+        }
+    });
+    let goal = NavGoal {
+        goal_id: 9,
+        stamp_ns: 0,
+        target: Pose2D::new(0.0, 0.0, 0.0),
+        position_tolerance_m: 0.1,
+        yaw_tolerance_rad: 0.1,
+    };
+    let shutdown = CancellationToken::new();
+    let policy = RetryPolicy {
+        attempt_timeout: Duration::from_millis(200),
+        ..RetryPolicy::default()
+    };
+    let ack: NavCancel = with_timeout(deliver_until_acked(
+        &client,
+        &keys.nav_goal(),
+        &goal,
+        policy,
+        &shutdown,
+    ))
+    .await
+    .expect("a timed-out attempt must be retried");
+    assert_eq!(ack.goal_id, 9);
+}

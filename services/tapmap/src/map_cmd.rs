@@ -171,7 +171,10 @@ pub async fn import(common: &CommonArgs, file: &Path) -> anyhow::Result<()> {
         match typed::get::<OccupancyGrid>(&session, &keys.occupancy(), Duration::from_secs(2)).await
         {
             Ok(stored) if stored.stamp_ns == grid.stamp_ns => break,
-            Ok(_) | Err(RuntimeError::Refused { .. }) | Err(RuntimeError::NoReply { .. }) => {}
+            Ok(_)
+            | Err(RuntimeError::Refused { .. })
+            | Err(RuntimeError::NoReply { .. })
+            | Err(RuntimeError::QueryFailed { .. }) => {}
             Err(err) => return Err(err.into()),
         }
         if tokio::time::Instant::now() >= deadline {
