@@ -278,31 +278,6 @@ fn every_shared_map_gets_tap_points_with_valid_approaches() {
 }
 
 #[test]
-#[ignore]
-fn print_shared_map_stats() {
-    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../../shared/maps");
-    for entry in std::fs::read_dir(&dir).unwrap() {
-        let path = entry.unwrap().path();
-        if path.extension().is_none_or(|e| e != "yaml") {
-            continue;
-        }
-        let grid = tapmap_mapio::load_map(&path).unwrap();
-        let planning = plan(&grid, &PlanParams::default(), Thresholds::default(), None);
-        let with_approach = planning
-            .taps
-            .iter()
-            .filter(|t| t.approach.is_some())
-            .count();
-        println!(
-            "{}: boundary {} comps {} dropped {} corners {} segments {} taps {} with approach {} timings {:?}",
-            path.file_name().unwrap().to_string_lossy(),
-            planning.boundary_cells, planning.components, planning.dropped_components,
-            planning.corners.len(), planning.segments.len(), planning.taps.len(), with_approach, planning.timings_ms
-        );
-    }
-}
-
-#[test]
 fn a_wall_that_grew_is_tapped_only_where_it_is_new() {
     // First the robot saw 3 m of wall and tapped it every metre; then the wall grew to 6 m.
     let short = draw(&canvas(60, 30, &[(0, 0, 60, 3)]), 100, 0);
