@@ -55,18 +55,30 @@ pub fn plan_taps(
     robot: Option<Pose2D>,
     tapped: &[tapmap_schemas::Point2],
 ) -> TapPlanning {
-    let mut timings_ms = Vec::new();
+    let clock = Instant::now();
+    let classified = ClassifiedGrid::new(grid, thresholds);
+    let classify_ms = clock.elapsed().as_secs_f64() * 1e3;
+    taps_on(&classified, classify_ms, params, robot, tapped)
+}
+
+/// The tap-point stages on an already classified grid (`classify_ms`: what classifying took).
+fn taps_on(
+    classified: &ClassifiedGrid,
+    classify_ms: f64,
+    params: &PlanParams,
+    robot: Option<Pose2D>,
+    tapped: &[tapmap_schemas::Point2],
+) -> TapPlanning {
+    let mut timings_ms = vec![("classify", classify_ms)];
     let mut clock = Instant::now();
     let mut lap = |name: &'static str, timings: &mut Vec<(&'static str, f64)>| {
         timings.push((name, clock.elapsed().as_secs_f64() * 1e3));
         clock = Instant::now();
     };
-    let classified = ClassifiedGrid::new(grid, thresholds);
-    lap("classify", &mut timings_ms);
-    let boundary = Boundary::extract(&classified, params.sigma_cells as usize);
+    let boundary = Boundary::extract(classified, params.sigma_cells as usize);
     lap("boundary", &mut timings_ms);
     let corners = corners::good_features_to_track(
-        &classified,
+        classified,
         corners::CornerParams {
             quality_level: params.corner_quality_level,
             min_distance_cells: params.corner_min_distance_m / classified.resolution_m,
@@ -75,13 +87,13 @@ pub fn plan_taps(
         },
     );
     lap("corners", &mut timings_ms);
-    let segments = segments::split(&classified, &boundary, &corners, 1, 2);
+    let segments = segments::split(classified, &boundary, &corners, 1, 2);
     lap("segments", &mut timings_ms);
     let reachable = robot
         .and_then(|pose| classified.cell_of(pose.position()))
-        .map(|start| taps::reachable_from(&classified, start));
+        .map(|start| taps::reachable_from(classified, start));
     let taps = taps::place(
-        &classified,
+        classified,
         &segments,
         taps::TapParams {
             gamma_m: params.gamma_m,
@@ -124,8 +136,10 @@ pub fn plan(
     tapped: &[tapmap_schemas::Point2],
     blacklist: &[tapmap_schemas::Point2],
 ) -> Plan {
-    let mut planning = plan_taps(grid, params, thresholds, Some(robot), tapped);
+    let clock = Instant::now();
     let classified = ClassifiedGrid::new(grid, thresholds);
+    let classify_ms = clock.elapsed().as_secs_f64() * 1e3;
+    let mut planning = taps_on(&classified, classify_ms, params, Some(robot), tapped);
     let clock = Instant::now();
     let visitable: Vec<usize> = (0..planning.taps.len())
         .filter(|i| planning.taps[*i].approach.is_some())
