@@ -1,6 +1,9 @@
 //! Boundary cells, the boundary graph, and its connected components (Algorithm 1, lines 6–12).
 
-use petgraph::graph::{NodeIndex, UnGraph};
+use petgraph::{
+    graph::{NodeIndex, UnGraph},
+    unionfind::UnionFind,
+};
 
 use crate::grid::{CellClass, ClassifiedGrid};
 
@@ -25,39 +28,50 @@ impl Boundary {
     pub fn extract(grid: &ClassifiedGrid, sigma_cells: usize) -> Self {
         let mut graph = UnGraph::<usize, ()>::default();
         let mut node_of_cell = vec![NONE; grid.len()];
-        for (index, node) in node_of_cell.iter_mut().enumerate() {
-            if grid.class_at(index) != CellClass::Occupied {
-                continue;
-            }
-            let (x, y) = grid.coords(index);
-            if grid.has_neighbour(x, y, CellClass::Free) {
-                *node = graph.add_node(index).index() as u32;
+        let (width, height) = (grid.width as i32, grid.height as i32);
+        // Row by row, so nodes come in cell order.
+        for y in 0..height {
+            for x in 0..width {
+                let index = grid.index(x, y);
+                if grid.class_at(index) == CellClass::Occupied
+                    && grid.has_neighbour(x, y, CellClass::Free)
+                {
+                    node_of_cell[index] = graph.add_node(index).index() as u32;
+                }
             }
         }
         // Each edge once: to the right, and to the three neighbours in the next row.
+        let mut sets = UnionFind::<u32>::new(graph.node_count());
         for node in graph.node_indices().collect::<Vec<_>>() {
             let index = graph[node];
-            let (x, y) = grid.coords(index);
+            let (x, y) = (
+                (index % grid.width as usize) as i32,
+                (index / grid.width as usize) as i32,
+            );
             for (dx, dy) in [(1, 0), (-1, 1), (0, 1), (1, 1)] {
                 let (nx, ny) = (x + dx, y + dy);
-                if nx < 0 || ny < 0 || nx >= grid.width as i32 || ny >= grid.height as i32 {
+                if nx < 0 || ny < 0 || nx >= width || ny >= height {
                     continue;
                 }
                 let other = node_of_cell[grid.index(nx, ny)];
                 if other != NONE {
                     graph.add_edge(node, NodeIndex::new(other as usize), ());
+                    sets.union(node.index() as u32, other);
                 }
             }
         }
-        let mut components: Vec<Vec<usize>> = petgraph::algo::kosaraju_scc(&graph)
-            .into_iter()
-            .map(|nodes| {
-                let mut cells: Vec<usize> = nodes.into_iter().map(|n| graph[n]).collect();
-                cells.sort_unstable();
-                cells
-            })
-            .collect();
-        components.sort_unstable_by_key(|cells| cells[0]);
+        // Connected components: nodes are in cell order, so each component's cells come sorted
+        // and components are numbered by their smallest cell.
+        let mut component_of_root = vec![NONE; graph.node_count()];
+        let mut components: Vec<Vec<usize>> = Vec::new();
+        for node in graph.node_indices() {
+            let root = sets.find_mut(node.index() as u32) as usize;
+            if component_of_root[root] == NONE {
+                component_of_root[root] = components.len() as u32;
+                components.push(Vec::new());
+            }
+            components[component_of_root[root] as usize].push(graph[node]);
+        }
         let total = components.len();
         components.retain(|cells| cells.len() >= sigma_cells);
         Self {
@@ -81,6 +95,23 @@ impl Boundary {
         self.node(cell)
             .into_iter()
             .flat_map(move |node| self.graph.neighbors(node).map(move |n| self.graph[n]))
+    }
+
+    /// The grid cell of graph node `node`.
+    pub fn cell_of_node(&self, node: u32) -> usize {
+        self.graph[NodeIndex::new(node as usize)]
+    }
+
+    /// The graph node of a boundary cell, as a plain index (for per-node arrays).
+    pub fn node_index(&self, cell: usize) -> Option<u32> {
+        self.node(cell).map(|node| node.index() as u32)
+    }
+
+    /// Graph nodes adjacent to graph node `node`.
+    pub fn node_neighbours(&self, node: u32) -> impl Iterator<Item = u32> + '_ {
+        self.graph
+            .neighbors(NodeIndex::new(node as usize))
+            .map(|n| n.index() as u32)
     }
 
     pub fn cell_count(&self) -> usize {

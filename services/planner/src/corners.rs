@@ -7,8 +7,8 @@
 //! 3×3 local maxima off the image border, sorted by response (ties: later cell first), then
 //! greedily thinned to `minDistance`.
 //!
-//! It is computed only where it can be non-zero: within a few cells of an edge of the mask.
-//! Elsewhere every gradient in reach is zero, so the result is the same as over the whole image.
+//! It is computed row by row over the whole mask, skipping rows whose block reads no gradient
+//! (there the response is zero, as OpenCV computes it).
 
 use crate::grid::{CellClass, ClassifiedGrid};
 
@@ -105,94 +105,37 @@ pub fn good_features_to_track(grid: &ClassifiedGrid, params: CornerParams) -> Ve
     if width < 3 || height < 3 {
         return Vec::new();
     }
-    let (block_from, block_to) = block_range(params.block_size.max(1) as i32);
-    // Cells where the response may be non-zero. A gradient is non-zero only within one cell of
-    // an edge cell (an occupied cell with a non-occupied neighbour), so a block sum only within
-    // 1 + the block's radius. Outside, the response is zero, which is also what the 3×3
-    // local-max test reads there.
-    let reach = 1 + block_from.abs().max(block_to);
-    let mut active = vec![false; grid.len()];
-    let mut active_cells = Vec::new();
-    for index in 0..grid.len() {
-        let (x, y) = grid.coords(index);
-        let occupied = grid.class_at(index) == CellClass::Occupied;
-        // An edge of the mask: an occupied cell with a non-occupied neighbour (or vice versa,
-        // which is always within one cell of such an occupied cell).
-        if !occupied
-            || !crate::grid::NEIGHBOURS_8.iter().any(|(dx, dy)| {
-                let (nx, ny) = (reflect101(x + dx, width), reflect101(y + dy, height));
-                grid.class(nx, ny) != CellClass::Occupied
-            })
-        {
-            continue;
-        }
-        for ny in (y - reach).max(0)..=(y + reach).min(height - 1) {
-            for nx in (x - reach).max(0)..=(x + reach).min(width - 1) {
-                let cell = grid.index(nx, ny);
-                if !active[cell] {
-                    active[cell] = true;
-                    active_cells.push(cell);
-                }
-            }
-        }
-    }
-    // Gradients once per cell that a block sum reads (the active cells' block neighbourhoods),
-    // then the block sums from them: each gradient is read by blockSize² cells.
-    let mut gradient_x = vec![0.0f32; grid.len()];
-    let mut gradient_y = vec![0.0f32; grid.len()];
-    let mut has_gradient = vec![false; grid.len()];
-    let gradient_of = gradient_fn(grid);
-    let mut response = vec![0.0f32; grid.len()];
-    let mut max_response = 0.0f32;
-    for &cell in &active_cells {
-        let (x, y) = grid.coords(cell);
-        let (mut a, mut b, mut c) = (0.0f32, 0.0f32, 0.0f32);
-        for by in block_from..=block_to {
-            for bx in block_from..=block_to {
-                let (gx, gy) = (reflect101(x + bx, width), reflect101(y + by, height));
-                let at = grid.index(gx, gy);
-                if !has_gradient[at] {
-                    let (dx, dy) = gradient_of(gx, gy, params.block_size);
-                    gradient_x[at] = dx;
-                    gradient_y[at] = dy;
-                    has_gradient[at] = true;
-                }
-                let (dx, dy) = (gradient_x[at], gradient_y[at]);
-                a += dx * dx;
-                b += dx * dy;
-                c += dy * dy;
-            }
-        }
-        let value = eigen_from_sums(a, b, c);
-        response[cell] = value;
-        max_response = max_response.max(value);
-    }
+    let image = min_eigen_image(grid, params.block_size);
+    let (response, max_response) = (&image.values, image.max);
     let threshold = (max_response as f64 * params.quality_level) as f32;
     // Responses are compared on a grid of 1e-5 of the maximum: OpenCV's float rounding differs
     // from ours in the last bits, and symmetric corners it computes as exact ties (then taken
     // in reverse cell order) come out here a few ulps apart.
-    let step = (max_response as f64 * 1e-5).max(f64::MIN_POSITIVE);
+    let per_level = 1.0 / (max_response as f64 * 1e-5).max(f64::MIN_POSITIVE);
     let level = |value: f32| -> i64 {
         if value > threshold {
-            (value as f64 / step).round() as i64
+            // Rounded to nearest (values are positive; `round` is a libm call on x86-64).
+            (value as f64 * per_level + 0.5) as i64
         } else {
             0
         }
     };
 
+    // 3×3 local maxima off the image border, among the cells above the threshold.
+    let row = width as usize;
     let mut candidates: Vec<(i64, usize)> = Vec::new();
-    for &cell in &active_cells {
-        let (x, y) = grid.coords(cell);
-        if x < 1 || y < 1 || x >= width - 1 || y >= height - 1 {
+    for &cell in &image.non_zero {
+        let cell = cell as usize;
+        let (x, y) = (cell % row, cell / row);
+        if response[cell] <= threshold || x < 1 || y < 1 || x + 1 >= row || y + 1 >= height as usize
+        {
             continue;
         }
         let value = level(response[cell]);
-        if value == 0 {
-            continue;
-        }
-        let is_max = crate::grid::NEIGHBOURS_8
-            .iter()
-            .all(|(dx, dy)| level(response[grid.index(x + dx, y + dy)]) <= value);
+        let is_max = crate::grid::NEIGHBOURS_8.iter().all(|(dx, dy)| {
+            let neighbour = (cell as isize + *dy as isize * row as isize + *dx as isize) as usize;
+            level(response[neighbour]) <= value
+        });
         if is_max {
             candidates.push((value, cell));
         }
@@ -238,6 +181,202 @@ pub fn good_features_to_track(grid: &ClassifiedGrid, params: CornerParams) -> Ve
         }
     }
     corners
+}
+
+/// `cornerMinEigenVal` of the whole occupied mask, row by row: the Sobel gradients of the rows a
+/// block reads, their products summed along the row (the box filter's row pass, as OpenCV's
+/// separable boxFilter does it), then down the block's rows, then the eigenvalue. Rows whose
+/// block reads no gradient are left zero without any arithmetic.
+fn min_eigen_image(grid: &ClassifiedGrid, block_size: u32) -> EigenImage {
+    let (width, height) = (grid.width as usize, grid.height as usize);
+    let block = block_size.max(1) as usize;
+    let (block_from, block_to) = block_range(block as i32);
+    let scale = 1.0 / (4.0 * block as f64 * 255.0) as f32;
+    let reflect_x = |x: i32| reflect101(x, width as i32) as usize;
+    let reflect_y = |y: i32| reflect101(y, height as i32) as usize;
+    // The mask (1 occupied, 0 not) with a one-cell BORDER_REFLECT_101 frame, for the Sobel.
+    let padded_width = width + 2;
+    let mut mask = vec![0u8; padded_width * (height + 2)];
+    for (padded_y, target) in mask.chunks_exact_mut(padded_width).enumerate() {
+        let y = reflect_y(padded_y as i32 - 1);
+        let source = &grid.classes()[y * width..(y + 1) * width];
+        for (t, c) in target[1..=width].iter_mut().zip(source) {
+            *t = (*c == CellClass::Occupied) as u8;
+        }
+        target[0] = target[reflect_x(-1) + 1];
+        target[width + 1] = target[reflect_x(width as i32) + 1];
+    }
+    // Work goes by chunks of columns: a chunk of a response row can be non-zero only if the
+    // mask within the response's reach (Sobel 1 + the block) around it holds both values.
+    const CHUNK: usize = 32;
+    let before = block_from.unsigned_abs() as usize;
+    let after = block_to as usize;
+    let reach = 1 + before.max(after);
+    let chunks = width.div_ceil(CHUNK);
+    let chunk_columns = |chunk: usize| chunk * CHUNK..((chunk + 1) * CHUNK).min(width);
+    // Per padded mask row and chunk: the mask's min and max over the chunk's columns ± reach.
+    let mut row_range = vec![(1u8, 0u8); (height + 2) * chunks];
+    for (padded_y, row) in mask.chunks_exact(padded_width).enumerate() {
+        for chunk in 0..chunks {
+            let columns = chunk_columns(chunk);
+            let from = (columns.start + 1).saturating_sub(reach);
+            let to = (columns.end + 1 + reach).min(padded_width);
+            let values = &row[from..to];
+            let low = values.iter().copied().min().unwrap_or(0);
+            let high = values.iter().copied().max().unwrap_or(0);
+            row_range[padded_y * chunks + chunk] = (low, high);
+        }
+    }
+    let active = |y: usize, chunk: usize| {
+        let from = (y + 1).saturating_sub(reach);
+        let to = (y + 1 + reach).min(height + 1);
+        let (mut low, mut high) = (1u8, 0u8);
+        for padded_y in from..=to {
+            let (l, h) = row_range[padded_y * chunks + chunk];
+            low = low.min(l);
+            high = high.max(h);
+        }
+        low != high
+    };
+
+    // Row sums of the gradient products (xx, xy, yy) of image row `y` over one chunk's columns.
+    let gradient_at = |y: usize, x: i32| -> (f32, f32) {
+        let x = reflect_x(x);
+        let top = &mask[y * padded_width + x..][..3];
+        let middle = &mask[(y + 1) * padded_width + x..][..3];
+        let bottom = &mask[(y + 2) * padded_width + x..][..3];
+        let dx = (top[2] as i32 + 2 * middle[2] as i32 + bottom[2] as i32)
+            - (top[0] as i32 + 2 * middle[0] as i32 + bottom[0] as i32);
+        let dy = (bottom[0] as i32 + 2 * bottom[1] as i32 + bottom[2] as i32)
+            - (top[0] as i32 + 2 * top[1] as i32 + top[2] as i32);
+        ((dx * 255) as f32 * scale, (dy * 255) as f32 * scale)
+    };
+    let span_max = CHUNK + block - 1;
+    let (mut gradient_x, mut gradient_y) = (vec![0.0f32; span_max], vec![0.0f32; span_max]);
+    let mut products = [
+        vec![0.0f32; span_max],
+        vec![0.0f32; span_max],
+        vec![0.0f32; span_max],
+    ];
+    let mut chunk_row_sums = |y: usize, chunk: usize, sums: &mut [Vec<f32>; 3]| {
+        let columns = chunk_columns(chunk);
+        let span = columns.len() + block - 1;
+        let first = columns.start as i32 - before as i32;
+        if first >= 0 && first as usize + span <= width {
+            // Inside the image: straight slices of the three mask rows (this loop vectorises).
+            let from = first as usize;
+            let top = &mask[y * padded_width + from..][..span + 2];
+            let middle = &mask[(y + 1) * padded_width + from..][..span + 2];
+            let bottom = &mask[(y + 2) * padded_width + from..][..span + 2];
+            for i in 0..span {
+                let dx = (top[i + 2] as i32 + 2 * middle[i + 2] as i32 + bottom[i + 2] as i32)
+                    - (top[i] as i32 + 2 * middle[i] as i32 + bottom[i] as i32);
+                let dy = (bottom[i] as i32 + 2 * bottom[i + 1] as i32 + bottom[i + 2] as i32)
+                    - (top[i] as i32 + 2 * top[i + 1] as i32 + top[i + 2] as i32);
+                gradient_x[i] = (dx * 255) as f32 * scale;
+                gradient_y[i] = (dy * 255) as f32 * scale;
+            }
+        } else {
+            for i in 0..span {
+                (gradient_x[i], gradient_y[i]) = gradient_at(y, first + i as i32);
+            }
+        }
+        let [xx, xy, yy] = &mut products;
+        for i in 0..span {
+            let (gx, gy) = (gradient_x[i], gradient_y[i]);
+            xx[i] = gx * gx;
+            xy[i] = gx * gy;
+            yy[i] = gy * gy;
+        }
+        for (product, sum) in products.iter().zip(sums.iter_mut()) {
+            let sum = &mut sum[columns.clone()];
+            sum.copy_from_slice(&product[..sum.len()]);
+            for offset in 1..block {
+                for (s, p) in sum.iter_mut().zip(&product[offset..]) {
+                    *s += p;
+                }
+            }
+        }
+    };
+
+    // A ring of row sums: the distinct rows of one block window always fit in block + 1 slots;
+    // each slot remembers which of its row's chunks it holds.
+    let slots = block + 1;
+    let mut ring: Vec<RowSums> = (0..slots)
+        .map(|_| RowSums {
+            row: None,
+            done: vec![false; chunks],
+            sums: [
+                vec![0.0f32; width],
+                vec![0.0f32; width],
+                vec![0.0f32; width],
+            ],
+        })
+        .collect();
+    let mut response = EigenImage {
+        values: vec![0.0f32; width * height],
+        non_zero: Vec::new(),
+        max: 0.0,
+    };
+    let mut column_sums = [
+        vec![0.0f32; CHUNK],
+        vec![0.0f32; CHUNK],
+        vec![0.0f32; CHUNK],
+    ];
+    for y in 0..height {
+        for chunk in 0..chunks {
+            if !active(y, chunk) {
+                continue;
+            }
+            let columns = chunk_columns(chunk);
+            let n = columns.len();
+            for sums in column_sums.iter_mut() {
+                sums[..n].fill(0.0);
+            }
+            for by in block_from..=block_to {
+                let r = reflect_y(y as i32 + by);
+                let slot = &mut ring[r % slots];
+                if slot.row != Some(r) {
+                    slot.row = Some(r);
+                    slot.done.fill(false);
+                }
+                if !slot.done[chunk] {
+                    chunk_row_sums(r, chunk, &mut slot.sums);
+                    slot.done[chunk] = true;
+                }
+                for (total, row) in column_sums.iter_mut().zip(slot.sums.iter()) {
+                    for (t, v) in total[..n].iter_mut().zip(&row[columns.clone()]) {
+                        *t += v;
+                    }
+                }
+            }
+            let [a, b, c] = &column_sums;
+            for (i, x) in columns.enumerate() {
+                let value = eigen_from_sums(a[i], b[i], c[i]);
+                if value > 0.0 {
+                    let cell = y * width + x;
+                    response.values[cell] = value;
+                    response.non_zero.push(cell as u32);
+                    response.max = response.max.max(value);
+                }
+            }
+        }
+    }
+    response
+}
+
+/// One image row's box-filter row sums, for the chunks marked done.
+struct RowSums {
+    row: Option<usize>,
+    done: Vec<bool>,
+    sums: [Vec<f32>; 3],
+}
+
+/// The response image, the cells where it is above zero, and its maximum.
+struct EigenImage {
+    values: Vec<f32>,
+    non_zero: Vec<u32>,
+    max: f32,
 }
 
 #[cfg(test)]

@@ -7,11 +7,14 @@
 //! Frontiers no path reaches, and those near a blacklisted goal (one the robot failed to reach),
 //! are skipped; exploration is complete when none is left.
 
-use std::collections::{BinaryHeap, VecDeque};
+use std::collections::VecDeque;
 
 use tapmap_schemas::{Point2, Pose2D};
 
-use crate::grid::{CellClass, ClassifiedGrid, NEIGHBOURS_8};
+use crate::{
+    grid::{CellClass, ClassifiedGrid, NEIGHBOURS_8},
+    paths::DistanceField,
+};
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FrontierParams {
@@ -54,52 +57,6 @@ pub struct Exploration {
     pub goal: Option<(usize, Pose2D)>,
 }
 
-/// Path distances (metres) from `start` through free cells, 8-connected; `f64::INFINITY`
-/// where no path goes.
-pub fn distances_from(grid: &ClassifiedGrid, start: (i32, i32)) -> Vec<f64> {
-    const STRAIGHT: u32 = 1000;
-    const DIAGONAL: u32 = 1414;
-    let mut cost = vec![u32::MAX; grid.len()];
-    if grid.class(start.0, start.1) != CellClass::Free {
-        return vec![f64::INFINITY; grid.len()];
-    }
-    let start_index = grid.index(start.0, start.1);
-    cost[start_index] = 0;
-    let mut heap = BinaryHeap::from([std::cmp::Reverse((0u32, start_index))]);
-    while let Some(std::cmp::Reverse((c, index))) = heap.pop() {
-        if c > cost[index] {
-            continue;
-        }
-        let (x, y) = grid.coords(index);
-        for (dx, dy) in NEIGHBOURS_8 {
-            let (nx, ny) = (x + dx, y + dy);
-            if grid.class(nx, ny) != CellClass::Free {
-                continue;
-            }
-            let step = if dx != 0 && dy != 0 {
-                DIAGONAL
-            } else {
-                STRAIGHT
-            };
-            let next = grid.index(nx, ny);
-            let candidate = c + step;
-            if candidate < cost[next] {
-                cost[next] = candidate;
-                heap.push(std::cmp::Reverse((candidate, next)));
-            }
-        }
-    }
-    cost.into_iter()
-        .map(|c| {
-            if c == u32::MAX {
-                f64::INFINITY
-            } else {
-                c as f64 / STRAIGHT as f64 * grid.resolution_m
-            }
-        })
-        .collect()
-}
-
 /// Finds the frontiers and chooses the next goal for a robot at `robot`.
 pub fn explore(
     grid: &ClassifiedGrid,
@@ -107,20 +64,37 @@ pub fn explore(
     params: FrontierParams,
     blacklist: &[Point2],
 ) -> Exploration {
-    let is_frontier = |x: i32, y: i32| {
-        grid.class(x, y) == CellClass::Free
-            && [(1, 0), (-1, 0), (0, 1), (0, -1)]
-                .iter()
-                .any(|(dx, dy)| grid.class(x + dx, y + dy) == CellClass::Unknown)
-    };
-    let distances = grid
-        .cell_of(robot.position())
-        .map(|start| distances_from(grid, start));
+    // Frontier cells, row by row (no division per cell): free with an unknown 4-neighbour
+    // (off the grid counts as unknown).
+    let (width, height) = (grid.width as i32, grid.height as i32);
+    let classes = grid.classes();
+    let row = width as usize;
+    let mut frontier = vec![false; grid.len()];
+    for y in 0..height as usize {
+        let here = &classes[y * row..(y + 1) * row];
+        let below = (y > 0).then(|| &classes[(y - 1) * row..y * row]);
+        let above = (y + 1 < height as usize).then(|| &classes[(y + 1) * row..(y + 2) * row]);
+        let out = &mut frontier[y * row..(y + 1) * row];
+        for x in 0..row {
+            if here[x] != CellClass::Free {
+                continue;
+            }
+            let unknown = |c: Option<&CellClass>| c.is_none_or(|c| *c == CellClass::Unknown);
+            out[x] = unknown(x.checked_sub(1).map(|l| &here[l]))
+                || unknown(here.get(x + 1))
+                || unknown(below.map(|r| &r[x]))
+                || unknown(above.map(|r| &r[x]));
+        }
+    }
+    let distances = grid.cell_of(robot.position()).map(|start| {
+        let mut field = DistanceField::new(grid);
+        field.search(grid, start, &[]);
+        field
+    });
     let mut visited = vec![false; grid.len()];
     let mut frontiers = Vec::new();
     for index in 0..grid.len() {
-        let (x, y) = grid.coords(index);
-        if visited[index] || !is_frontier(x, y) {
+        if visited[index] || !frontier[index] {
             continue;
         }
         let mut cells = Vec::new();
@@ -131,11 +105,11 @@ pub fn explore(
             let (cx, cy) = grid.coords(cell);
             for (dx, dy) in NEIGHBOURS_8 {
                 let (nx, ny) = (cx + dx, cy + dy);
-                if nx < 0 || ny < 0 || nx >= grid.width as i32 || ny >= grid.height as i32 {
+                if nx < 0 || ny < 0 || nx >= width || ny >= height {
                     continue;
                 }
                 let next = grid.index(nx, ny);
-                if !visited[next] && is_frontier(nx, ny) {
+                if !visited[next] && frontier[next] {
                     visited[next] = true;
                     queue.push_back(next);
                 }
@@ -154,16 +128,19 @@ pub fn explore(
         });
         let centroid = Point2::new(sum_x / cells.len() as f64, sum_y / cells.len() as f64);
         let nearest_cell = match &distances {
-            Some(d) => *cells
+            Some(field) => *cells
                 .iter()
-                .min_by(|a, b| d[**a].total_cmp(&d[**b]))
+                .min_by(|a, b| {
+                    let (a, b) = (field.metres(**a), field.metres(**b));
+                    a.unwrap_or(f64::INFINITY)
+                        .total_cmp(&b.unwrap_or(f64::INFINITY))
+                })
                 .unwrap_or(&cells[0]),
             None => cells[0],
         };
         let distance_m = distances
             .as_ref()
-            .map(|d| d[nearest_cell])
-            .filter(|d| d.is_finite());
+            .and_then(|field| field.metres(nearest_cell));
         let size_m = cells.len() as f64 * grid.resolution_m;
         let blacklisted = blacklist.iter().any(|bad| {
             cells

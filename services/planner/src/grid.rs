@@ -85,6 +85,11 @@ impl ClassifiedGrid {
         self.classes[y as usize * self.width as usize + x as usize]
     }
 
+    /// Every cell's class, row-major from the origin's row.
+    pub fn classes(&self) -> &[CellClass] {
+        &self.classes
+    }
+
     pub fn class_at(&self, index: usize) -> CellClass {
         self.classes[index]
     }
@@ -102,10 +107,15 @@ impl ClassifiedGrid {
     }
 
     pub fn coords(&self, index: usize) -> (i32, i32) {
-        (
-            (index % self.width as usize) as i32,
-            (index / self.width as usize) as i32,
-        )
+        // 32-bit division where the index fits: several times faster than 64-bit on x86-64,
+        // and every pass over a grid's cells calls this.
+        match u32::try_from(index) {
+            Ok(index) => ((index % self.width) as i32, (index / self.width) as i32),
+            Err(_) => (
+                (index % self.width as usize) as i32,
+                (index / self.width as usize) as i32,
+            ),
+        }
     }
 
     /// Map-frame centre of a cell. (The origin's yaw is ignored, as map_server does.)
@@ -154,6 +164,37 @@ impl ClassifiedGrid {
         }
     }
 
+    /// A grid of `factor` × `factor` blocks, each of the highest class among its cells
+    /// (occupied over free over unknown): `coarsened` with that merge, in one pass over rows.
+    pub fn coarsened_by_max(&self, factor: u32) -> Self {
+        let factor = factor.max(1) as usize;
+        let (width, height) = (self.width as usize, self.height as usize);
+        let coarse_width = width.div_ceil(factor);
+        let coarse_height = height.div_ceil(factor);
+        let mut classes = vec![CellClass::Unknown; coarse_width * coarse_height];
+        for (y, row) in self.classes.chunks_exact(width.max(1)).enumerate() {
+            let coarse_row = &mut classes[(y / factor) * coarse_width..][..coarse_width];
+            for (coarse, block) in coarse_row.iter_mut().zip(row.chunks(factor)) {
+                let highest = block.iter().map(|c| *c as u8).max().unwrap_or(0);
+                if highest > *coarse as u8 {
+                    *coarse = match highest {
+                        2 => CellClass::Occupied,
+                        1 => CellClass::Free,
+                        _ => CellClass::Unknown,
+                    };
+                }
+            }
+        }
+        Self {
+            width: coarse_width as u32,
+            height: coarse_height as u32,
+            resolution_m: self.resolution_m * factor as f64,
+            origin_x_m: self.origin_x_m,
+            origin_y_m: self.origin_y_m,
+            classes,
+        }
+    }
+
     /// True when any 8-neighbour of (x, y) has class `class`.
     pub fn has_neighbour(&self, x: i32, y: i32, class: CellClass) -> bool {
         NEIGHBOURS_8
@@ -176,5 +217,22 @@ mod tests {
         use CellClass::*;
         assert_eq!(classes, vec![Free, Free, Unknown, Occupied, Unknown]);
         assert_eq!(classified.class(-1, 0), Unknown);
+    }
+
+    #[test]
+    fn coarsening_by_max_equals_the_general_merge() {
+        let cells: Vec<i8> = (0..7 * 5)
+            .map(|i| [0, -1, 100, 0, 0, -1, 50][i % 7])
+            .collect();
+        let grid = OccupancyGrid::new(0, 0.1, 7, 5, Pose2D::default(), cells).unwrap();
+        let classified = ClassifiedGrid::new(&grid, Thresholds::default());
+        for factor in 1..=4 {
+            let general = classified.coarsened(factor, |classes| {
+                *classes.iter().max_by_key(|c| **c as u8).unwrap()
+            });
+            let fast = classified.coarsened_by_max(factor);
+            assert_eq!((fast.width, fast.height), (general.width, general.height));
+            assert_eq!(fast.classes, general.classes, "factor {factor}");
+        }
     }
 }

@@ -16,6 +16,7 @@ pub mod boundary;
 pub mod corners;
 pub mod frontiers;
 pub mod grid;
+pub mod paths;
 pub mod segments;
 pub mod service;
 pub mod taps;
@@ -123,6 +124,9 @@ pub struct Plan {
     pub tour: Vec<usize>,
     /// Path length from the robot through the tour's approach poses, metres.
     pub tour_length_m: f64,
+    /// The path distances the tour was solved on, metres: node 0 is the robot, node k the k-th
+    /// tap with an approach pose (in `planning.taps` order). For comparing with other solvers.
+    pub tour_distances_m: Vec<Vec<f64>>,
     pub exploration: frontiers::Exploration,
 }
 
@@ -175,6 +179,7 @@ pub fn plan(
         planning,
         tour,
         tour_length_m,
+        tour_distances_m: distances,
         exploration,
     }
 }

@@ -1,7 +1,7 @@
 //! Components split at corners into segments (Algorithm 1, lines 13–16), each ordered into a
 //! polyline of boundary cells.
 
-use std::collections::{HashSet, VecDeque};
+use std::collections::VecDeque;
 
 use crate::{boundary::Boundary, corners::Corner, grid::ClassifiedGrid};
 
@@ -31,48 +31,74 @@ pub fn split(
     cut_radius_cells: i32,
     min_cells: usize,
 ) -> Vec<Segment> {
-    let mut cut: HashSet<usize> = HashSet::new();
+    // Per graph node: cut at a corner, already in a piece, and the last piece it belonged to.
+    let nodes = boundary.cell_count();
+    let mut cut = vec![false; nodes];
     for corner in corners {
         for dy in -cut_radius_cells..=cut_radius_cells {
             for dx in -cut_radius_cells..=cut_radius_cells {
                 let (x, y) = (corner.x + dx, corner.y + dy);
                 if x >= 0 && y >= 0 && x < grid.width as i32 && y < grid.height as i32 {
-                    let cell = grid.index(x, y);
-                    if boundary.node(cell).is_some() {
-                        cut.insert(cell);
+                    if let Some(node) = boundary.node_index(grid.index(x, y)) {
+                        cut[node as usize] = true;
                     }
                 }
             }
         }
     }
     let mut segments = Vec::new();
-    let mut seen: HashSet<usize> = HashSet::new();
+    let mut seen = vec![false; nodes];
+    let mut search = PieceSearch::new(nodes);
+    let mut piece_number = 0u32;
     for (component_index, component) in boundary.components.iter().enumerate() {
-        for &start in component {
-            if cut.contains(&start) || seen.contains(&start) {
+        let mut pieces: Vec<(u32, Vec<u32>)> = Vec::new();
+        for &start_cell in component {
+            let Some(start) = boundary.node_index(start_cell) else {
+                continue;
+            };
+            if cut[start as usize] || seen[start as usize] {
                 continue;
             }
             // One piece: the boundary cells reachable from `start` without crossing a cut.
+            piece_number += 1;
             let mut piece = Vec::new();
             let mut queue = VecDeque::from([start]);
-            seen.insert(start);
-            while let Some(cell) = queue.pop_front() {
-                piece.push(cell);
-                for next in boundary.neighbours(cell) {
-                    if !cut.contains(&next) && seen.insert(next) {
+            seen[start as usize] = true;
+            while let Some(node) = queue.pop_front() {
+                piece.push(node);
+                search.piece_of[node as usize] = piece_number;
+                for next in boundary.node_neighbours(node) {
+                    if !cut[next as usize] && !seen[next as usize] {
+                        seen[next as usize] = true;
                         queue.push_back(next);
                     }
                 }
             }
-            if piece.len() < min_cells {
-                continue;
+            if piece.len() >= min_cells {
+                pieces.push((piece_number, piece));
             }
-            let members: HashSet<usize> = piece.iter().copied().collect();
-            let (far_end, _) = bfs(boundary, &members, piece[0]);
-            let (other_end, parents) = bfs(boundary, &members, far_end);
-            let mut path = vec![other_end];
-            while let Some(&parent) = parents.get(path.last().unwrap_or(&other_end)) {
-                path.push(parent);
+        }
+        if pieces.is_empty() {
+            // A small object (a bin, a post) whose corners leave no piece: the whole component
+            // is one segment, so it still gets its tap.
+            piece_number += 1;
+            let piece: Vec<u32> = component
+                .iter()
+                .filter_map(|cell| boundary.node_index(*cell))
+                .collect();
+            for node in &piece {
+                search.piece_of[*node as usize] = piece_number;
+            }
+            pieces.push((piece_number, piece));
+        }
+        for (piece_number, piece) in pieces {
+            let far_end = search.run(boundary, piece_number, piece[0]);
+            let other_end = search.run(boundary, piece_number, far_end);
+            let mut path = vec![boundary.cell_of_node(other_end)];
+            let mut node = other_end;
+            while let Some(parent) = search.parent(node) {
+                path.push(boundary.cell_of_node(parent));
+                node = parent;
             }
             let mut along_m = Vec::with_capacity(path.len());
             let mut length = 0.0;
@@ -107,25 +133,87 @@ pub fn split(
     segments
 }
 
-/// Breadth-first over `members` from `start`: the last cell reached (a farthest one) and each
-/// reached cell's parent.
-fn bfs(
-    boundary: &Boundary,
-    members: &HashSet<usize>,
-    start: usize,
-) -> (usize, std::collections::HashMap<usize, usize>) {
-    let mut parents = std::collections::HashMap::new();
-    let mut visited = HashSet::from([start]);
-    let mut queue = VecDeque::from([start]);
-    let mut last = start;
-    while let Some(cell) = queue.pop_front() {
-        last = cell;
-        for next in boundary.neighbours(cell) {
-            if members.contains(&next) && visited.insert(next) {
-                parents.insert(next, cell);
-                queue.push_back(next);
-            }
+/// Breadth-first searches within one piece, with per-node arrays kept between searches.
+struct PieceSearch {
+    /// The piece number each node last belonged to (0: none yet).
+    piece_of: Vec<u32>,
+    /// The search number that last reached each node, and the parent it was reached from.
+    reached_in: Vec<u32>,
+    parent_of: Vec<u32>,
+    search_number: u32,
+}
+
+impl PieceSearch {
+    fn new(nodes: usize) -> Self {
+        Self {
+            piece_of: vec![0; nodes],
+            reached_in: vec![0; nodes],
+            parent_of: vec![u32::MAX; nodes],
+            search_number: 0,
         }
     }
-    (last, parents)
+
+    /// Breadth-first over piece `piece` from `start`: the last node reached (a farthest one).
+    /// Afterwards `parent` walks back from any reached node to `start`.
+    fn run(&mut self, boundary: &Boundary, piece: u32, start: u32) -> u32 {
+        self.search_number += 1;
+        let number = self.search_number;
+        self.reached_in[start as usize] = number;
+        self.parent_of[start as usize] = u32::MAX;
+        let mut queue = VecDeque::from([start]);
+        let mut last = start;
+        while let Some(node) = queue.pop_front() {
+            last = node;
+            for next in boundary.node_neighbours(node) {
+                let n = next as usize;
+                if self.piece_of[n] == piece && self.reached_in[n] != number {
+                    self.reached_in[n] = number;
+                    self.parent_of[n] = node;
+                    queue.push_back(next);
+                }
+            }
+        }
+        last
+    }
+
+    fn parent(&self, node: u32) -> Option<u32> {
+        let parent = self.parent_of[node as usize];
+        (parent != u32::MAX).then_some(parent)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{
+        boundary::tests::draw,
+        corners::{good_features_to_track, CornerParams},
+    };
+
+    #[test]
+    fn a_small_object_cut_to_nothing_by_its_corners_is_still_one_segment() {
+        // A 4 × 4 post in a room: its corners' cuts leave pieces shorter than `min_cells`.
+        let mut rows = vec!["..............".to_string(); 12];
+        for row in rows.iter_mut().skip(4).take(4) {
+            row.replace_range(5..9, "####");
+        }
+        let rows: Vec<&str> = rows.iter().map(String::as_str).collect();
+        let grid = draw(&rows);
+        let boundary = Boundary::extract(&grid, 4);
+        assert_eq!(boundary.components.len(), 1);
+        let corners = good_features_to_track(
+            &grid,
+            CornerParams {
+                quality_level: 0.01,
+                min_distance_cells: 2.0,
+                block_size: 3,
+                max_corners: 0,
+            },
+        );
+        assert_eq!(corners.len(), 4, "{corners:?}");
+        let segments = split(&grid, &boundary, &corners, 1, 3);
+        assert_eq!(segments.len(), 1, "the whole post, once");
+        assert_eq!(segments[0].component, 0);
+        assert!(segments[0].path.len() >= 6, "{:?}", segments[0].path);
+    }
 }

@@ -2,14 +2,15 @@
 //! length through free space (not straight lines through walls).
 //!
 //! Distances come from Dijkstra on a coarsened grid (cells of about 0.2 m: one that holds any
-//! occupied cell is blocked), one search per stop; the tour is built nearest-neighbour first,
-//! then improved by 2-opt and Or-opt moves until neither finds a shorter one.
+//! occupied cell is blocked), one search per stop that ends when the later stops are settled;
+//! the tour is built nearest-neighbour first, then improved by 2-opt and Or-opt moves until
+//! neither finds a shorter one. `tools/compare_tsp.py` compares it with LKH-3.
 
 use tapmap_schemas::Point2;
 
 use crate::{
-    frontiers::distances_from,
     grid::{CellClass, ClassifiedGrid},
+    paths::DistanceField,
 };
 
 /// Coarse cells of about this size (metres) for path distances.
@@ -27,35 +28,31 @@ pub fn path_distances(grid: &ClassifiedGrid, stops: &[Point2]) -> Vec<Vec<f64>> 
     let cells: Vec<Option<(i32, i32)>> = stops.iter().map(|p| nearest_free(&coarse, *p)).collect();
     let n = stops.len();
     let mut matrix = vec![vec![0.0; n]; n];
+    let mut field = DistanceField::new(&coarse);
     for i in 0..n {
-        let Some(start) = cells[i] else {
-            for j in 0..n {
-                if i != j {
-                    matrix[i][j] = stops[i].distance_to(&stops[j]) * UNREACHABLE_PENALTY;
-                }
-            }
-            continue;
+        // The matrix is symmetric: one search from each stop to the stops after it.
+        let targets: Vec<usize> = cells[i + 1..]
+            .iter()
+            .flatten()
+            .map(|(x, y)| coarse.index(*x, *y))
+            .collect();
+        let start = match cells[i] {
+            Some(start) if !targets.is_empty() => Some(start),
+            _ => None,
         };
-        let field = distances_from(&coarse, start);
-        for j in 0..n {
-            if i == j {
-                continue;
-            }
-            let through = cells[j]
-                .map(|(x, y)| field[coarse.index(x, y)])
-                .unwrap_or(f64::INFINITY);
-            matrix[i][j] = if through.is_finite() {
-                // Coarse distances run between cell centres; never shorter than straight.
-                through.max(stops[i].distance_to(&stops[j]))
-            } else {
-                stops[i].distance_to(&stops[j]) * UNREACHABLE_PENALTY
-            };
+        if let Some(start) = start {
+            field.search(&coarse, start, &targets);
         }
-    }
-    // Symmetrise (the two searches can differ by a coarse cell).
-    for i in 0..n {
         for j in i + 1..n {
-            let d = matrix[i][j].min(matrix[j][i]);
+            let straight = stops[i].distance_to(&stops[j]);
+            let through = start
+                .and(cells[j])
+                .and_then(|(x, y)| field.metres(coarse.index(x, y)));
+            let d = match through {
+                // Coarse distances run between cell centres; never shorter than straight.
+                Some(through) => through.max(straight),
+                None => straight * UNREACHABLE_PENALTY,
+            };
             matrix[i][j] = d;
             matrix[j][i] = d;
         }
@@ -63,16 +60,9 @@ pub fn path_distances(grid: &ClassifiedGrid, stops: &[Point2]) -> Vec<Vec<f64>> 
     matrix
 }
 
+/// Blocks of `factor` cells: occupied if any cell is, else free if any is, else unknown.
 fn coarsen(grid: &ClassifiedGrid, factor: u32) -> ClassifiedGrid {
-    grid.coarsened(factor, |classes| {
-        if classes.contains(&CellClass::Occupied) {
-            CellClass::Occupied
-        } else if classes.contains(&CellClass::Free) {
-            CellClass::Free
-        } else {
-            CellClass::Unknown
-        }
-    })
+    grid.coarsened_by_max(factor)
 }
 
 /// The free coarse cell holding `point`, or the nearest free one within two cells.

@@ -40,6 +40,10 @@ pub struct PlanArgs {
     /// Draw the plan over the map into this PNG.
     #[arg(long)]
     pub png: Option<PathBuf>,
+    /// Write the tour's path-distance matrix (node 0 the robot, then each reachable tap) and the
+    /// tour found on it, as JSON, to compare with another TSP solver.
+    #[arg(long)]
+    pub tour_matrix: Option<PathBuf>,
 }
 
 fn parse_robot(text: &str) -> anyhow::Result<Pose2D> {
@@ -122,6 +126,9 @@ pub fn run(args: &PlanArgs) -> anyhow::Result<()> {
     if let Some(png) = &args.png {
         draw(&grid, &plan, robot, png)?;
     }
+    if let Some(path) = &args.tour_matrix {
+        write_tour_matrix(&plan, path)?;
+    }
     if args.json {
         println!(
             "{}",
@@ -150,6 +157,29 @@ pub fn run(args: &PlanArgs) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+/// The tour's matrix and the node order found on it (node 0 the robot, node k the k-th tap
+/// with an approach pose).
+fn write_tour_matrix(plan: &Plan, path: &Path) -> anyhow::Result<()> {
+    let visitable: Vec<usize> = (0..plan.planning.taps.len())
+        .filter(|i| plan.planning.taps[*i].approach.is_some())
+        .collect();
+    let order: Vec<usize> = std::iter::once(0)
+        .chain(plan.tour.iter().filter_map(|tap| {
+            visitable
+                .iter()
+                .position(|v| v == tap)
+                .map(|position| position + 1)
+        }))
+        .collect();
+    let value = json!({
+        "distances_m": plan.tour_distances_m,
+        "order": order,
+        "tour_length_m": plan.tour_length_m,
+    });
+    std::fs::write(path, serde_json::to_string(&value)?)
+        .with_context(|| format!("writing {}", path.display()))
 }
 
 fn pose_json(pose: Pose2D) -> Value {
