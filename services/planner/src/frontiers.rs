@@ -127,20 +127,17 @@ pub fn explore(
             (sx + p.x_m, sy + p.y_m)
         });
         let centroid = Point2::new(sum_x / cells.len() as f64, sum_y / cells.len() as f64);
-        let nearest_cell = match &distances {
-            Some(field) => *cells
-                .iter()
-                .min_by(|a, b| {
-                    let (a, b) = (field.metres(**a), field.metres(**b));
-                    a.unwrap_or(f64::INFINITY)
-                        .total_cmp(&b.unwrap_or(f64::INFINITY))
-                })
-                .unwrap_or(&cells[0]),
-            None => cells[0],
+        // The cell nearest the robot by path (the first of equals), and its distance.
+        let (nearest_cell, distance_m) = match &distances {
+            Some(field) => cells.iter().fold((cells[0], None), |(best, best_m), cell| {
+                match (field.metres(*cell), best_m) {
+                    (Some(m), None) => (*cell, Some(m)),
+                    (Some(m), Some(b)) if m < b => (*cell, Some(m)),
+                    _ => (best, best_m),
+                }
+            }),
+            None => (cells[0], None),
         };
-        let distance_m = distances
-            .as_ref()
-            .and_then(|field| field.metres(nearest_cell));
         let size_m = cells.len() as f64 * grid.resolution_m;
         let blacklisted = blacklist.iter().any(|bad| {
             cells
