@@ -7,8 +7,8 @@
 //! 3×3 local maxima off the image border, sorted by response (ties: later cell first), then
 //! greedily thinned to `minDistance`.
 //!
-//! It is computed row by row over the whole mask, skipping rows whose block reads no gradient
-//! (there the response is zero, as OpenCV computes it).
+//! It is computed row by row over the whole mask, skipping chunks of columns with no mask edge
+//! within reach (there the response is zero, as OpenCV computes it).
 
 use crate::grid::{CellClass, ClassifiedGrid};
 
@@ -185,8 +185,8 @@ pub fn good_features_to_track(grid: &ClassifiedGrid, params: CornerParams) -> Ve
 
 /// `cornerMinEigenVal` of the whole occupied mask, row by row: the Sobel gradients of the rows a
 /// block reads, their products summed along the row (the box filter's row pass, as OpenCV's
-/// separable boxFilter does it), then down the block's rows, then the eigenvalue. Rows whose
-/// block reads no gradient are left zero without any arithmetic.
+/// separable boxFilter does it), then down the block's rows, then the eigenvalue. Chunks of a
+/// row whose reach holds no mask edge are left zero without any arithmetic.
 fn min_eigen_image(grid: &ClassifiedGrid, block_size: u32) -> EigenImage {
     let (width, height) = (grid.width as usize, grid.height as usize);
     let block = block_size.max(1) as usize;
