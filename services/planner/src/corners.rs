@@ -208,7 +208,7 @@ fn min_eigen_image(grid: &ClassifiedGrid, block_size: u32) -> EigenImage {
     }
     // Work goes by chunks of columns: a chunk of a response row can be non-zero only if the
     // mask within the response's reach (Sobel 1 + the block) around it holds both values.
-    const CHUNK: usize = 32;
+    const CHUNK: usize = 64;
     let before = block_from.unsigned_abs() as usize;
     let after = block_to as usize;
     let reach = 1 + before.max(after);

@@ -64,6 +64,19 @@ pub fn explore(
     params: FrontierParams,
     blacklist: &[Point2],
 ) -> Exploration {
+    let field = grid
+        .cell_of(robot.position())
+        .map(|start| DistanceField::from_start(grid, start));
+    explore_from(grid, field.as_ref(), params, blacklist)
+}
+
+/// [`explore`] with the robot's search already made (`None`: the robot is off the grid).
+pub fn explore_from(
+    grid: &ClassifiedGrid,
+    robot_field: Option<&DistanceField>,
+    params: FrontierParams,
+    blacklist: &[Point2],
+) -> Exploration {
     // Frontier cells, row by row (no division per cell): free with an unknown 4-neighbour
     // (off the grid counts as unknown).
     let (width, height) = (grid.width as i32, grid.height as i32);
@@ -80,25 +93,25 @@ pub fn explore(
                 continue;
             }
             let unknown = |c: Option<&CellClass>| c.is_none_or(|c| *c == CellClass::Unknown);
-            out[x] = unknown(x.checked_sub(1).map(|l| &here[l]))
+            // Written only where true: the zeroed array's other pages are never touched.
+            if unknown(x.checked_sub(1).map(|l| &here[l]))
                 || unknown(here.get(x + 1))
                 || unknown(below.map(|r| &r[x]))
-                || unknown(above.map(|r| &r[x]));
+                || unknown(above.map(|r| &r[x]))
+            {
+                out[x] = true;
+            }
         }
     }
-    let distances = grid.cell_of(robot.position()).map(|start| {
-        let mut field = DistanceField::new(grid);
-        field.search(grid, start, &[]);
-        field
-    });
-    let mut visited = vec![false; grid.len()];
+    let distances = robot_field;
+    // A frontier cell's flag is cleared when its cluster takes it.
     let mut frontiers = Vec::new();
     for index in 0..grid.len() {
-        if visited[index] || !frontier[index] {
+        if !frontier[index] {
             continue;
         }
         let mut cells = Vec::new();
-        visited[index] = true;
+        frontier[index] = false;
         let mut queue = VecDeque::from([index]);
         while let Some(cell) = queue.pop_front() {
             cells.push(cell);
@@ -109,8 +122,8 @@ pub fn explore(
                     continue;
                 }
                 let next = grid.index(nx, ny);
-                if !visited[next] && frontier[next] {
-                    visited[next] = true;
+                if frontier[next] {
+                    frontier[next] = false;
                     queue.push_back(next);
                 }
             }
@@ -128,7 +141,7 @@ pub fn explore(
         });
         let centroid = Point2::new(sum_x / cells.len() as f64, sum_y / cells.len() as f64);
         // The cell nearest the robot by path (the first of equals), and its distance.
-        let (nearest_cell, distance_m) = match &distances {
+        let (nearest_cell, distance_m) = match distances {
             Some(field) => cells.iter().fold((cells[0], None), |(best, best_m), cell| {
                 match (field.metres(*cell), best_m) {
                     (Some(m), None) => (*cell, Some(m)),

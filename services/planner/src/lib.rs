@@ -28,7 +28,9 @@ use std::time::Instant;
 
 use tapmap_schemas::{OccupancyGrid, PlanParams, Pose2D};
 
-use crate::{boundary::Boundary, corners::Corner, segments::Segment, taps::TapPoint};
+use crate::{
+    boundary::Boundary, corners::Corner, paths::DistanceField, segments::Segment, taps::TapPoint,
+};
 
 /// The robot's footprint radius used for approach clearance, metres.
 pub const DEFAULT_ROBOT_RADIUS_M: f64 = 0.2;
@@ -59,15 +61,25 @@ pub fn plan_taps(
     let clock = Instant::now();
     let classified = ClassifiedGrid::new(grid, thresholds);
     let classify_ms = clock.elapsed().as_secs_f64() * 1e3;
-    taps_on(&classified, classify_ms, params, robot, tapped)
+    let robot_field = robot
+        .and_then(|pose| classified.cell_of(pose.position()))
+        .map(|start| DistanceField::from_start(&classified, start));
+    taps_on(
+        &classified,
+        classify_ms,
+        params,
+        robot_field.as_ref(),
+        tapped,
+    )
 }
 
-/// The tap-point stages on an already classified grid (`classify_ms`: what classifying took).
+/// The tap-point stages on an already classified grid (`classify_ms`: what classifying took),
+/// with approach poses that `robot_field` (a search from the robot) reaches.
 fn taps_on(
     classified: &ClassifiedGrid,
     classify_ms: f64,
     params: &PlanParams,
-    robot: Option<Pose2D>,
+    robot_field: Option<&DistanceField>,
     tapped: &[tapmap_schemas::Point2],
 ) -> TapPlanning {
     let mut timings_ms = vec![("classify", classify_ms)];
@@ -90,9 +102,6 @@ fn taps_on(
     lap("corners", &mut timings_ms);
     let segments = segments::split(classified, &boundary, &corners, 1, 2);
     lap("segments", &mut timings_ms);
-    let reachable = robot
-        .and_then(|pose| classified.cell_of(pose.position()))
-        .map(|start| taps::reachable_from(classified, start));
     let taps = taps::place(
         classified,
         &segments,
@@ -101,7 +110,7 @@ fn taps_on(
             standoff_m: params.standoff_m,
             robot_radius_m: DEFAULT_ROBOT_RADIUS_M,
         },
-        reachable.as_deref(),
+        robot_field,
         tapped,
     );
     lap("taps", &mut timings_ms);
@@ -143,7 +152,20 @@ pub fn plan(
     let clock = Instant::now();
     let classified = ClassifiedGrid::new(grid, thresholds);
     let classify_ms = clock.elapsed().as_secs_f64() * 1e3;
-    let mut planning = taps_on(&classified, classify_ms, params, Some(robot), tapped);
+    // One search from the robot serves the approach poses and the frontiers.
+    let clock = Instant::now();
+    let robot_field = classified
+        .cell_of(robot.position())
+        .map(|start| DistanceField::from_start(&classified, start));
+    let reach_ms = clock.elapsed().as_secs_f64() * 1e3;
+    let mut planning = taps_on(
+        &classified,
+        classify_ms,
+        params,
+        robot_field.as_ref(),
+        tapped,
+    );
+    planning.timings_ms.insert(1, ("reach", reach_ms));
     let clock = Instant::now();
     let visitable: Vec<usize> = (0..planning.taps.len())
         .filter(|i| planning.taps[*i].approach.is_some())
@@ -166,9 +188,9 @@ pub fn plan(
         .timings_ms
         .push(("tour", clock.elapsed().as_secs_f64() * 1e3));
     let clock = Instant::now();
-    let exploration = frontiers::explore(
+    let exploration = frontiers::explore_from(
         &classified,
-        robot,
+        robot_field.as_ref(),
         frontiers::FrontierParams::default(),
         blacklist,
     );

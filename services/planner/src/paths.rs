@@ -18,6 +18,7 @@ pub struct DistanceField {
     width: usize,
     padded_width: usize,
     free: Vec<bool>,
+    /// Path cost + 1 per framed cell; 0: not reached.
     cost: Vec<u32>,
     touched: Vec<usize>,
     /// Bucket `c % BUCKETS` holds the cells pushed with cost `c` (costs in flight never span
@@ -27,6 +28,13 @@ pub struct DistanceField {
 }
 
 impl DistanceField {
+    /// A full search from `start` (a cell): every cell reachable through free space.
+    pub fn from_start(grid: &ClassifiedGrid, start: (i32, i32)) -> Self {
+        let mut field = Self::new(grid);
+        field.search(grid, start, &[]);
+        field
+    }
+
     pub fn new(grid: &ClassifiedGrid) -> Self {
         let (width, height) = (grid.width as usize, grid.height as usize);
         let padded_width = width + 2;
@@ -40,7 +48,8 @@ impl DistanceField {
         Self {
             width,
             padded_width,
-            cost: vec![u32::MAX; free.len()],
+            // Zeroed memory comes lazily from the OS: only the pages a search reaches are touched.
+            cost: vec![0; free.len()],
             free,
             touched: Vec::new(),
             buckets: vec![Vec::new(); BUCKETS],
@@ -63,7 +72,7 @@ impl DistanceField {
     /// is settled or nothing is left to reach; an empty `targets` searches everything.
     pub fn search(&mut self, grid: &ClassifiedGrid, start: (i32, i32), targets: &[usize]) {
         for index in self.touched.drain(..) {
-            self.cost[index] = u32::MAX;
+            self.cost[index] = 0;
         }
         for bucket in &mut self.buckets {
             bucket.clear();
@@ -72,7 +81,7 @@ impl DistanceField {
             return;
         }
         let start_index = self.padded(grid.index(start.0, start.1));
-        self.cost[start_index] = 0;
+        self.cost[start_index] = 1;
         self.touched.push(start_index);
         self.buckets[0].push(start_index);
         let mut pending = 1usize;
@@ -96,7 +105,7 @@ impl DistanceField {
                 continue;
             };
             pending -= 1;
-            if cost > self.cost[index] {
+            if cost + 1 > self.cost[index] {
                 continue; // a stale entry: the cell was settled cheaper
             }
             if !is_target.is_empty() && is_target.binary_search(&index).is_ok() {
@@ -112,11 +121,12 @@ impl DistanceField {
                         continue;
                     }
                     let candidate = cost + step;
-                    if candidate < self.cost[next] {
-                        if self.cost[next] == u32::MAX {
+                    let known = self.cost[next];
+                    if known == 0 || candidate + 1 < known {
+                        if known == 0 {
                             self.touched.push(next);
                         }
-                        self.cost[next] = candidate;
+                        self.cost[next] = candidate + 1;
                         self.buckets[candidate as usize % BUCKETS].push(next);
                         pending += 1;
                     }
@@ -125,11 +135,16 @@ impl DistanceField {
         }
     }
 
+    /// Whether the last search reached cell `index` (a grid index).
+    pub fn reached(&self, index: usize) -> bool {
+        self.cost.get(self.padded(index)).is_some_and(|c| *c != 0)
+    }
+
     /// Path distance (metres) from the last search's start to cell `index`, if it was reached.
     /// (With targets, only the targets' distances are final.)
     pub fn metres(&self, index: usize) -> Option<f64> {
-        let cost = *self.cost.get(self.padded(index))?;
-        (cost != u32::MAX).then(|| cost as f64 / STRAIGHT as f64 * self.resolution_m)
+        let stored = *self.cost.get(self.padded(index))?;
+        (stored != 0).then(|| (stored - 1) as f64 / STRAIGHT as f64 * self.resolution_m)
     }
 }
 

@@ -1,11 +1,10 @@
 //! Tap points along segments (Algorithm 1, lines 18–25), their yaw, and approach poses.
 
-use std::collections::VecDeque;
-
 use tapmap_schemas::{Point2, Pose2D};
 
 use crate::{
     grid::{CellClass, ClassifiedGrid, NEIGHBOURS_8},
+    paths::DistanceField,
     segments::Segment,
 };
 
@@ -45,29 +44,6 @@ pub fn tap_offsets(length_m: f64, gamma_m: f64) -> Vec<f64> {
     let count = (length_m / gamma_m).round().max(1.0) as usize;
     let first = (length_m - (count - 1) as f64 * gamma_m) / 2.0;
     (0..count).map(|i| first + i as f64 * gamma_m).collect()
-}
-
-/// Free cells reachable from `start` through free space (8-connected).
-pub fn reachable_from(grid: &ClassifiedGrid, start: (i32, i32)) -> Vec<bool> {
-    let mut reachable = vec![false; grid.len()];
-    if grid.class(start.0, start.1) != CellClass::Free {
-        return reachable;
-    }
-    let mut queue = VecDeque::from([start]);
-    reachable[grid.index(start.0, start.1)] = true;
-    while let Some((x, y)) = queue.pop_front() {
-        for (dx, dy) in NEIGHBOURS_8 {
-            let (nx, ny) = (x + dx, y + dy);
-            if grid.class(nx, ny) == CellClass::Free {
-                let index = grid.index(nx, ny);
-                if !reachable[index] {
-                    reachable[index] = true;
-                    queue.push_back((nx, ny));
-                }
-            }
-        }
-    }
-    reachable
 }
 
 /// Where to tap a segment that already holds taps at `anchors` (arc positions, sorted): the
@@ -131,12 +107,12 @@ pub fn anchors(
 }
 
 /// Places taps on every segment, skipping what `tapped` (points already tapped) covers. With
-/// `reachable`, approach poses must lie in it.
+/// `reachable` (a search from the robot), approach poses must be reached by it.
 pub fn place(
     grid: &ClassifiedGrid,
     segments: &[Segment],
     params: TapParams,
-    reachable: Option<&[bool]>,
+    reachable: Option<&DistanceField>,
     tapped: &[Point2],
 ) -> Vec<TapPoint> {
     let anchors = anchors(
@@ -218,7 +194,7 @@ fn approach_pose(
     tangent: Point2,
     normal: Point2,
     params: TapParams,
-    reachable: Option<&[bool]>,
+    reachable: Option<&DistanceField>,
 ) -> Option<(Point2, Pose2D)> {
     let yaw = (-normal.y_m).atan2(-normal.x_m);
     for factor in [1.0, 1.25, 1.5, 0.8] {
@@ -232,7 +208,7 @@ fn approach_pose(
                 continue;
             }
             if let Some(reachable) = reachable {
-                if !reachable[grid.index(x, y)] {
+                if !reachable.reached(grid.index(x, y)) {
                     continue;
                 }
             }
