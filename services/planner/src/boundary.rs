@@ -15,7 +15,7 @@ const NONE: u32 = u32::MAX;
 pub struct Boundary {
     /// Node weights are grid cell indices.
     pub graph: UnGraph<usize, ()>,
-    /// Grid cell index -> node index (`u32::MAX` off the boundary).
+    /// Grid cell index -> node index + 1 (0 off the boundary).
     node_of_cell: Vec<u32>,
     /// Connected components with at least σ cells, each a list of grid cell indices, in a
     /// deterministic order (by their smallest cell index).
@@ -27,16 +27,38 @@ pub struct Boundary {
 impl Boundary {
     pub fn extract(grid: &ClassifiedGrid, sigma_cells: usize) -> Self {
         let mut graph = UnGraph::<usize, ()>::default();
-        let mut node_of_cell = vec![NONE; grid.len()];
+        // Zeroed memory comes lazily from the OS: only pages holding boundary cells are touched.
+        let mut node_of_cell = vec![0u32; grid.len()];
         let (width, height) = (grid.width as i32, grid.height as i32);
         // Row by row, so nodes come in cell order.
+        let classes = grid.classes();
+        let row = width as usize;
         for y in 0..height {
             for x in 0..width {
                 let index = grid.index(x, y);
-                if grid.class_at(index) == CellClass::Occupied
-                    && grid.has_neighbour(x, y, CellClass::Free)
-                {
-                    node_of_cell[index] = graph.add_node(index).index() as u32;
+                if classes[index] != CellClass::Occupied {
+                    continue;
+                }
+                let interior = x > 0 && y > 0 && x + 1 < width && y + 1 < height;
+                let touches_free = if interior {
+                    // Neighbours by index offset, no bounds checks needed.
+                    [
+                        index - row - 1,
+                        index - row,
+                        index - row + 1,
+                        index - 1,
+                        index + 1,
+                        index + row - 1,
+                        index + row,
+                        index + row + 1,
+                    ]
+                    .iter()
+                    .any(|n| classes[*n] == CellClass::Free)
+                } else {
+                    grid.has_neighbour(x, y, CellClass::Free)
+                };
+                if touches_free {
+                    node_of_cell[index] = graph.add_node(index).index() as u32 + 1;
                 }
             }
         }
@@ -53,8 +75,7 @@ impl Boundary {
                 if nx < 0 || ny < 0 || nx >= width || ny >= height {
                     continue;
                 }
-                let other = node_of_cell[grid.index(nx, ny)];
-                if other != NONE {
+                if let Some(other) = node_of_cell[grid.index(nx, ny)].checked_sub(1) {
                     graph.add_edge(node, NodeIndex::new(other as usize), ());
                     sets.union(node.index() as u32, other);
                 }
@@ -85,7 +106,7 @@ impl Boundary {
     /// The graph node of a boundary cell.
     pub fn node(&self, cell: usize) -> Option<NodeIndex> {
         match self.node_of_cell.get(cell) {
-            Some(&node) if node != NONE => Some(NodeIndex::new(node as usize)),
+            Some(&node) if node != 0 => Some(NodeIndex::new(node as usize - 1)),
             _ => None,
         }
     }

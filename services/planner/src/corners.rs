@@ -111,7 +111,11 @@ pub fn good_features_to_track(grid: &ClassifiedGrid, params: CornerParams) -> Ve
     // Responses are compared on a grid of 1e-5 of the maximum: OpenCV's float rounding differs
     // from ours in the last bits, and symmetric corners it computes as exact ties (then taken
     // in reverse cell order) come out here a few ulps apart.
-    let per_level = 1.0 / (max_response as f64 * 1e-5).max(f64::MIN_POSITIVE);
+    let level_step = (max_response as f64 * 1e-5).max(f64::MIN_POSITIVE);
+    let per_level = 1.0 / level_step;
+    // In f32, and 10 % larger: f32 rounding of `raw + level_step` (an ulp of the maximum is
+    // ~6e-8 of it, the step 1e-5) can then never make the rejection below wrong.
+    let level_step = (level_step * 1.1) as f32;
     let level = |value: f32| -> i64 {
         if value > threshold {
             // Rounded to nearest (values are positive; `round` is a libm call on x86-64).
@@ -131,45 +135,75 @@ pub fn good_features_to_track(grid: &ClassifiedGrid, params: CornerParams) -> Ve
         {
             continue;
         }
-        let value = level(response[cell]);
-        let is_max = crate::grid::NEIGHBOURS_8.iter().all(|(dx, dy)| {
-            let neighbour = (cell as isize + *dy as isize * row as isize + *dx as isize) as usize;
-            level(response[neighbour]) <= value
-        });
+        let raw = response[cell];
+        let neighbour_of = |(dx, dy): &(i32, i32)| {
+            (cell as isize + *dy as isize * row as isize + *dx as isize) as usize
+        };
+        // A neighbour more than one level above is above on the level grid too: a cheap
+        // rejection before the exact comparison.
+        if crate::grid::NEIGHBOURS_8
+            .iter()
+            .any(|d| response[neighbour_of(d)] > raw + level_step)
+        {
+            continue;
+        }
+        let value = level(raw);
+        let is_max = crate::grid::NEIGHBOURS_8
+            .iter()
+            .all(|d| level(response[neighbour_of(d)]) <= value);
         if is_max {
             candidates.push((value, cell));
         }
     }
     candidates.sort_unstable_by(|a, b| b.0.cmp(&a.0).then(b.1.cmp(&a.1)));
 
-    // minDistance as OpenCV applies it: accepted corners kept in buckets of that size, so a
-    // candidate is checked against the 3×3 buckets around it only.
+    // minDistance as OpenCV applies it: accepted corners kept in a grid of buckets of that
+    // size, so a candidate is checked against the 3×3 buckets around it only. Each bucket is a
+    // linked list through `next` (heads store corner index + 1; 0 is empty).
     let mut corners: Vec<Corner> = Vec::new();
     let min_distance = params.min_distance_cells;
     let min_distance_sq = min_distance * min_distance;
     let bucket = min_distance.max(1.0);
-    let bucket_of = |x: i32, y: i32| ((x as f64 / bucket) as i64, (y as f64 / bucket) as i64);
-    let mut buckets: std::collections::HashMap<(i64, i64), Vec<(i32, i32)>> =
-        std::collections::HashMap::new();
+    let buckets_x = (width as f64 / bucket) as usize + 1;
+    let buckets_y = (height as f64 / bucket) as usize + 1;
+    let bucket_of = |x: i32, y: i32| {
+        (
+            ((x as f64 / bucket) as usize).min(buckets_x - 1),
+            ((y as f64 / bucket) as usize).min(buckets_y - 1),
+        )
+    };
+    let mut heads = if min_distance_sq > 0.0 {
+        vec![0u32; buckets_x * buckets_y]
+    } else {
+        Vec::new()
+    };
+    let mut next: Vec<u32> = Vec::new();
     for (_, cell) in candidates {
         let (x, y) = grid.coords(cell);
         let value = response[cell];
         if min_distance_sq > 0.0 {
             let (bx, by) = bucket_of(x, y);
-            let too_close = (bx - 1..=bx + 1).any(|nx| {
-                (by - 1..=by + 1).any(|ny| {
-                    buckets.get(&(nx, ny)).is_some_and(|list| {
-                        list.iter().any(|(cx, cy)| {
-                            let (dx, dy) = ((cx - x) as f64, (cy - y) as f64);
-                            dx * dx + dy * dy < min_distance_sq
-                        })
-                    })
-                })
-            });
+            let mut too_close = false;
+            'search: for ny in by.saturating_sub(1)..=(by + 1).min(buckets_y - 1) {
+                for nx in bx.saturating_sub(1)..=(bx + 1).min(buckets_x - 1) {
+                    let mut at = heads[ny * buckets_x + nx];
+                    while at != 0 {
+                        let other = &corners[at as usize - 1];
+                        let (dx, dy) = ((other.x - x) as f64, (other.y - y) as f64);
+                        if dx * dx + dy * dy < min_distance_sq {
+                            too_close = true;
+                            break 'search;
+                        }
+                        at = next[at as usize - 1];
+                    }
+                }
+            }
             if too_close {
                 continue;
             }
-            buckets.entry((bx, by)).or_default().push((x, y));
+            let head = &mut heads[by * buckets_x + bx];
+            next.push(*head);
+            *head = corners.len() as u32 + 1;
         }
         corners.push(Corner {
             x,

@@ -171,19 +171,24 @@ impl ClassifiedGrid {
         let (width, height) = (self.width as usize, self.height as usize);
         let coarse_width = width.div_ceil(factor);
         let coarse_height = height.div_ceil(factor);
-        let mut classes = vec![CellClass::Unknown; coarse_width * coarse_height];
-        for (y, row) in self.classes.chunks_exact(width.max(1)).enumerate() {
-            let coarse_row = &mut classes[(y / factor) * coarse_width..][..coarse_width];
-            for (coarse, block) in coarse_row.iter_mut().zip(row.chunks(factor)) {
-                let highest = block.iter().map(|c| *c as u8).max().unwrap_or(0);
-                if highest > *coarse as u8 {
-                    *coarse = match highest {
-                        2 => CellClass::Occupied,
-                        1 => CellClass::Free,
-                        _ => CellClass::Unknown,
-                    };
+        let mut classes = Vec::with_capacity(coarse_width * coarse_height);
+        // Per block row: the column-wise maximum of its rows (a vectorised byte max), then
+        // the maximum of each block of columns.
+        let mut column_max = vec![0u8; width];
+        for block_rows in self.classes.chunks(width.max(1) * factor) {
+            column_max.fill(0);
+            for row in block_rows.chunks_exact(width.max(1)) {
+                for (m, c) in column_max.iter_mut().zip(row) {
+                    *m = (*m).max(*c as u8);
                 }
             }
+            classes.extend(column_max.chunks(factor).map(|block| {
+                match block.iter().copied().max().unwrap_or(0) {
+                    2 => CellClass::Occupied,
+                    1 => CellClass::Free,
+                    _ => CellClass::Unknown,
+                }
+            }));
         }
         Self {
             width: coarse_width as u32,
