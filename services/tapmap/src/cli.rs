@@ -34,6 +34,8 @@ pub enum Command {
     /// Plan on a map_server map: tap points (boundaries, corners, segments, γ spacing), the tour
     /// through them, and the next frontier. Needs no running service.
     Plan(crate::plan_cmd::PlanArgs),
+    /// The 40 × 45 MFCC of a WAV clip, as the classifier computes it (librosa's values).
+    Features(crate::features_cmd::FeaturesArgs),
     /// Read, export or import the material map held by the mapper.
     #[command(subcommand)]
     Map(MapCommand),

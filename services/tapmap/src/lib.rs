@@ -1,6 +1,7 @@
 //! The `tapmap` CLI's commands and the launcher that supervises service processes.
 
 pub mod cli;
+pub mod features_cmd;
 pub mod launcher;
 pub mod map_cmd;
 pub mod plan_cmd;

@@ -1,0 +1,212 @@
+//! WAV files: 16/24/32-bit integer or 32-bit float PCM, any channel count, read into f32
+//! channels in [-1, 1]. Every way a file can be unusable gets its own error.
+
+use std::path::{Path, PathBuf};
+
+/// A clip: one sample vector per channel (all the same length).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Clip {
+    pub sample_rate_hz: u32,
+    pub channels: Vec<Vec<f32>>,
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum WavError {
+    #[error("{path}: cannot open: {source}")]
+    Open {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("{path}: not a usable WAV file: {reason}")]
+    Corrupt { path: PathBuf, reason: String },
+    #[error("{path}: unsupported sample format: {bits}-bit {format}")]
+    Unsupported {
+        path: PathBuf,
+        bits: u16,
+        format: &'static str,
+    },
+    #[error("{path}: holds no samples")]
+    Empty { path: PathBuf },
+    #[error("{path}: {found} Hz, expected {expected} Hz")]
+    WrongRate {
+        path: PathBuf,
+        found: u32,
+        expected: u32,
+    },
+    #[error("{path}: {found} channel(s), expected {expected} (front and rear microphones)")]
+    WrongChannels {
+        path: PathBuf,
+        found: usize,
+        expected: usize,
+    },
+    #[error("{path}: {found} samples, need at least {needed}")]
+    TooShort {
+        path: PathBuf,
+        found: usize,
+        needed: usize,
+    },
+    #[error("{path}: cannot write: {reason}")]
+    Write { path: PathBuf, reason: String },
+}
+
+impl Clip {
+    pub fn len(&self) -> usize {
+        self.channels.first().map_or(0, Vec::len)
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    pub fn duration_s(&self) -> f64 {
+        self.len() as f64 / self.sample_rate_hz.max(1) as f64
+    }
+}
+
+/// Anything hound reports once the file is open: its content is unusable.
+fn corrupt(path: &Path, error: hound::Error) -> WavError {
+    WavError::Corrupt {
+        path: path.to_owned(),
+        reason: error.to_string(),
+    }
+}
+
+/// Reads a WAV file into f32 channels. Empty files and files whose data is cut short are
+/// errors, not silence.
+pub fn read_wav(path: &Path) -> Result<Clip, WavError> {
+    let file = std::fs::File::open(path).map_err(|source| WavError::Open {
+        path: path.to_owned(),
+        source,
+    })?;
+    let reader =
+        hound::WavReader::new(std::io::BufReader::new(file)).map_err(|e| corrupt(path, e))?;
+    let spec = reader.spec();
+    let channel_count = spec.channels as usize;
+    if channel_count == 0 || spec.sample_rate == 0 {
+        return Err(WavError::Corrupt {
+            path: path.to_owned(),
+            reason: format!(
+                "{} channels at {} Hz in the header",
+                spec.channels, spec.sample_rate
+            ),
+        });
+    }
+    let interleaved: Vec<f32> = match (spec.sample_format, spec.bits_per_sample) {
+        (hound::SampleFormat::Float, 32) => reader
+            .into_samples::<f32>()
+            .collect::<Result<_, _>>()
+            .map_err(|e| corrupt(path, e))?,
+        (hound::SampleFormat::Int, bits @ (8 | 16 | 24 | 32)) => {
+            let scale = 1.0 / (1u64 << (bits - 1)) as f32;
+            reader
+                .into_samples::<i32>()
+                .map(|s| s.map(|s| s as f32 * scale))
+                .collect::<Result<_, _>>()
+                .map_err(|e| corrupt(path, e))?
+        }
+        (format, bits) => {
+            return Err(WavError::Unsupported {
+                path: path.to_owned(),
+                bits,
+                format: match format {
+                    hound::SampleFormat::Float => "float",
+                    hound::SampleFormat::Int => "integer",
+                },
+            })
+        }
+    };
+    if interleaved.is_empty() {
+        return Err(WavError::Empty {
+            path: path.to_owned(),
+        });
+    }
+    if interleaved.len() % channel_count != 0 {
+        return Err(WavError::Corrupt {
+            path: path.to_owned(),
+            reason: format!(
+                "{} samples do not divide into {channel_count} channels",
+                interleaved.len()
+            ),
+        });
+    }
+    if let Some(bad) = interleaved.iter().find(|s| !s.is_finite()) {
+        return Err(WavError::Corrupt {
+            path: path.to_owned(),
+            reason: format!("holds a non-finite sample ({bad})"),
+        });
+    }
+    let frames = interleaved.len() / channel_count;
+    let mut channels = vec![Vec::with_capacity(frames); channel_count];
+    for frame in interleaved.chunks_exact(channel_count) {
+        for (channel, sample) in channels.iter_mut().zip(frame) {
+            channel.push(*sample);
+        }
+    }
+    Ok(Clip {
+        sample_rate_hz: spec.sample_rate,
+        channels,
+    })
+}
+
+/// Checks what a consumer of tap clips needs: the rate, the channel count (`None`: any) and a
+/// minimum length.
+pub fn check_clip(
+    path: &Path,
+    clip: &Clip,
+    sample_rate_hz: u32,
+    channels: Option<usize>,
+    min_samples: usize,
+) -> Result<(), WavError> {
+    if clip.sample_rate_hz != sample_rate_hz {
+        return Err(WavError::WrongRate {
+            path: path.to_owned(),
+            found: clip.sample_rate_hz,
+            expected: sample_rate_hz,
+        });
+    }
+    if let Some(expected) = channels {
+        if clip.channels.len() != expected {
+            return Err(WavError::WrongChannels {
+                path: path.to_owned(),
+                found: clip.channels.len(),
+                expected,
+            });
+        }
+    }
+    if clip.len() < min_samples {
+        return Err(WavError::TooShort {
+            path: path.to_owned(),
+            found: clip.len(),
+            needed: min_samples,
+        });
+    }
+    Ok(())
+}
+
+/// Writes a clip as 32-bit float WAV.
+pub fn write_wav(path: &Path, clip: &Clip) -> Result<(), WavError> {
+    let write_error = |e: hound::Error| WavError::Write {
+        path: path.to_owned(),
+        reason: e.to_string(),
+    };
+    let channel_count = clip.channels.len();
+    if channel_count == 0 || clip.channels.iter().any(|c| c.len() != clip.len()) {
+        return Err(WavError::Write {
+            path: path.to_owned(),
+            reason: "channels missing or of different lengths".into(),
+        });
+    }
+    let spec = hound::WavSpec {
+        channels: channel_count as u16,
+        sample_rate: clip.sample_rate_hz,
+        bits_per_sample: 32,
+        sample_format: hound::SampleFormat::Float,
+    };
+    let mut writer = hound::WavWriter::create(path, spec).map_err(write_error)?;
+    for i in 0..clip.len() {
+        for channel in &clip.channels {
+            writer.write_sample(channel[i]).map_err(write_error)?;
+        }
+    }
+    writer.finalize().map_err(write_error)
+}
