@@ -2,8 +2,10 @@
 //! samples = 45 MFCC frames; front microphone near the tapper, rear near the noise) and WAV
 //! files read and written with an error that says what is wrong with them.
 
+pub mod synth;
 pub mod wav;
 
+pub use synth::{synthesise, Recording, SynthMaterial, SynthParams, TapScene};
 pub use wav::{read_wav, write_wav, Clip, WavError};
 
 /// The classifier's sample rate.

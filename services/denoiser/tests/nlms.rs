@@ -189,3 +189,34 @@ fn mismatched_or_non_finite_channels_are_errors() {
     })
     .is_err());
 }
+
+#[test]
+fn on_synthesised_tap_recordings_it_raises_the_snr() {
+    use tapmap_audio::{synthesise, SynthMaterial, SynthParams, TapScene};
+    let params = SynthParams {
+        motor_rms: 0.03,
+        ambient_rms: 0.01,
+        ..SynthParams::default()
+    };
+    let mut filter = Nlms::new(NlmsParams::default()).unwrap();
+    let mut gains = Vec::new();
+    // Clips one after another, as the tap head records them: the weights carry over.
+    for (i, material) in SynthMaterial::ALL.iter().enumerate() {
+        let scene = TapScene {
+            material: *material,
+            size: 1.0,
+            position: 0.4,
+        };
+        let recording = synthesise(scene, params, 100 + i as u64);
+        let [front, rear] = [&recording.clip.channels[0], &recording.clip.channels[1]];
+        let out = filter.process(front, rear).unwrap();
+        if i >= 2 {
+            let before = snr_db(&recording.clean_front, front);
+            let after = snr_db(&recording.clean_front, &out.samples);
+            println!("{}: SNR {before:.1} -> {after:.1} dB", material.name());
+            gains.push(after - before);
+        }
+    }
+    let mean = gains.iter().sum::<f32>() / gains.len() as f32;
+    assert!(mean > 6.0, "mean SNR gain {mean:.1} dB: {gains:?}");
+}

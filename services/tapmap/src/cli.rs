@@ -36,6 +36,8 @@ pub enum Command {
     Plan(crate::plan_cmd::PlanArgs),
     /// The 40 × 45 MFCC of a WAV clip, as the classifier computes it (librosa's values).
     Features(crate::features_cmd::FeaturesArgs),
+    /// Write a synthetic data set of tap recordings: DIR/<class>/*.wav (stereo: front, rear).
+    Synth(crate::synth_cmd::SynthArgs),
     /// Read, export or import the material map held by the mapper.
     #[command(subcommand)]
     Map(MapCommand),

@@ -7,3 +7,4 @@ pub mod map_cmd;
 pub mod plan_cmd;
 pub mod profile;
 pub mod status;
+pub mod synth_cmd;

@@ -32,6 +32,7 @@ async fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Status { json } => tapmap::status::print(&common, json).await,
         Command::Plan(args) => tapmap::plan_cmd::run(&args),
         Command::Features(args) => tapmap::features_cmd::run(&args),
+        Command::Synth(args) => tapmap::synth_cmd::run(&args),
         Command::Map(MapCommand::Get { json }) => tapmap::map_cmd::get(&common, json).await,
         Command::Map(MapCommand::Export { out }) => tapmap::map_cmd::export(&common, &out).await,
         Command::Map(MapCommand::Import { file }) => tapmap::map_cmd::import(&common, &file).await,

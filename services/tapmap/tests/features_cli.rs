@@ -77,3 +77,58 @@ fn unusable_wavs_get_a_clear_error_and_a_failure_code() {
         assert!(stderr.contains(says), "{}: {stderr}", file.display());
     }
 }
+
+#[test]
+fn synth_writes_a_class_per_folder_deterministically() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |out: &std::path::Path| {
+        let output = tapmap(&[
+            "synth".as_ref(),
+            "--out".as_ref(),
+            out.as_os_str(),
+            "--per-class".as_ref(),
+            "2".as_ref(),
+            "--seed".as_ref(),
+            "9".as_ref(),
+        ]);
+        assert!(
+            output.status.success(),
+            "{}",
+            String::from_utf8_lossy(&output.stderr)
+        );
+    };
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    run(&a);
+    run(&b);
+    for class in [
+        "metal",
+        "wood",
+        "glass",
+        "plastic",
+        "cardboard",
+        "concrete",
+        "wall",
+        "empty",
+    ] {
+        for i in 0..2 {
+            let name = format!("{class}/{class}_{i:04}.wav");
+            let clip = tapmap_audio::read_wav(&a.join(&name)).unwrap();
+            assert_eq!(clip.channels.len(), 2, "{name}");
+            assert_eq!(clip.len(), tapmap_audio::CLIP_SAMPLES);
+            assert_eq!(
+                std::fs::read(a.join(&name)).unwrap(),
+                std::fs::read(b.join(&name)).unwrap(),
+                "{name}: same seed, same bytes"
+            );
+        }
+    }
+    // The features command reads what synth writes (the front channel of a stereo clip).
+    let output = tapmap(&[
+        "features".as_ref(),
+        a.join("metal/metal_0000.wav").as_os_str(),
+        "--json".as_ref(),
+    ]);
+    assert!(output.status.success());
+    let features: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    assert_eq!(features["frames"], 45);
+}

@@ -1,0 +1,438 @@
+//! Tapping sounds, synthesised: what the simulated tap head records and what the default model
+//! is trained on.
+//!
+//! An impact excites an object's modes (modal synthesis): each material has its own mode
+//! frequency ratios, base frequency range, damping and brightness; a bigger object rings lower
+//! and longer, and where it is hit weights the modes (a mode with a node at the tap point is
+//! barely excited). The solenoid adds its click (every tap, the empty one too); a Schroeder
+//! reverberator adds the room. Two microphones: the front one near the tapper, the rear one near
+//! the noise. Robot motor noise (harmonics of the motor's speed) and ambient noise reach both
+//! through different FIR paths, so a rear-referenced adaptive filter can cancel them; the tap
+//! leaks faintly into the rear microphone. Everything is deterministic under a seed.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use crate::{Clip, CLIP_SAMPLES, CLIP_SAMPLE_RATE_HZ};
+
+/// The paper's eight classes: seven materials and the empty tap.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum SynthMaterial {
+    Metal,
+    Wood,
+    Glass,
+    Plastic,
+    Cardboard,
+    Concrete,
+    Wall,
+    Empty,
+}
+
+impl SynthMaterial {
+    pub const ALL: [SynthMaterial; 8] = [
+        SynthMaterial::Metal,
+        SynthMaterial::Wood,
+        SynthMaterial::Glass,
+        SynthMaterial::Plastic,
+        SynthMaterial::Cardboard,
+        SynthMaterial::Concrete,
+        SynthMaterial::Wall,
+        SynthMaterial::Empty,
+    ];
+
+    /// The class name (the folder name in a data set).
+    pub fn name(self) -> &'static str {
+        match self {
+            SynthMaterial::Metal => "metal",
+            SynthMaterial::Wood => "wood",
+            SynthMaterial::Glass => "glass",
+            SynthMaterial::Plastic => "plastic",
+            SynthMaterial::Cardboard => "cardboard",
+            SynthMaterial::Concrete => "concrete",
+            SynthMaterial::Wall => "wall",
+            SynthMaterial::Empty => "empty",
+        }
+    }
+
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|m| m.name() == name)
+    }
+
+    /// The modal model; `None` for the empty tap (nothing is hit).
+    fn model(self) -> Option<ModalModel> {
+        let model = |ratios: &'static [f32], base_hz, decay_s, brightness, roughness, gain| {
+            Some(ModalModel {
+                ratios,
+                base_hz,
+                decay_s,
+                brightness,
+                roughness,
+                gain,
+            })
+        };
+        match self {
+            // A thin metal cabinet or bin: inharmonic plate modes, long ring.
+            SynthMaterial::Metal => model(
+                &[1.0, 2.32, 3.87, 5.41, 7.13, 9.02],
+                (380.0, 900.0),
+                (0.25, 0.6),
+                0.9,
+                0.0,
+                0.5,
+            ),
+            // A door or table: low modes, short.
+            SynthMaterial::Wood => model(
+                &[1.0, 2.76, 5.40, 8.93],
+                (180.0, 420.0),
+                (0.025, 0.06),
+                0.45,
+                0.15,
+                0.7,
+            ),
+            // A pane: high, bright, fairly long.
+            SynthMaterial::Glass => model(
+                &[1.0, 2.14, 3.62, 5.25, 7.11],
+                (1300.0, 2600.0),
+                (0.12, 0.3),
+                1.0,
+                0.0,
+                0.4,
+            ),
+            // A plastic bin: mid modes, damped.
+            SynthMaterial::Plastic => model(
+                &[1.0, 1.58, 2.91, 4.17],
+                (320.0, 800.0),
+                (0.015, 0.035),
+                0.6,
+                0.25,
+                0.6,
+            ),
+            // A box: a dull low thump, heavily damped, with rustle.
+            SynthMaterial::Cardboard => model(
+                &[1.0, 1.9, 3.1],
+                (110.0, 260.0),
+                (0.008, 0.02),
+                0.3,
+                0.6,
+                0.6,
+            ),
+            // A pillar: a hard click and almost no ring.
+            SynthMaterial::Concrete => model(
+                &[1.0, 1.47, 2.31, 3.05],
+                (900.0, 1800.0),
+                (0.003, 0.008),
+                0.8,
+                0.5,
+                0.5,
+            ),
+            // Hardboard on studs: a hollow mid resonance.
+            SynthMaterial::Wall => model(
+                &[1.0, 2.09, 3.36, 4.71],
+                (140.0, 330.0),
+                (0.03, 0.07),
+                0.5,
+                0.2,
+                0.7,
+            ),
+            SynthMaterial::Empty => None,
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+struct ModalModel {
+    ratios: &'static [f32],
+    base_hz: (f32, f32),
+    decay_s: (f32, f32),
+    /// How fast higher modes fall off (1: not at all).
+    brightness: f32,
+    /// Share of a damped noise burst (contact roughness, rustle).
+    roughness: f32,
+    gain: f32,
+}
+
+/// What the tap hits and how it is recorded.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TapScene {
+    pub material: SynthMaterial,
+    /// Object size relative to a typical one (1.0): bigger rings lower and longer.
+    pub size: f32,
+    /// Where along the object the tap lands, 0..1 (weights the modes).
+    pub position: f32,
+}
+
+/// Noise and room.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SynthParams {
+    /// RMS of the motor noise at the front microphone (0: none).
+    pub motor_rms: f32,
+    /// RMS of the ambient (broadband) noise at the front microphone (0: none).
+    pub ambient_rms: f32,
+    /// Room reverberation mix (0: dry).
+    pub reverb: f32,
+    /// Onset of the impact in the clip, seconds.
+    pub onset_s: f32,
+}
+
+impl Default for SynthParams {
+    fn default() -> Self {
+        Self {
+            motor_rms: 0.01,
+            ambient_rms: 0.005,
+            reverb: 0.15,
+            onset_s: 0.1,
+        }
+    }
+}
+
+/// A synthesised recording: the stereo clip (front, rear) and the clean tap at the front
+/// microphone (for measuring what a denoiser achieves).
+#[derive(Debug, Clone)]
+pub struct Recording {
+    pub clip: Clip,
+    pub clean_front: Vec<f32>,
+}
+
+/// Synthesises one tap recording of `CLIP_SAMPLES` samples at `CLIP_SAMPLE_RATE_HZ`.
+pub fn synthesise(scene: TapScene, params: SynthParams, seed: u64) -> Recording {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let rate = CLIP_SAMPLE_RATE_HZ as f32;
+    let len = CLIP_SAMPLES;
+    // Onset jitter of ±5 ms, as a real trigger has.
+    let onset = ((params.onset_s + rng.gen_range(-0.005..0.005)).max(0.0) * rate) as usize;
+    let onset = onset.min(len - 1);
+    let size = scene.size.clamp(0.2, 5.0);
+    let position = scene.position.clamp(0.02, 0.98);
+    let mut dry = vec![0.0f32; len];
+
+    if let Some(model) = scene.material.model() {
+        let base_hz = rng.gen_range(model.base_hz.0..model.base_hz.1) / size;
+        let decay_s = rng.gen_range(model.decay_s.0..model.decay_s.1) * size.sqrt();
+        for (k, ratio) in model.ratios.iter().enumerate() {
+            // Each mode detuned a little (objects differ); above Nyquist it is dropped.
+            let hz = base_hz * ratio * rng.gen_range(0.97..1.03);
+            if hz >= rate * 0.45 {
+                continue;
+            }
+            let shape = (std::f32::consts::PI * (k + 1) as f32 * position)
+                .sin()
+                .abs();
+            let amplitude = model.gain * model.brightness.powi(k as i32) * (0.2 + 0.8 * shape);
+            let tau = decay_s / (1.0 + 0.5 * k as f32);
+            let phase = rng.gen_range(0.0..std::f32::consts::TAU);
+            for (n, out) in dry[onset..].iter_mut().enumerate() {
+                let t = n as f32 / rate;
+                let envelope = (-t / tau).exp();
+                if envelope < 1e-5 {
+                    break;
+                }
+                *out += amplitude * envelope * (std::f32::consts::TAU * hz * t + phase).sin();
+            }
+        }
+        // Contact roughness: a short damped noise burst, low-passed.
+        let burst_tau = 0.004 + 0.01 * model.roughness;
+        let mut low = 0.0f32;
+        for (n, out) in dry[onset..].iter_mut().enumerate() {
+            let t = n as f32 / rate;
+            let envelope = (-t / burst_tau).exp();
+            if envelope < 1e-4 {
+                break;
+            }
+            low += 0.3 * (rng.gen_range(-1.0f32..1.0) - low);
+            *out += model.roughness * 0.4 * envelope * low;
+        }
+    }
+    // The solenoid: a sharp click at the onset (every tap), and its plunger's return later.
+    for (at, gain) in [(onset, 0.12f32), (onset + (0.06 * rate) as usize, 0.04)] {
+        for n in 0..(0.003 * rate) as usize {
+            if at + n >= len {
+                break;
+            }
+            let envelope = (-(n as f32) / (0.0006 * rate)).exp();
+            dry[at + n] += gain * envelope * rng.gen_range(-1.0f32..1.0);
+        }
+    }
+    let room = schroeder_reverb(&dry);
+    let clean_front: Vec<f32> = dry
+        .iter()
+        .zip(&room)
+        .map(|(d, r)| d + params.reverb * r)
+        .collect();
+
+    // Noise sources, and their paths to the two microphones.
+    let motor_hz = rng.gen_range(80.0f32..150.0);
+    let motor_phase: Vec<f32> = (0..6)
+        .map(|_| rng.gen_range(0.0..std::f32::consts::TAU))
+        .collect();
+    let motor: Vec<f32> = (0..len)
+        .map(|n| {
+            let t = n as f32 / rate;
+            (1..=6)
+                .map(|h| {
+                    (std::f32::consts::TAU * motor_hz * h as f32 * t + motor_phase[h - 1]).sin()
+                        / h as f32
+                })
+                .sum::<f32>()
+        })
+        .collect();
+    let mut low = 0.0f32;
+    let ambient: Vec<f32> = (0..len)
+        .map(|_| {
+            low += 0.2 * (rng.gen_range(-1.0f32..1.0) - low);
+            low + 0.2 * rng.gen_range(-1.0f32..1.0)
+        })
+        .collect();
+    let source: Vec<f32> = scale_to_rms(&motor, params.motor_rms)
+        .iter()
+        .zip(scale_to_rms(&ambient, params.ambient_rms))
+        .map(|(m, a)| m + a)
+        .collect();
+    let noise_front = fir(&source, &NOISE_TO_FRONT);
+    let noise_rear = fir(&source, &NOISE_TO_REAR);
+    let leak: Vec<f32> = fir(&clean_front, &[0.0, 0.0, 0.0, 0.05]);
+    let front = clean_front
+        .iter()
+        .zip(&noise_front)
+        .map(|(c, n)| c + n)
+        .collect();
+    let rear = noise_rear.iter().zip(&leak).map(|(n, l)| n + l).collect();
+    Recording {
+        clip: Clip {
+            sample_rate_hz: CLIP_SAMPLE_RATE_HZ,
+            channels: vec![front, rear],
+        },
+        clean_front,
+    }
+}
+
+fn scale_to_rms(signal: &[f32], rms: f32) -> Vec<f32> {
+    let current = (signal.iter().map(|s| s * s).sum::<f32>() / signal.len().max(1) as f32).sqrt();
+    let gain = if current > 0.0 { rms / current } else { 0.0 };
+    signal.iter().map(|s| s * gain).collect()
+}
+
+/// The acoustic paths from the noise (motors, under the robot's rear) to the two microphones:
+/// fixed by the robot's build, so an adaptive filter learns them once and keeps them from clip
+/// to clip. The rear microphone hears the noise first and most directly.
+const NOISE_TO_REAR: [f32; 6] = [0.92, 0.31, -0.12, 0.06, 0.03, -0.01];
+const NOISE_TO_FRONT: [f32; 10] = [0.0, 0.0, 0.0, 0.55, 0.34, 0.12, -0.09, 0.05, 0.02, -0.01];
+
+fn fir(signal: &[f32], path: &[f32]) -> Vec<f32> {
+    (0..signal.len())
+        .map(|n| {
+            path.iter()
+                .enumerate()
+                .take(n + 1)
+                .map(|(k, h)| h * signal[n - k])
+                .sum()
+        })
+        .collect()
+}
+
+/// Schroeder's reverberator: four parallel feedback combs, then two all-passes (a room of
+/// RT60 about 0.3 s at 22 050 Hz).
+fn schroeder_reverb(input: &[f32]) -> Vec<f32> {
+    let combs = [
+        (1116usize, 0.77f32),
+        (1188, 0.76),
+        (1277, 0.75),
+        (1356, 0.74),
+    ];
+    let mut wet = vec![0.0f32; input.len()];
+    for (delay, feedback) in combs {
+        let mut line = vec![0.0f32; input.len()];
+        for n in 0..input.len() {
+            let back = if n >= delay { line[n - delay] } else { 0.0 };
+            line[n] = input[n] + feedback * back;
+            wet[n] += 0.25 * back;
+        }
+    }
+    for (delay, gain) in [(225usize, 0.5f32), (556, 0.5)] {
+        let mut out = vec![0.0f32; wet.len()];
+        for n in 0..wet.len() {
+            let delayed_in = if n >= delay { wet[n - delay] } else { 0.0 };
+            let delayed_out = if n >= delay { out[n - delay] } else { 0.0 };
+            out[n] = -gain * wet[n] + delayed_in + gain * delayed_out;
+        }
+        wet = out;
+    }
+    wet
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scene(material: SynthMaterial) -> TapScene {
+        TapScene {
+            material,
+            size: 1.0,
+            position: 0.3,
+        }
+    }
+
+    #[test]
+    fn the_same_seed_gives_the_same_clip_and_another_seed_another() {
+        let a = synthesise(scene(SynthMaterial::Metal), SynthParams::default(), 7);
+        let b = synthesise(scene(SynthMaterial::Metal), SynthParams::default(), 7);
+        let c = synthesise(scene(SynthMaterial::Metal), SynthParams::default(), 8);
+        assert_eq!(a.clip, b.clip);
+        assert_ne!(a.clip, c.clip);
+        assert_eq!(a.clip.channels.len(), 2);
+        assert_eq!(a.clip.len(), CLIP_SAMPLES);
+    }
+
+    #[test]
+    fn metal_rings_longer_than_cardboard_and_empty_taps_are_quiet() {
+        let energy_after = |material, from_s: f32| {
+            let recording = synthesise(
+                scene(material),
+                SynthParams {
+                    motor_rms: 0.0,
+                    ambient_rms: 0.0,
+                    ..SynthParams::default()
+                },
+                3,
+            );
+            let from = (from_s * CLIP_SAMPLE_RATE_HZ as f32) as usize;
+            recording.clean_front[from..]
+                .iter()
+                .map(|s| s * s)
+                .sum::<f32>()
+        };
+        let metal = energy_after(SynthMaterial::Metal, 0.3);
+        let cardboard = energy_after(SynthMaterial::Cardboard, 0.3);
+        assert!(metal > 100.0 * cardboard, "{metal} vs {cardboard}");
+        let empty = energy_after(SynthMaterial::Empty, 0.0);
+        let wood = energy_after(SynthMaterial::Wood, 0.0);
+        assert!(wood > 10.0 * empty, "{wood} vs {empty}");
+    }
+
+    #[test]
+    fn bigger_objects_ring_lower() {
+        // The zero crossings of the dry ring, counted over 50 ms after the click.
+        let crossings = |size| {
+            let recording = synthesise(
+                TapScene {
+                    material: SynthMaterial::Metal,
+                    size,
+                    position: 0.5,
+                },
+                SynthParams {
+                    motor_rms: 0.0,
+                    ambient_rms: 0.0,
+                    reverb: 0.0,
+                    onset_s: 0.1,
+                },
+                5,
+            );
+            let from = (0.12 * CLIP_SAMPLE_RATE_HZ as f32) as usize;
+            let window = &recording.clean_front[from..from + 1100];
+            window
+                .windows(2)
+                .filter(|w| w[0].signum() != w[1].signum())
+                .count()
+        };
+        assert!(crossings(2.0) < crossings(0.5));
+    }
+}

@@ -1,0 +1,74 @@
+//! `tapmap synth --out DIR --per-class N --seed S`: a synthetic data set of tap recordings,
+//! `DIR/<class>/<class>_<i>.wav` (stereo: front, rear), objects of random size hit at random
+//! places, with robot noise. The same seed gives the same files.
+
+use std::path::PathBuf;
+
+use anyhow::{bail, Context};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use tapmap_audio::{synthesise, write_wav, SynthMaterial, SynthParams, TapScene};
+
+#[derive(Debug, clap::Args)]
+pub struct SynthArgs {
+    /// Output folder (one sub-folder per class).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Clips per class.
+    #[arg(long, default_value_t = 130)]
+    pub per_class: usize,
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// RMS of the motor noise at the front microphone.
+    #[arg(long, default_value_t = 0.01)]
+    pub motor_rms: f32,
+    /// RMS of the ambient noise at the front microphone.
+    #[arg(long, default_value_t = 0.005)]
+    pub ambient_rms: f32,
+    /// Room reverberation mix (0: dry).
+    #[arg(long, default_value_t = 0.15)]
+    pub reverb: f32,
+}
+
+pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
+    for (name, value) in [
+        ("--motor-rms", args.motor_rms),
+        ("--ambient-rms", args.ambient_rms),
+        ("--reverb", args.reverb),
+    ] {
+        if !(value.is_finite() && value >= 0.0) {
+            bail!("{name} must be a non-negative number, not {value}");
+        }
+    }
+    let params = SynthParams {
+        motor_rms: args.motor_rms,
+        ambient_rms: args.ambient_rms,
+        reverb: args.reverb,
+        ..SynthParams::default()
+    };
+    for (class, material) in SynthMaterial::ALL.into_iter().enumerate() {
+        let folder = args.out.join(material.name());
+        std::fs::create_dir_all(&folder)
+            .with_context(|| format!("creating {}", folder.display()))?;
+        // One stream per class, so adding classes or clips leaves the others unchanged.
+        let mut rng = ChaCha8Rng::seed_from_u64(args.seed.wrapping_mul(1_000_003) ^ class as u64);
+        for i in 0..args.per_class {
+            let scene = TapScene {
+                material,
+                size: rng.gen_range(0.5..2.0),
+                position: rng.gen_range(0.05..0.95),
+            };
+            let recording = synthesise(scene, params, rng.gen());
+            let path = folder.join(format!("{}_{i:04}.wav", material.name()));
+            write_wav(&path, &recording.clip)?;
+        }
+    }
+    println!(
+        "{}: {} classes × {} clips (seed {})",
+        args.out.display(),
+        SynthMaterial::ALL.len(),
+        args.per_class,
+        args.seed
+    );
+    Ok(())
+}
