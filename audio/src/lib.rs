@@ -5,7 +5,8 @@
 pub mod synth;
 pub mod wav;
 
-pub use synth::{synthesise, Recording, SynthMaterial, SynthParams, TapScene};
+pub use synth::{synthesise, Recording, SynthParams, TapScene};
+pub use tapmap_schemas::Material;
 pub use wav::{read_wav, write_wav, Clip, WavError};
 
 /// The classifier's sample rate.

@@ -13,129 +13,87 @@
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use tapmap_schemas::Material;
+
 use crate::{Clip, CLIP_SAMPLES, CLIP_SAMPLE_RATE_HZ};
 
-/// The paper's eight classes: seven materials and the empty tap.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-pub enum SynthMaterial {
-    Metal,
-    Wood,
-    Glass,
-    Plastic,
-    Cardboard,
-    Concrete,
-    Wall,
-    Empty,
-}
-
-impl SynthMaterial {
-    pub const ALL: [SynthMaterial; 8] = [
-        SynthMaterial::Metal,
-        SynthMaterial::Wood,
-        SynthMaterial::Glass,
-        SynthMaterial::Plastic,
-        SynthMaterial::Cardboard,
-        SynthMaterial::Concrete,
-        SynthMaterial::Wall,
-        SynthMaterial::Empty,
-    ];
-
-    /// The class name (the folder name in a data set).
-    pub fn name(self) -> &'static str {
-        match self {
-            SynthMaterial::Metal => "metal",
-            SynthMaterial::Wood => "wood",
-            SynthMaterial::Glass => "glass",
-            SynthMaterial::Plastic => "plastic",
-            SynthMaterial::Cardboard => "cardboard",
-            SynthMaterial::Concrete => "concrete",
-            SynthMaterial::Wall => "wall",
-            SynthMaterial::Empty => "empty",
-        }
-    }
-
-    pub fn from_name(name: &str) -> Option<Self> {
-        Self::ALL.into_iter().find(|m| m.name() == name)
-    }
-
-    /// The modal model; `None` for the empty tap (nothing is hit).
-    fn model(self) -> Option<ModalModel> {
-        let model = |ratios: &'static [f32], base_hz, decay_s, brightness, roughness, gain| {
-            Some(ModalModel {
-                ratios,
-                base_hz,
-                decay_s,
-                brightness,
-                roughness,
-                gain,
-            })
-        };
-        match self {
-            // A thin metal cabinet or bin: inharmonic plate modes, long ring.
-            SynthMaterial::Metal => model(
-                &[1.0, 2.32, 3.87, 5.41, 7.13, 9.02],
-                (380.0, 900.0),
-                (0.25, 0.6),
-                0.9,
-                0.0,
-                0.5,
-            ),
-            // A door or table: low modes, short.
-            SynthMaterial::Wood => model(
-                &[1.0, 2.76, 5.40, 8.93],
-                (180.0, 420.0),
-                (0.025, 0.06),
-                0.45,
-                0.15,
-                0.7,
-            ),
-            // A pane: high, bright, fairly long.
-            SynthMaterial::Glass => model(
-                &[1.0, 2.14, 3.62, 5.25, 7.11],
-                (1300.0, 2600.0),
-                (0.12, 0.3),
-                1.0,
-                0.0,
-                0.4,
-            ),
-            // A plastic bin: mid modes, damped.
-            SynthMaterial::Plastic => model(
-                &[1.0, 1.58, 2.91, 4.17],
-                (320.0, 800.0),
-                (0.015, 0.035),
-                0.6,
-                0.25,
-                0.6,
-            ),
-            // A box: a dull low thump, heavily damped, with rustle.
-            SynthMaterial::Cardboard => model(
-                &[1.0, 1.9, 3.1],
-                (110.0, 260.0),
-                (0.008, 0.02),
-                0.3,
-                0.6,
-                0.6,
-            ),
-            // A pillar: a hard click and almost no ring.
-            SynthMaterial::Concrete => model(
-                &[1.0, 1.47, 2.31, 3.05],
-                (900.0, 1800.0),
-                (0.003, 0.008),
-                0.8,
-                0.5,
-                0.5,
-            ),
-            // Hardboard on studs: a hollow mid resonance.
-            SynthMaterial::Wall => model(
-                &[1.0, 2.09, 3.36, 4.71],
-                (140.0, 330.0),
-                (0.03, 0.07),
-                0.5,
-                0.2,
-                0.7,
-            ),
-            SynthMaterial::Empty => None,
-        }
+/// The modal model of each class; `None` for the empty tap (nothing is hit).
+fn modal_model(material: Material) -> Option<ModalModel> {
+    let model = |ratios: &'static [f32], base_hz, decay_s, brightness, roughness, gain| {
+        Some(ModalModel {
+            ratios,
+            base_hz,
+            decay_s,
+            brightness,
+            roughness,
+            gain,
+        })
+    };
+    match material {
+        // A thin metal cabinet or bin: inharmonic plate modes, long ring.
+        Material::Metal => model(
+            &[1.0, 2.32, 3.87, 5.41, 7.13, 9.02],
+            (380.0, 900.0),
+            (0.25, 0.6),
+            0.9,
+            0.0,
+            0.5,
+        ),
+        // A door or table: low modes, short.
+        Material::Wood => model(
+            &[1.0, 2.76, 5.40, 8.93],
+            (180.0, 420.0),
+            (0.025, 0.06),
+            0.45,
+            0.15,
+            0.7,
+        ),
+        // A pane: high, bright, fairly long.
+        Material::Glass => model(
+            &[1.0, 2.14, 3.62, 5.25, 7.11],
+            (1300.0, 2600.0),
+            (0.12, 0.3),
+            1.0,
+            0.0,
+            0.4,
+        ),
+        // A plastic bin: mid modes, damped.
+        Material::Plastic => model(
+            &[1.0, 1.58, 2.91, 4.17],
+            (320.0, 800.0),
+            (0.015, 0.035),
+            0.6,
+            0.25,
+            0.6,
+        ),
+        // A box: a dull low thump, heavily damped, with rustle.
+        Material::Cardboard => model(
+            &[1.0, 1.9, 3.1],
+            (110.0, 260.0),
+            (0.008, 0.02),
+            0.3,
+            0.6,
+            0.6,
+        ),
+        // A pillar: a hard click and almost no ring.
+        Material::Concrete => model(
+            &[1.0, 1.47, 2.31, 3.05],
+            (900.0, 1800.0),
+            (0.003, 0.008),
+            0.8,
+            0.5,
+            0.5,
+        ),
+        // Hardboard on studs: a hollow mid resonance.
+        Material::Wall => model(
+            &[1.0, 2.09, 3.36, 4.71],
+            (140.0, 330.0),
+            (0.03, 0.07),
+            0.5,
+            0.2,
+            0.7,
+        ),
+        Material::Empty => None,
     }
 }
 
@@ -154,7 +112,7 @@ struct ModalModel {
 /// What the tap hits and how it is recorded.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TapScene {
-    pub material: SynthMaterial,
+    pub material: Material,
     /// Object size relative to a typical one (1.0): bigger rings lower and longer.
     pub size: f32,
     /// Where along the object the tap lands, 0..1 (weights the modes).
@@ -205,7 +163,7 @@ pub fn synthesise(scene: TapScene, params: SynthParams, seed: u64) -> Recording 
     let position = scene.position.clamp(0.02, 0.98);
     let mut dry = vec![0.0f32; len];
 
-    if let Some(model) = scene.material.model() {
+    if let Some(model) = modal_model(scene.material) {
         let base_hz = rng.gen_range(model.base_hz.0..model.base_hz.1) / size;
         let decay_s = rng.gen_range(model.decay_s.0..model.decay_s.1) * size.sqrt();
         for (k, ratio) in model.ratios.iter().enumerate() {
@@ -363,7 +321,7 @@ fn schroeder_reverb(input: &[f32]) -> Vec<f32> {
 mod tests {
     use super::*;
 
-    fn scene(material: SynthMaterial) -> TapScene {
+    fn scene(material: Material) -> TapScene {
         TapScene {
             material,
             size: 1.0,
@@ -373,9 +331,9 @@ mod tests {
 
     #[test]
     fn the_same_seed_gives_the_same_clip_and_another_seed_another() {
-        let a = synthesise(scene(SynthMaterial::Metal), SynthParams::default(), 7);
-        let b = synthesise(scene(SynthMaterial::Metal), SynthParams::default(), 7);
-        let c = synthesise(scene(SynthMaterial::Metal), SynthParams::default(), 8);
+        let a = synthesise(scene(Material::Metal), SynthParams::default(), 7);
+        let b = synthesise(scene(Material::Metal), SynthParams::default(), 7);
+        let c = synthesise(scene(Material::Metal), SynthParams::default(), 8);
         assert_eq!(a.clip, b.clip);
         assert_ne!(a.clip, c.clip);
         assert_eq!(a.clip.channels.len(), 2);
@@ -400,11 +358,11 @@ mod tests {
                 .map(|s| s * s)
                 .sum::<f32>()
         };
-        let metal = energy_after(SynthMaterial::Metal, 0.3);
-        let cardboard = energy_after(SynthMaterial::Cardboard, 0.3);
+        let metal = energy_after(Material::Metal, 0.3);
+        let cardboard = energy_after(Material::Cardboard, 0.3);
         assert!(metal > 100.0 * cardboard, "{metal} vs {cardboard}");
-        let empty = energy_after(SynthMaterial::Empty, 0.0);
-        let wood = energy_after(SynthMaterial::Wood, 0.0);
+        let empty = energy_after(Material::Empty, 0.0);
+        let wood = energy_after(Material::Wood, 0.0);
         assert!(wood > 10.0 * empty, "{wood} vs {empty}");
     }
 
@@ -414,7 +372,7 @@ mod tests {
         let crossings = |size| {
             let recording = synthesise(
                 TapScene {
-                    material: SynthMaterial::Metal,
+                    material: Material::Metal,
                     size,
                     position: 0.5,
                 },

@@ -192,7 +192,7 @@ fn mismatched_or_non_finite_channels_are_errors() {
 
 #[test]
 fn on_synthesised_tap_recordings_it_raises_the_snr() {
-    use tapmap_audio::{synthesise, SynthMaterial, SynthParams, TapScene};
+    use tapmap_audio::{synthesise, Material, SynthParams, TapScene};
     let params = SynthParams {
         motor_rms: 0.03,
         ambient_rms: 0.01,
@@ -201,7 +201,7 @@ fn on_synthesised_tap_recordings_it_raises_the_snr() {
     let mut filter = Nlms::new(NlmsParams::default()).unwrap();
     let mut gains = Vec::new();
     // Clips one after another, as the tap head records them: the weights carry over.
-    for (i, material) in SynthMaterial::ALL.iter().enumerate() {
+    for (i, material) in Material::ALL.iter().enumerate() {
         let scene = TapScene {
             material: *material,
             size: 1.0,

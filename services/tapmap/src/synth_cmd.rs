@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use anyhow::{bail, Context};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use tapmap_audio::{synthesise, write_wav, SynthMaterial, SynthParams, TapScene};
+use tapmap_audio::{synthesise, write_wav, Material, SynthParams, TapScene};
 
 #[derive(Debug, clap::Args)]
 pub struct SynthArgs {
@@ -46,7 +46,7 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
         reverb: args.reverb,
         ..SynthParams::default()
     };
-    for (class, material) in SynthMaterial::ALL.into_iter().enumerate() {
+    for (class, material) in Material::ALL.into_iter().enumerate() {
         let folder = args.out.join(material.name());
         std::fs::create_dir_all(&folder)
             .with_context(|| format!("creating {}", folder.display()))?;
@@ -66,7 +66,7 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
     println!(
         "{}: {} classes × {} clips (seed {})",
         args.out.display(),
-        SynthMaterial::ALL.len(),
+        Material::ALL.len(),
         args.per_class,
         args.seed
     );
