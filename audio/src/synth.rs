@@ -42,9 +42,9 @@ fn modal_model(material: Material) -> Option<ModalModel> {
         // A door or table: low modes, short.
         Material::Wood => model(
             &[1.0, 2.76, 5.40, 8.93],
-            (180.0, 420.0),
-            (0.025, 0.06),
-            0.45,
+            (260.0, 480.0),
+            (0.03, 0.06),
+            0.55,
             0.15,
             0.7,
         ),
@@ -60,8 +60,8 @@ fn modal_model(material: Material) -> Option<ModalModel> {
         // A plastic bin: mid modes, damped.
         Material::Plastic => model(
             &[1.0, 1.58, 2.91, 4.17],
-            (320.0, 800.0),
-            (0.015, 0.035),
+            (600.0, 1100.0),
+            (0.01, 0.025),
             0.6,
             0.25,
             0.6,
@@ -86,11 +86,11 @@ fn modal_model(material: Material) -> Option<ModalModel> {
         ),
         // Hardboard on studs: a hollow mid resonance.
         Material::Wall => model(
-            &[1.0, 2.09, 3.36, 4.71],
-            (140.0, 330.0),
-            (0.03, 0.07),
+            &[1.0, 1.52, 2.71, 4.43],
+            (95.0, 190.0),
+            (0.04, 0.08),
             0.5,
-            0.2,
+            0.35,
             0.7,
         ),
         Material::Empty => None,

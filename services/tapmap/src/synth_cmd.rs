@@ -55,7 +55,7 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
         for i in 0..args.per_class {
             let scene = TapScene {
                 material,
-                size: rng.gen_range(0.5..2.0),
+                size: rng.gen_range(0.7..1.4),
                 position: rng.gen_range(0.05..0.95),
             };
             let recording = synthesise(scene, params, rng.gen());
