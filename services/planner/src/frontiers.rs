@@ -103,7 +103,6 @@ pub fn explore_from(
             }
         }
     }
-    let distances = robot_field;
     // A frontier cell's flag is cleared when its cluster takes it.
     let mut frontiers = Vec::new();
     for index in 0..grid.len() {
@@ -141,7 +140,7 @@ pub fn explore_from(
         });
         let centroid = Point2::new(sum_x / cells.len() as f64, sum_y / cells.len() as f64);
         // The cell nearest the robot by path (the first of equals), and its distance.
-        let (nearest_cell, distance_m) = match distances {
+        let (nearest_cell, distance_m) = match robot_field {
             Some(field) => cells.iter().fold((cells[0], None), |(best, best_m), cell| {
                 match (field.metres(*cell), best_m) {
                     (Some(m), None) => (*cell, Some(m)),

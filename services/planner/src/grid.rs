@@ -136,36 +136,8 @@ impl ClassifiedGrid {
         Some((x as i32, y as i32))
     }
 
-    /// A grid of `factor` × `factor` blocks, each classed by `merge` from its cells' classes.
-    pub fn coarsened(&self, factor: u32, merge: impl Fn(&[CellClass]) -> CellClass) -> Self {
-        let factor = factor.max(1);
-        let width = self.width.div_ceil(factor);
-        let height = self.height.div_ceil(factor);
-        let mut classes = Vec::with_capacity((width * height) as usize);
-        let mut block = Vec::with_capacity((factor * factor) as usize);
-        for by in 0..height {
-            for bx in 0..width {
-                block.clear();
-                for y in by * factor..((by + 1) * factor).min(self.height) {
-                    for x in bx * factor..((bx + 1) * factor).min(self.width) {
-                        block.push(self.class(x as i32, y as i32));
-                    }
-                }
-                classes.push(merge(&block));
-            }
-        }
-        Self {
-            width,
-            height,
-            resolution_m: self.resolution_m * factor as f64,
-            origin_x_m: self.origin_x_m,
-            origin_y_m: self.origin_y_m,
-            classes,
-        }
-    }
-
-    /// A grid of `factor` × `factor` blocks, each of the highest class among its cells
-    /// (occupied over free over unknown): `coarsened` with that merge, in one pass over rows.
+    /// A grid of `factor` × `factor` blocks (the last row and column of blocks may be
+    /// partial), each of the highest class among its cells: occupied over free over unknown.
     pub fn coarsened_by_max(&self, factor: u32) -> Self {
         let factor = factor.max(1) as usize;
         let (width, height) = (self.width as usize, self.height as usize);
@@ -225,19 +197,34 @@ mod tests {
     }
 
     #[test]
-    fn coarsening_by_max_equals_the_general_merge() {
+    fn coarsening_takes_the_highest_class_of_each_block() {
         let cells: Vec<i8> = (0..7 * 5)
             .map(|i| [0, -1, 100, 0, 0, -1, 50][i % 7])
             .collect();
         let grid = OccupancyGrid::new(0, 0.1, 7, 5, Pose2D::default(), cells).unwrap();
         let classified = ClassifiedGrid::new(&grid, Thresholds::default());
-        for factor in 1..=4 {
-            let general = classified.coarsened(factor, |classes| {
-                *classes.iter().max_by_key(|c| **c as u8).unwrap()
-            });
-            let fast = classified.coarsened_by_max(factor);
-            assert_eq!((fast.width, fast.height), (general.width, general.height));
-            assert_eq!(fast.classes, general.classes, "factor {factor}");
+        for factor in 1..=4i32 {
+            let coarse = classified.coarsened_by_max(factor as u32);
+            let side = |n: u32| (n as i32 + factor - 1) / factor;
+            assert_eq!(
+                (coarse.width as i32, coarse.height as i32),
+                (side(7), side(5))
+            );
+            for by in 0..coarse.height as i32 {
+                for bx in 0..coarse.width as i32 {
+                    // Off-grid cells read as unknown, the lowest class: they never win.
+                    let expected = (0..factor)
+                        .flat_map(|dy| (0..factor).map(move |dx| (dx, dy)))
+                        .map(|(dx, dy)| classified.class(bx * factor + dx, by * factor + dy))
+                        .max_by_key(|c| *c as u8)
+                        .unwrap();
+                    assert_eq!(
+                        coarse.class(bx, by),
+                        expected,
+                        "factor {factor} ({bx}, {by})"
+                    );
+                }
+            }
         }
     }
 }

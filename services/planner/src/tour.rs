@@ -21,10 +21,8 @@ pub const COARSE_CELL_M: f64 = 0.2;
 #[allow(clippy::needless_range_loop)] // a symmetric matrix reads best by index
 pub fn path_distances(grid: &ClassifiedGrid, stops: &[Point2]) -> Vec<Vec<f64>> {
     const UNREACHABLE_PENALTY: f64 = 10.0;
-    let coarse = coarsen(
-        grid,
-        (COARSE_CELL_M / grid.resolution_m).round().max(1.0) as u32,
-    );
+    // A coarse cell is blocked if any of its cells is occupied.
+    let coarse = grid.coarsened_by_max((COARSE_CELL_M / grid.resolution_m).round().max(1.0) as u32);
     let cells: Vec<Option<(i32, i32)>> = stops.iter().map(|p| nearest_free(&coarse, *p)).collect();
     let n = stops.len();
     let mut matrix = vec![vec![0.0; n]; n];
@@ -58,11 +56,6 @@ pub fn path_distances(grid: &ClassifiedGrid, stops: &[Point2]) -> Vec<Vec<f64>> 
         }
     }
     matrix
-}
-
-/// Blocks of `factor` cells: occupied if any cell is, else free if any is, else unknown.
-fn coarsen(grid: &ClassifiedGrid, factor: u32) -> ClassifiedGrid {
-    grid.coarsened_by_max(factor)
 }
 
 /// The free coarse cell holding `point`, or the nearest free one within two cells.
