@@ -46,53 +46,19 @@ fn reflect101(i: i32, n: i32) -> i32 {
     }
 }
 
-/// The scaled 3×3 Sobel gradient of the occupied mask, as OpenCV's cornerMinEigenVal takes it
-/// (scale 1 / (4 · blockSize · 255), BORDER_REFLECT_101).
-fn gradient_fn(grid: &ClassifiedGrid) -> impl Fn(i32, i32, u32) -> (f32, f32) + '_ {
-    let (width, height) = (grid.width as i32, grid.height as i32);
-    let intensity = move |x: i32, y: i32| -> f32 {
-        let (x, y) = (reflect101(x, width), reflect101(y, height));
-        if grid.class(x, y) == CellClass::Occupied {
-            255.0
-        } else {
-            0.0
-        }
-    };
-    move |x: i32, y: i32, block_size: u32| -> (f32, f32) {
-        let scale = 1.0 / (4.0 * block_size.max(1) as f64 * 255.0) as f32;
-        let dx = (intensity(x + 1, y - 1) + 2.0 * intensity(x + 1, y) + intensity(x + 1, y + 1))
-            - (intensity(x - 1, y - 1) + 2.0 * intensity(x - 1, y) + intensity(x - 1, y + 1));
-        let dy = (intensity(x - 1, y + 1) + 2.0 * intensity(x, y + 1) + intensity(x + 1, y + 1))
-            - (intensity(x - 1, y - 1) + 2.0 * intensity(x, y - 1) + intensity(x + 1, y - 1));
-        (dx * scale, dy * scale)
-    }
-}
-
 /// The smaller eigenvalue of the structure tensor from its block sums, as OpenCV computes it.
 fn eigen_from_sums(a: f32, b: f32, c: f32) -> f32 {
     let (a, c) = (a * 0.5, c * 0.5);
     (a + c) - ((a - c) * (a - c) + b * b).sqrt()
 }
 
-/// OpenCV's `cornerMinEigenVal` (3×3 Sobel) of the occupied mask at cell (x, y).
-pub fn min_eigen_value(grid: &ClassifiedGrid, block_size: u32, x: i32, y: i32) -> f32 {
-    let (width, height) = (grid.width as i32, grid.height as i32);
-    let gradient = gradient_fn(grid);
-    let (block_from, block_to) = block_range(block_size.max(1) as i32);
-    let (mut a, mut b, mut c) = (0.0f32, 0.0f32, 0.0f32);
-    for by in block_from..=block_to {
-        for bx in block_from..=block_to {
-            let (gx, gy) = gradient(
-                reflect101(x + bx, width),
-                reflect101(y + by, height),
-                block_size,
-            );
-            a += gx * gx;
-            b += gx * gy;
-            c += gy * gy;
-        }
+/// OpenCV's `cornerMinEigenVal` (3×3 Sobel) of the occupied mask: one response per cell,
+/// row-major, as [`good_features_to_track`] computes it.
+pub fn min_eigen_values(grid: &ClassifiedGrid, block_size: u32) -> Vec<f32> {
+    if grid.width < 3 || grid.height < 3 {
+        return vec![0.0; grid.len()];
     }
-    eigen_from_sums(a, b, c)
+    min_eigen_image(grid, block_size).values
 }
 
 /// The box filter's extent around its anchor (OpenCV anchors at ksize / 2).

@@ -58,14 +58,14 @@ fn corners_and_responses_match_opencv() {
             ours_sorted, theirs_sorted,
             "{name}: corners differ from OpenCV's"
         );
+        let responses = tapmap_planner::corners::min_eigen_values(&grid, params.block_size);
         for sample in case["response_samples"].as_array().unwrap() {
             let (x, y) = (
                 sample[0].as_i64().unwrap() as i32,
                 sample[1].as_i64().unwrap() as i32,
             );
             let expected = sample[2].as_f64().unwrap();
-            let got =
-                tapmap_planner::corners::min_eigen_value(&grid, params.block_size, x, y) as f64;
+            let got = responses[grid.index(x, y)] as f64;
             assert!(
                 (got - expected).abs() <= 1e-5 + 1e-4 * expected.abs(),
                 "{name}: response at ({x}, {y}) is {got}, OpenCV {expected}"
