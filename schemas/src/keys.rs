@@ -75,8 +75,16 @@ impl Keys {
         self.key("nav/cancel")
     }
 
-    pub fn tap_request(&self) -> String {
-        self.key("tap/request")
+    /// Where one tap is asked of the tap head (a query carrying the
+    /// [`TapRequest`](crate::TapRequest)). The reply is the mapper's acknowledgement once the
+    /// tap's observation is stored, so the asker knows the tap is done, and resends (same tap
+    /// id) until then; a resend of a finished tap is answered without tapping again.
+    pub fn tap_request(&self, tap_id: &TapId) -> String {
+        self.key(&format!("tap/request/{tap_id}"))
+    }
+
+    pub fn tap_request_all(&self) -> String {
+        self.key("tap/request/*")
     }
 
     pub fn audio_raw(&self, tap_id: &TapId) -> String {
@@ -93,6 +101,27 @@ impl Keys {
 
     pub fn audio_clean_all(&self) -> String {
         self.key("audio/clean/*")
+    }
+
+    /// Where the tap head delivers one raw clip to the denoiser (a query carrying the
+    /// [`RawClip`](crate::RawClip); the reply is the mapper's acknowledgement, passed back along
+    /// the pipeline once the observation is stored).
+    pub fn denoise(&self, tap_id: &TapId) -> String {
+        self.key(&format!("pipeline/denoise/{tap_id}"))
+    }
+
+    pub fn denoise_all(&self) -> String {
+        self.key("pipeline/denoise/*")
+    }
+
+    /// Where the denoiser delivers one clean clip to the classifier (a query carrying the
+    /// [`CleanClip`](crate::CleanClip); the reply is the mapper's acknowledgement).
+    pub fn classify(&self, tap_id: &TapId) -> String {
+        self.key(&format!("pipeline/classify/{tap_id}"))
+    }
+
+    pub fn classify_all(&self) -> String {
+        self.key("pipeline/classify/*")
     }
 
     /// Where one observation is delivered to the mapper (a query carrying the observation; the
@@ -173,6 +202,11 @@ mod tests {
             "tapmap/jackal-1/alive/mapper"
         );
         assert_eq!(Keys::last_segment(&keys.audio_raw(&tap)), "m1-0007");
+        assert_eq!(
+            keys.denoise(&tap),
+            "tapmap/jackal-1/pipeline/denoise/m1-0007"
+        );
+        assert_eq!(keys.classify_all(), "tapmap/jackal-1/pipeline/classify/*");
     }
 
     #[test]

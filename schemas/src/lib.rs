@@ -34,7 +34,7 @@ pub use material::{
 pub use nav::{NavCancel, NavGoal, NavState, NavStatus};
 pub use plan::{PlanParams, PlanRequest, PlannedTap, TapPlan};
 pub use status::{Counter, ServiceState, ServiceStatus};
-pub use tap::{SegmentRef, TapContext, TapId, TapRequest};
+pub use tap::{SegmentRef, TapContext, TapId, TapRequest, Tapped};
 
 /// Why a decoded message is not acceptable even though its bytes parsed.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]

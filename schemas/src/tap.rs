@@ -105,3 +105,36 @@ impl Message for TapRequest {
         self.context.validate()
     }
 }
+
+/// A message about one tap, delivered hop by hop through the tap pipeline.
+pub trait Tapped {
+    fn context(&self) -> &TapContext;
+
+    fn tap_id(&self) -> &TapId {
+        &self.context().tap_id
+    }
+}
+
+impl Tapped for TapRequest {
+    fn context(&self) -> &TapContext {
+        &self.context
+    }
+}
+
+impl Tapped for crate::RawClip {
+    fn context(&self) -> &TapContext {
+        &self.context
+    }
+}
+
+impl Tapped for crate::CleanClip {
+    fn context(&self) -> &TapContext {
+        &self.context
+    }
+}
+
+impl Tapped for crate::MaterialObservation {
+    fn context(&self) -> &TapContext {
+        &self.context
+    }
+}

@@ -43,6 +43,8 @@ pub enum MfccError {
     Empty,
     #[error("a sample is not finite")]
     NotFinite,
+    #[error("{found} samples, the model needs {needed}")]
+    TooShort { found: usize, needed: usize },
 }
 
 /// `n_mfcc` × `frames` coefficients, row-major by coefficient (librosa's layout).

@@ -8,6 +8,7 @@
 
 mod args;
 mod error;
+pub mod inbox;
 mod service;
 mod session;
 mod shutdown;
@@ -17,6 +18,7 @@ pub mod typed;
 
 pub use args::{CommonArgs, Mode};
 pub use error::RuntimeError;
+pub use inbox::{Delivery, Inbox, PassedOn};
 pub use service::{deliver_until_acked, RetryPolicy, StatusReporter};
 pub use session::{open_session, zenoh_config};
 pub use shutdown::shutdown_on_signals;

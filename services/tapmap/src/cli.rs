@@ -38,6 +38,13 @@ pub enum Command {
     Features(crate::features_cmd::FeaturesArgs),
     /// Write a synthetic data set of tap recordings: DIR/<class>/*.wav (stereo: front, rear).
     Synth(crate::synth_cmd::SynthArgs),
+    /// Train the paper's CNN on DIR/<class>/*.wav and write it as ONNX (CPU, reproducible).
+    Train(crate::train_cmd::TrainArgs),
+    /// Score a model (and the SVM baseline) on labelled recordings: accuracy, precision,
+    /// recall, confusion matrix.
+    Eval(crate::eval_cmd::EvalArgs),
+    /// Classify recordings with a model (default: the shipped one).
+    Classify(crate::classify_cmd::ClassifyArgs),
     /// Read, export or import the material map held by the mapper.
     #[command(subcommand)]
     Map(MapCommand),
@@ -69,9 +76,22 @@ pub enum ServiceCommand {
     Mapper(tapmap_mapper::MapperArgs),
     /// Tap plans and frontiers on query (stateless).
     Planner(tapmap_planner::service::PlannerArgs),
+    /// The tap head: fires, records both microphones, delivers the clip to the denoiser.
+    #[command(name = "audio-capture")]
+    AudioCapture(tapmap_audio_capture::service::CaptureArgs),
+    /// NLMS noise cancelling of each tap's clip, with the rear microphone as reference.
+    Denoiser(tapmap_denoiser::service::DenoiserArgs),
+    /// MFCC and the CNN: one material observation per tap, delivered to the mapper.
+    Classifier(tapmap_classifier::service::ClassifierArgs),
 }
 
 impl ServiceCommand {
     /// The names `tapmap service` accepts, for checking profiles.
-    pub const NAMES: &'static [&'static str] = &["mapper", "planner"];
+    pub const NAMES: &'static [&'static str] = &[
+        "mapper",
+        "planner",
+        "audio-capture",
+        "denoiser",
+        "classifier",
+    ];
 }

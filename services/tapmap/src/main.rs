@@ -33,6 +33,9 @@ async fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Plan(args) => tapmap::plan_cmd::run(&args),
         Command::Features(args) => tapmap::features_cmd::run(&args),
         Command::Synth(args) => tapmap::synth_cmd::run(&args),
+        Command::Train(args) => tapmap::train_cmd::run(&args),
+        Command::Eval(args) => tapmap::eval_cmd::run(&args),
+        Command::Classify(args) => tapmap::classify_cmd::run(&args),
         Command::Map(MapCommand::Get { json }) => tapmap::map_cmd::get(&common, json).await,
         Command::Map(MapCommand::Export { out }) => tapmap::map_cmd::export(&common, &out).await,
         Command::Map(MapCommand::Import { file }) => tapmap::map_cmd::import(&common, &file).await,
@@ -50,6 +53,21 @@ async fn dispatch(cli: Cli) -> anyhow::Result<()> {
                     tapmap_planner::service::run(session.clone(), keys, args, shutdown)
                         .await
                         .context("planner failed")
+                }
+                ServiceCommand::AudioCapture(args) => {
+                    tapmap_audio_capture::service::run(session.clone(), keys, args, shutdown)
+                        .await
+                        .context("audio-capture failed")
+                }
+                ServiceCommand::Denoiser(args) => {
+                    tapmap_denoiser::service::run(session.clone(), keys, args, shutdown)
+                        .await
+                        .context("denoiser failed")
+                }
+                ServiceCommand::Classifier(args) => {
+                    tapmap_classifier::service::run(session.clone(), keys, args, shutdown)
+                        .await
+                        .context("classifier failed")
                 }
             };
             session.close().await.ok();

@@ -28,6 +28,10 @@ pub struct SynthArgs {
     /// Room reverberation mix (0: dry).
     #[arg(long, default_value_t = 0.15)]
     pub reverb: f32,
+    /// Vary the noise from clip to clip: each clip's motor and ambient RMS are scaled by a
+    /// factor drawn log-uniformly from [1/F, F] (1: every clip at the given level).
+    #[arg(long, default_value_t = 1.0)]
+    pub noise_spread: f32,
 }
 
 pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
@@ -40,6 +44,13 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
             bail!("{name} must be a non-negative number, not {value}");
         }
     }
+    if !(args.noise_spread.is_finite() && args.noise_spread >= 1.0) {
+        bail!(
+            "--noise-spread must be a number of at least 1, not {}",
+            args.noise_spread
+        );
+    }
+    let spread_ln = args.noise_spread.ln();
     let params = SynthParams {
         motor_rms: args.motor_rms,
         ambient_rms: args.ambient_rms,
@@ -58,7 +69,13 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
                 size: rng.gen_range(0.7..1.4),
                 position: rng.gen_range(0.05..0.95),
             };
-            let recording = synthesise(scene, params, rng.gen());
+            let mut clip_params = params;
+            if spread_ln > 0.0 {
+                let factor = rng.gen_range(-spread_ln..=spread_ln).exp();
+                clip_params.motor_rms *= factor;
+                clip_params.ambient_rms *= factor;
+            }
+            let recording = synthesise(scene, clip_params, rng.gen());
             let path = folder.join(format!("{}_{i:04}.wav", material.name()));
             write_wav(&path, &recording.clip)?;
         }

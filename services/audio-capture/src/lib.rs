@@ -1,0 +1,15 @@
+//! audio-capture, the tap head: on a tap request it fires the solenoid, records both
+//! microphones (front near the tapper, rear near the noise), cuts the clip the classifier needs
+//! (22 528 samples at 22 050 Hz: 45 MFCC frames), checks it for clipping and silence, and
+//! delivers it down the tap pipeline ([`service`]).
+//!
+//! Backends ([`backend`]): the simulated tap head (the synthesised sound of what the simulator
+//! says was hit) and WAV replay from a folder. Recordings at other rates are converted with a
+//! real resampler ([`resample`]).
+
+pub mod backend;
+pub mod clip;
+pub mod resample;
+pub mod service;
+
+pub use backend::{Capture, CaptureError, ReplayHead, SimulatedHead, TapHead};

@@ -1,0 +1,200 @@
+//! The audio-capture service (the tap head): tap requests in on `tap/request/<tap_id>`, a
+//! [`RawClip`] out, published on `audio/raw/<tap_id>` for recorders and delivered to the
+//! denoiser. The request is answered with the mapper's acknowledgement once the tap's
+//! observation is stored; a resent request for a finished tap is answered without tapping again.
+
+use std::path::PathBuf;
+
+use tapmap_audio::{SynthParams, CLIP_SAMPLE_RATE_HZ};
+use tapmap_runtime::{
+    typed, wall_clock_ns, CancellationToken, Inbox, PassedOn, RuntimeError, Session, StatusReporter,
+};
+use tapmap_schemas::{Keys, RawClip, Samples, ServiceState, TapRequest};
+
+use crate::{
+    backend::{CaptureError, ReplayHead, SimulatedHead, TapHead},
+    clip::to_clip,
+};
+
+/// The service's name: its liveliness token is `alive/audio-capture`.
+pub const SERVICE: &str = "audio-capture";
+
+#[derive(Debug, thiserror::Error)]
+pub enum CaptureServiceError {
+    #[error(transparent)]
+    Capture(#[from] CaptureError),
+    #[error(transparent)]
+    Runtime(#[from] RuntimeError),
+    #[error("{0}")]
+    Args(String),
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum BackendKind {
+    /// Synthesised tapping sound of what the simulator says was hit.
+    Simulated,
+    /// Stereo WAV files from --replay-dir (DIR/<material>/*.wav or DIR/*.wav), at any rate.
+    Replay,
+}
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct CaptureArgs {
+    #[arg(long, value_enum, default_value = "simulated")]
+    pub backend: BackendKind,
+    /// The folder the replay backend plays from.
+    #[arg(long)]
+    pub replay_dir: Option<PathBuf>,
+    /// Seed of the simulated sound (object size, tap place and noise follow it and the tap id).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// RMS of the simulated motor noise at the front microphone.
+    #[arg(long, default_value_t = SynthParams::default().motor_rms)]
+    pub motor_rms: f32,
+    /// RMS of the simulated ambient noise at the front microphone.
+    #[arg(long, default_value_t = SynthParams::default().ambient_rms)]
+    pub ambient_rms: f32,
+    /// Simulated room reverberation mix (0: dry).
+    #[arg(long, default_value_t = SynthParams::default().reverb)]
+    pub reverb: f32,
+}
+
+impl Default for CaptureArgs {
+    fn default() -> Self {
+        let synth = SynthParams::default();
+        Self {
+            backend: BackendKind::Simulated,
+            replay_dir: None,
+            seed: 1,
+            motor_rms: synth.motor_rms,
+            ambient_rms: synth.ambient_rms,
+            reverb: synth.reverb,
+        }
+    }
+}
+
+impl CaptureArgs {
+    pub fn open_head(&self) -> Result<Box<dyn TapHead>, CaptureServiceError> {
+        match self.backend {
+            BackendKind::Simulated => {
+                for (name, value) in [
+                    ("--motor-rms", self.motor_rms),
+                    ("--ambient-rms", self.ambient_rms),
+                    ("--reverb", self.reverb),
+                ] {
+                    if !(value.is_finite() && value >= 0.0) {
+                        return Err(CaptureServiceError::Args(format!(
+                            "{name} must be a non-negative number, not {value}"
+                        )));
+                    }
+                }
+                let params = SynthParams {
+                    motor_rms: self.motor_rms,
+                    ambient_rms: self.ambient_rms,
+                    reverb: self.reverb,
+                    ..SynthParams::default()
+                };
+                Ok(Box::new(SimulatedHead::new(params, self.seed)))
+            }
+            BackendKind::Replay => {
+                let folder = self.replay_dir.as_ref().ok_or_else(|| {
+                    CaptureServiceError::Args("--backend replay needs --replay-dir".into())
+                })?;
+                Ok(Box::new(ReplayHead::open(folder)?))
+            }
+        }
+    }
+}
+
+/// Records one tap: the backend's capture, resampled, cut and checked.
+pub fn record(
+    head: &mut dyn TapHead,
+    request: &TapRequest,
+) -> Result<(RawClip, Option<String>), CaptureError> {
+    let capture = head.tap(request)?;
+    let ([front, rear], quality) = to_clip(&capture)?;
+    let mut context = request.context.clone();
+    if context.ground_truth.is_none() {
+        context.ground_truth = capture.ground_truth;
+    }
+    let clip = RawClip {
+        stamp_ns: wall_clock_ns(),
+        context,
+        sample_rate_hz: CLIP_SAMPLE_RATE_HZ,
+        front: Samples::from_f32(&front),
+        rear: Samples::from_f32(&rear),
+    };
+    Ok((clip, quality.problem()))
+}
+
+pub async fn run(
+    session: Session,
+    keys: Keys,
+    args: CaptureArgs,
+    shutdown: CancellationToken,
+) -> Result<(), CaptureServiceError> {
+    let mut head = args.open_head()?;
+    tracing::info!("tap head: {} backend", head.name());
+    let mut inbox = Inbox::<TapRequest>::declare(&session, &keys.tap_request_all()).await?;
+    let status = StatusReporter::start(&session, &keys, SERVICE).await?;
+    status
+        .set_state(ServiceState::Ready, format!("{} backend", head.name()))
+        .await;
+    let (mut taps, mut failed, mut flagged) = (0u64, 0u64, 0u64);
+    loop {
+        let delivery = tokio::select! {
+            _ = shutdown.cancelled() => break,
+            delivery = inbox.next() => match delivery {
+                Some(delivery) => delivery,
+                None => break,
+            },
+        };
+        let tap_id = delivery.message.context.tap_id.clone();
+        let (clip, problem) = match record(head.as_mut(), &delivery.message) {
+            Ok(recorded) => recorded,
+            Err(err) => {
+                failed += 1;
+                tracing::error!("tap {tap_id}: {err}");
+                status.set_counter("failed", failed);
+                status
+                    .set_state(ServiceState::Degraded, format!("tap {tap_id}: {err}"))
+                    .await;
+                delivery.refuse(&format!("tap failed: {err}")).await;
+                continue;
+            }
+        };
+        match &problem {
+            Some(problem) => {
+                flagged += 1;
+                tracing::warn!("tap {tap_id}: {problem}");
+                status.set_counter("flagged", flagged);
+                status
+                    .set_state(ServiceState::Degraded, format!("tap {tap_id}: {problem}"))
+                    .await;
+            }
+            None => {
+                status
+                    .set_state(ServiceState::Ready, format!("{} backend", head.name()))
+                    .await
+            }
+        }
+        if let Err(err) = typed::put(&session, &keys.audio_raw(&tap_id), &clip).await {
+            tracing::warn!("raw clip {tap_id} not published: {err}");
+        }
+        let key = keys.denoise(&tap_id);
+        match delivery
+            .pass_on(&mut inbox, &session, &key, &clip, &shutdown)
+            .await
+        {
+            PassedOn::Stored(_) => taps += 1,
+            PassedOn::Refused(_) => {}
+            PassedOn::Cancelled => break,
+        }
+        status.set_counter("taps", taps);
+        inbox.report(&status);
+        status.publish().await;
+    }
+    status
+        .set_state(ServiceState::Stopping, "shutting down")
+        .await;
+    Ok(())
+}

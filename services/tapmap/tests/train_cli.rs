@@ -1,0 +1,199 @@
+//! `tapmap train`, `eval` and `classify` as a user runs them: a small synthetic set, a short
+//! training run, the JSON that scripts rely on, the PNG, the shipped model, and clear errors for
+//! every kind of unusable WAV.
+
+use std::{path::Path, process::Command};
+
+use tapmap_audio::{write_wav, Clip};
+
+fn tapmap(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_tapmap"))
+        .args(args)
+        .output()
+        .expect("cannot run tapmap")
+}
+
+fn ok(args: &[&str]) -> String {
+    let output = tapmap(args);
+    assert!(
+        output.status.success(),
+        "tapmap {args:?} failed: {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    String::from_utf8(output.stdout).unwrap()
+}
+
+fn fails(args: &[&str]) -> String {
+    let output = tapmap(args);
+    assert!(!output.status.success(), "tapmap {args:?} succeeded");
+    String::from_utf8_lossy(&output.stderr).into_owned()
+}
+
+fn s(path: &Path) -> &str {
+    path.to_str().unwrap()
+}
+
+#[test]
+fn train_eval_and_classify_work_end_to_end_with_json_for_scripts() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("set");
+    ok(&[
+        "synth",
+        "--out",
+        s(&data),
+        "--per-class",
+        "4",
+        "--seed",
+        "3",
+    ]);
+    let model = dir.path().join("small.onnx");
+    let out = ok(&[
+        "train",
+        "--data",
+        s(&data),
+        "--out",
+        s(&model),
+        "--epochs",
+        "3",
+        "--batch-size",
+        "8",
+    ]);
+    assert!(out.contains("epoch   3/3"), "{out}");
+    assert!(model.is_file());
+
+    let png = dir.path().join("confusion.png");
+    let json = ok(&[
+        "eval",
+        "--model",
+        s(&model),
+        "--data",
+        s(&data),
+        "--json",
+        "--png",
+        s(&png),
+        "--svm-train",
+        s(&data),
+    ]);
+    let report: serde_json::Value = serde_json::from_str(&json).unwrap();
+    assert_eq!(report["classes"].as_array().unwrap().len(), 8);
+    let confusion = report["confusion"].as_array().unwrap();
+    assert_eq!(confusion.len(), 8);
+    let total: u64 = confusion
+        .iter()
+        .flat_map(|row| row.as_array().unwrap())
+        .map(|n| n.as_u64().unwrap())
+        .sum();
+    assert_eq!(total, 32);
+    let accuracy = report["accuracy"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&accuracy));
+    assert!(report["svm"]["accuracy"].as_f64().is_some());
+    assert!(report["model_id"].as_str().unwrap().starts_with("small@"));
+    let picture = image::open(&png).unwrap();
+    assert!(picture.width() > 300 && picture.height() > 300);
+
+    // The shipped model (no --model) on fresh recordings of three materials.
+    let files: Vec<String> = ["metal", "glass", "empty"]
+        .iter()
+        .map(|m| s(&data.join(m).join(format!("{m}_0001.wav"))).to_string())
+        .collect();
+    let mut args = vec!["classify", "--json"];
+    args.extend(files.iter().map(String::as_str));
+    let results: serde_json::Value = serde_json::from_str(&ok(&args)).unwrap();
+    let results = results.as_array().unwrap();
+    assert_eq!(results.len(), 3);
+    for (result, material) in results.iter().zip(["metal", "glass", "empty"]) {
+        assert_eq!(result["label"], material, "{result}");
+        let probs = result["probs"].as_object().unwrap();
+        assert_eq!(probs.len(), 8);
+        let sum: f64 = probs.values().map(|p| p.as_f64().unwrap()).sum();
+        assert!((sum - 1.0).abs() < 1e-4);
+    }
+}
+
+#[test]
+fn every_command_names_the_unusable_wav_and_says_what_is_wrong() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("bad");
+    std::fs::create_dir_all(&bad).unwrap();
+    let corrupt = bad.join("corrupt.wav");
+    std::fs::write(&corrupt, b"RIFF\x24\x00\x00\x00WAVEfmt \x10\x00").unwrap();
+    let empty = bad.join("empty.wav");
+    write_wav(
+        &empty,
+        &Clip {
+            sample_rate_hz: 22_050,
+            channels: vec![vec![], vec![]],
+        },
+    )
+    .ok();
+    let short = bad.join("short.wav");
+    write_wav(
+        &short,
+        &Clip {
+            sample_rate_hz: 22_050,
+            channels: vec![vec![0.1; 1000], vec![0.1; 1000]],
+        },
+    )
+    .unwrap();
+    let rate = bad.join("rate.wav");
+    write_wav(
+        &rate,
+        &Clip {
+            sample_rate_hz: 16_000,
+            channels: vec![vec![0.1; 30_000], vec![0.1; 30_000]],
+        },
+    )
+    .unwrap();
+    let mono = bad.join("mono.wav");
+    write_wav(
+        &mono,
+        &Clip {
+            sample_rate_hz: 22_050,
+            channels: vec![vec![0.1; 23_000]],
+        },
+    )
+    .unwrap();
+    let mut cases = vec![
+        (corrupt.clone(), "not a usable WAV"),
+        (short.clone(), "need at least 22528"),
+        (rate.clone(), "16000 Hz, expected 22050 Hz"),
+        (mono.clone(), "1 channel(s), expected 2"),
+    ];
+    if empty.is_file() {
+        cases.push((empty.clone(), "holds no samples"));
+    }
+    for (file, expected) in &cases {
+        let stderr = fails(&["classify", s(file)]);
+        let name = file.file_name().unwrap().to_str().unwrap();
+        assert!(
+            stderr.contains(name) && stderr.contains(expected),
+            "classify {name}: {stderr}"
+        );
+        // eval and train on a data set holding the file.
+        let set = dir.path().join(format!("set-{name}"));
+        for class in ["metal", "wood"] {
+            std::fs::create_dir_all(set.join(class)).unwrap();
+            std::fs::copy(file, set.join(class).join(name)).unwrap();
+        }
+        let stderr = fails(&[
+            "train",
+            "--data",
+            s(&set),
+            "--out",
+            s(&dir.path().join("m.onnx")),
+        ]);
+        assert!(
+            stderr.contains(name) && stderr.contains(expected),
+            "train {name}: {stderr}"
+        );
+        let png = dir.path().join("c.png");
+        let stderr = fails(&["eval", "--data", s(&set), "--png", s(&png)]);
+        assert!(
+            stderr.contains(name) && stderr.contains(expected),
+            "eval {name}: {stderr}"
+        );
+    }
+    // Mono recordings are fine without the denoiser.
+    let out = ok(&["classify", "--no-denoise", "--json", s(&mono)]);
+    assert!(out.contains("\"label\""), "{out}");
+}
