@@ -4,12 +4,17 @@
 //! delivers it down the tap pipeline ([`service`]).
 //!
 //! Backends ([`backend`]): the simulated tap head (the synthesised sound of what the simulator
-//! says was hit) and WAV replay from a folder. Recordings at other rates are converted with a
-//! real resampler ([`resample`]).
+//! says was hit), WAV replay from a folder, and (feature `alsa`) a two-channel sound card
+//! through cpal. The solenoid ([`solenoid`]) is a GPIO line (feature `gpio`) or a serial
+//! command (feature `serial`). Recordings at other rates are converted with a real resampler
+//! ([`resample`]).
 
+#[cfg(feature = "alsa")]
+pub mod alsa;
 pub mod backend;
 pub mod clip;
 pub mod resample;
 pub mod service;
+pub mod solenoid;
 
 pub use backend::{Capture, CaptureError, ReplayHead, SimulatedHead, TapHead};

@@ -14,6 +14,7 @@ use tapmap_schemas::{Keys, RawClip, Samples, ServiceState, TapRequest};
 use crate::{
     backend::{CaptureError, ReplayHead, SimulatedHead, TapHead},
     clip::to_clip,
+    solenoid::{NoSolenoid, Solenoid},
 };
 
 /// The service's name: its liveliness token is `alive/audio-capture`.
@@ -35,6 +36,20 @@ pub enum BackendKind {
     Simulated,
     /// Stereo WAV files from --replay-dir (DIR/<material>/*.wav or DIR/*.wav), at any rate.
     Replay,
+    /// A two-channel input device (front, rear microphones) through ALSA; fires --solenoid.
+    #[cfg(feature = "alsa")]
+    Alsa,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum SolenoidKind {
+    None,
+    /// A GPIO output line (--gpio-chip, --gpio-line), high for --pulse-ms.
+    #[cfg(feature = "gpio")]
+    Gpio,
+    /// A microcontroller on --serial-port that fires on --serial-command.
+    #[cfg(feature = "serial")]
+    Serial,
 }
 
 #[derive(Debug, Clone, clap::Args)]
@@ -56,6 +71,26 @@ pub struct CaptureArgs {
     /// Simulated room reverberation mix (0: dry).
     #[arg(long, default_value_t = SynthParams::default().reverb)]
     pub reverb: f32,
+    /// The input device of the alsa backend (a part of its name; default: the default input).
+    #[arg(long)]
+    pub device: Option<String>,
+    /// What fires the tap.
+    #[arg(long, value_enum, default_value = "none")]
+    pub solenoid: SolenoidKind,
+    #[arg(long, default_value = "/dev/gpiochip0")]
+    pub gpio_chip: PathBuf,
+    #[arg(long, default_value_t = 17)]
+    pub gpio_line: u32,
+    /// How long the solenoid is driven, ms.
+    #[arg(long, default_value_t = 30)]
+    pub pulse_ms: u64,
+    #[arg(long, default_value = "/dev/ttyUSB0")]
+    pub serial_port: String,
+    #[arg(long, default_value_t = 115_200)]
+    pub serial_baud: u32,
+    /// The bytes sent to fire the solenoid over serial.
+    #[arg(long, default_value = "TAP\n")]
+    pub serial_command: String,
 }
 
 impl Default for CaptureArgs {
@@ -68,11 +103,41 @@ impl Default for CaptureArgs {
             motor_rms: synth.motor_rms,
             ambient_rms: synth.ambient_rms,
             reverb: synth.reverb,
+            device: None,
+            solenoid: SolenoidKind::None,
+            gpio_chip: PathBuf::from("/dev/gpiochip0"),
+            gpio_line: 17,
+            pulse_ms: 30,
+            serial_port: "/dev/ttyUSB0".into(),
+            serial_baud: 115_200,
+            serial_command: "TAP\\n".into(),
         }
     }
 }
 
 impl CaptureArgs {
+    /// Opens the solenoid driver (a missing chip or port is an error at start, not at a tap).
+    pub fn open_solenoid(&self) -> Result<Box<dyn Solenoid>, CaptureServiceError> {
+        match self.solenoid {
+            SolenoidKind::None => Ok(Box::new(NoSolenoid)),
+            #[cfg(feature = "gpio")]
+            SolenoidKind::Gpio => Ok(Box::new(crate::solenoid::GpioSolenoid::open(
+                &self.gpio_chip,
+                self.gpio_line,
+                std::time::Duration::from_millis(self.pulse_ms),
+            )?)),
+            #[cfg(feature = "serial")]
+            SolenoidKind::Serial => {
+                let command = self.serial_command.replace("\\n", "\n");
+                Ok(Box::new(crate::solenoid::SerialSolenoid::open(
+                    &self.serial_port,
+                    self.serial_baud,
+                    command.as_bytes(),
+                )?))
+            }
+        }
+    }
+
     pub fn open_head(&self) -> Result<Box<dyn TapHead>, CaptureServiceError> {
         match self.backend {
             BackendKind::Simulated => {
@@ -101,6 +166,11 @@ impl CaptureArgs {
                 })?;
                 Ok(Box::new(ReplayHead::open(folder)?))
             }
+            #[cfg(feature = "alsa")]
+            BackendKind::Alsa => Ok(Box::new(crate::alsa::AlsaHead::open(
+                self.device.as_deref(),
+                self.open_solenoid()?,
+            )?)),
         }
     }
 }

@@ -125,3 +125,40 @@ fn replay_reports_missing_folders_mono_and_short_files_clearly() {
         .to_string();
     assert!(err.contains("c_corrupt.wav"), "{err}");
 }
+
+#[cfg(feature = "gpio")]
+#[test]
+fn a_missing_gpio_chip_is_a_clear_error() {
+    let err = tapmap_audio_capture::solenoid::GpioSolenoid::open(
+        std::path::Path::new("/dev/gpiochip-none"),
+        17,
+        std::time::Duration::from_millis(30),
+    )
+    .err()
+    .unwrap();
+    assert!(
+        err.to_string().contains("/dev/gpiochip-none line 17"),
+        "{err}"
+    );
+}
+
+#[cfg(feature = "serial")]
+#[test]
+fn a_missing_serial_port_is_a_clear_error() {
+    let err = tapmap_audio_capture::solenoid::SerialSolenoid::open("/dev/ttyNONE", 115_200, b"T\n")
+        .err()
+        .unwrap();
+    assert!(err.to_string().contains("/dev/ttyNONE"), "{err}");
+}
+
+#[cfg(feature = "alsa")]
+#[test]
+fn a_device_that_is_not_there_is_a_clear_error() {
+    let err = tapmap_audio_capture::alsa::AlsaHead::open(
+        Some("no-such-sound-card"),
+        Box::new(tapmap_audio_capture::solenoid::NoSolenoid),
+    )
+    .err()
+    .unwrap();
+    assert!(err.to_string().contains("audio device"), "{err}");
+}
