@@ -34,10 +34,14 @@ pub enum MessageKind {
     PlanRequest = 13,
     TapPlan = 14,
     ServiceStatus = 15,
+    LaserScan = 16,
+    TapContact = 17,
+    SimState = 18,
+    MissionProgress = 19,
 }
 
 impl MessageKind {
-    const ALL: [MessageKind; 15] = [
+    const ALL: [MessageKind; 19] = [
         Self::OccupancyGrid,
         Self::RobotPose,
         Self::NavGoal,
@@ -53,6 +57,10 @@ impl MessageKind {
         Self::PlanRequest,
         Self::TapPlan,
         Self::ServiceStatus,
+        Self::LaserScan,
+        Self::TapContact,
+        Self::SimState,
+        Self::MissionProgress,
     ];
 
     fn from_byte(byte: u8) -> Option<Self> {

@@ -63,6 +63,11 @@ impl Keys {
         self.key("pose")
     }
 
+    /// The 2D LiDAR's sweeps (sensor_msgs/LaserScan in `base_link`).
+    pub fn scan(&self) -> String {
+        self.key("scan")
+    }
+
     pub fn nav_goal(&self) -> String {
         self.key("nav/goal")
     }
@@ -142,6 +147,22 @@ impl Keys {
     /// The planner's queryable for tap plans.
     pub fn plan_taps(&self) -> String {
         self.key("plan/taps")
+    }
+
+    /// The executor's mission progress (published, and answered on query).
+    pub fn mission_progress(&self) -> String {
+        self.key("mission/progress")
+    }
+
+    /// The simulator's tapper: a query carrying the [`TapRequest`](crate::TapRequest) is
+    /// answered with the [`TapContact`](crate::TapContact) the solenoid makes now.
+    pub fn sim_contact(&self) -> String {
+        self.key("sim/contact")
+    }
+
+    /// The simulator's clock and odometry (published, and answered on query).
+    pub fn sim_state(&self) -> String {
+        self.key("sim/state")
     }
 
     /// The liveliness token of one service.

@@ -17,8 +17,10 @@ mod geometry;
 mod grid;
 pub mod keys;
 mod material;
+mod mission;
 mod nav;
 mod plan;
+mod sim;
 mod status;
 mod tap;
 
@@ -31,8 +33,10 @@ pub use material::{
     FusedSegment, Material, MaterialMap, MaterialMapUpdate, MaterialObservation, MaterialSpan,
     ObservationAck, StoredObservation,
 };
+pub use mission::{MissionPhase, MissionProgress};
 pub use nav::{NavCancel, NavGoal, NavState, NavStatus};
 pub use plan::{PlanParams, PlanRequest, PlannedTap, TapPlan};
+pub use sim::{ContactHit, LaserScan, SimState, TapContact};
 pub use status::{Counter, ServiceState, ServiceStatus};
 pub use tap::{SegmentRef, TapContext, TapId, TapRequest, Tapped};
 

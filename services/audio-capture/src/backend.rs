@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use tapmap_audio::{read_wav, synthesise, Clip, SynthParams, TapScene, WavError};
-use tapmap_schemas::{Material, TapRequest};
+use tapmap_schemas::{Material, TapContact, TapRequest};
 
 #[derive(Debug, thiserror::Error)]
 pub enum CaptureError {
@@ -37,20 +37,35 @@ pub struct Capture {
 pub trait TapHead: Send {
     fn name(&self) -> &'static str;
     fn tap(&mut self, request: &TapRequest) -> Result<Capture, CaptureError>;
+
+    /// True for a head whose sound depends on what the simulator says the tip met: the service
+    /// asks the sim (`sim/contact`) before each tap and hands the answer to [`TapHead::met`].
+    fn needs_contact(&self) -> bool {
+        false
+    }
+
+    /// What the simulator says the next tap meets (only called when `needs_contact`).
+    fn met(&mut self, _contact: &TapContact) {}
 }
 
-/// The simulated tap head: the synthesised sound of what the simulator says the tapper hit
-/// (`ground_truth` of the request; none is an empty tap), with the configured robot noise.
-/// The object's size and the tap's place on it come from the tap id and the seed, so a resent
-/// request sounds the same.
+/// The simulated tap head: the synthesised sound of what the simulator says the tip met (its
+/// material, the object's size, where on it), with the configured robot noise. A request that
+/// names its `ground_truth` itself (a test, a script) is played as that material, with the
+/// object's size and the tap's place drawn from the tap id and the seed; none and no contact is
+/// an empty tap. A resent request sounds the same.
 pub struct SimulatedHead {
     params: SynthParams,
     seed: u64,
+    contact: Option<TapContact>,
 }
 
 impl SimulatedHead {
     pub fn new(params: SynthParams, seed: u64) -> Self {
-        Self { params, seed }
+        Self {
+            params,
+            seed,
+            contact: None,
+        }
     }
 }
 
@@ -66,15 +81,47 @@ impl TapHead for SimulatedHead {
         "simulated"
     }
 
+    fn needs_contact(&self) -> bool {
+        true
+    }
+
+    fn met(&mut self, contact: &TapContact) {
+        self.contact = Some(contact.clone());
+    }
+
     fn tap(&mut self, request: &TapRequest) -> Result<Capture, CaptureError> {
-        let material = request.context.ground_truth.unwrap_or(Material::Empty);
         let mut rng =
             ChaCha8Rng::seed_from_u64(self.seed ^ tap_hash(request.context.tap_id.as_str()));
-        let scene = TapScene {
-            material,
-            size: rng.gen_range(0.7..1.4),
-            position: rng.gen_range(0.05..0.95),
+        let (size, position) = (rng.gen_range(0.7..1.4), rng.gen_range(0.05..0.95));
+        let contact = self
+            .contact
+            .take()
+            .filter(|c| c.tap_id == request.context.tap_id);
+        let scene = match (request.context.ground_truth, contact) {
+            (Some(material), _) => TapScene {
+                material,
+                size,
+                position,
+            },
+            (None, Some(contact)) => match contact.hit {
+                Some(hit) => TapScene {
+                    material: hit.material,
+                    size: hit.size.clamp(0.3, 3.0),
+                    position: hit.position.clamp(0.02, 0.98),
+                },
+                None => TapScene {
+                    material: Material::Empty,
+                    size,
+                    position,
+                },
+            },
+            (None, None) => TapScene {
+                material: Material::Empty,
+                size,
+                position,
+            },
         };
+        let material = scene.material;
         let recording = synthesise(scene, self.params, rng.gen());
         let mut channels = recording.clip.channels.into_iter();
         let (Some(front), Some(rear)) = (channels.next(), channels.next()) else {

@@ -9,7 +9,7 @@ use tapmap_audio::{SynthParams, CLIP_SAMPLE_RATE_HZ};
 use tapmap_runtime::{
     typed, wall_clock_ns, CancellationToken, Inbox, PassedOn, RuntimeError, Session, StatusReporter,
 };
-use tapmap_schemas::{Keys, RawClip, Samples, ServiceState, TapRequest};
+use tapmap_schemas::{Keys, RawClip, Samples, ServiceState, TapContact, TapRequest};
 
 use crate::{
     backend::{CaptureError, ReplayHead, SimulatedHead, TapHead},
@@ -19,6 +19,9 @@ use crate::{
 
 /// The service's name: its liveliness token is `alive/audio-capture`.
 pub const SERVICE: &str = "audio-capture";
+
+/// How long the simulated head waits for the simulator to say what the tip met.
+const CONTACT_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(3);
 
 #[derive(Debug, thiserror::Error)]
 pub enum CaptureServiceError {
@@ -219,6 +222,31 @@ pub async fn run(
             },
         };
         let tap_id = delivery.message.context.tap_id.clone();
+        if head.needs_contact() && delivery.message.context.ground_truth.is_none() {
+            match typed::query::<TapRequest, TapContact>(
+                &session,
+                &keys.sim_contact(),
+                Some(&delivery.message),
+                CONTACT_TIMEOUT,
+            )
+            .await
+            {
+                Ok(contact) => head.met(&contact),
+                Err(RuntimeError::Refused { reason, .. }) => {
+                    tracing::warn!("tap {tap_id}: the simulator refused it: {reason}");
+                    delivery
+                        .refuse(&format!("the simulator refused the tap: {reason}"))
+                        .await;
+                    continue;
+                }
+                Err(err) => {
+                    // Unanswered, the sender resends it: by then the sim may be back.
+                    tracing::warn!("tap {tap_id}: no contact from the simulator ({err})");
+                    drop(delivery);
+                    continue;
+                }
+            }
+        }
         let (clip, problem) = match record(head.as_mut(), &delivery.message) {
             Ok(recorded) => recorded,
             Err(err) => {

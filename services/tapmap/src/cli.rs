@@ -48,6 +48,15 @@ pub enum Command {
     /// Read, export or import the material map held by the mapper.
     #[command(subcommand)]
     Map(MapCommand),
+    /// Run a whole simulated mission (the paper's Algorithm 1 on a simulated robot) and write a
+    /// run folder: the material map, every tap with its audio, and a Table I report.
+    Mission(crate::mission_cmd::MissionArgs),
+    /// Print Table I for one or more run folders (their report.json), e.g. runs/*.
+    Report {
+        /// Run folders or report.json files.
+        #[arg(required = true)]
+        runs: Vec<PathBuf>,
+    },
     /// Run one service in this process (what `tapmap up` starts as child processes).
     #[command(subcommand)]
     Service(ServiceCommand),
@@ -83,6 +92,10 @@ pub enum ServiceCommand {
     Denoiser(tapmap_denoiser::service::DenoiserArgs),
     /// MFCC and the CNN: one material observation per tap, delivered to the mapper.
     Classifier(tapmap_classifier::service::ClassifierArgs),
+    /// The simulated robot: world, LiDAR, occupancy mapping, navigation, the tapper.
+    Sim(tapmap_sim::SimArgs),
+    /// The mission: Algorithm 1's loop of planning, touring, tapping and exploring.
+    Executor(tapmap_executor::ExecutorArgs),
 }
 
 impl ServiceCommand {
@@ -93,5 +106,7 @@ impl ServiceCommand {
         "audio-capture",
         "denoiser",
         "classifier",
+        "sim",
+        "executor",
     ];
 }

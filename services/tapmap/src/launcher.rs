@@ -26,6 +26,30 @@ const HEALTHY_RUN: Duration = Duration::from_secs(10);
 
 pub async fn up(profile_path: &Path, common: &CommonArgs) -> anyhow::Result<()> {
     let profile = Profile::load(profile_path)?;
+    run_profile(
+        profile,
+        common,
+        shutdown_on_signals(),
+        LaunchOptions::default(),
+    )
+    .await
+}
+
+/// How the launcher runs its children beyond what the profile says.
+#[derive(Debug, Clone, Default)]
+pub struct LaunchOptions {
+    /// Write each service's output to `<log_dir>/<service>.log` instead of the terminal.
+    pub log_dir: Option<std::path::PathBuf>,
+}
+
+/// Runs a profile's router and services until `shutdown` fires (or a service cannot be kept
+/// running).
+pub async fn run_profile(
+    profile: Profile,
+    common: &CommonArgs,
+    shutdown: CancellationToken,
+    options: LaunchOptions,
+) -> anyhow::Result<()> {
     let robot_id = profile
         .robot_id
         .clone()
@@ -46,7 +70,6 @@ pub async fn up(profile_path: &Path, common: &CommonArgs) -> anyhow::Result<()> 
         zenoh_config: profile.router.zenoh_config.clone(),
         multicast_scouting: common.multicast_scouting,
     };
-    let shutdown = shutdown_on_signals();
     let router = tapmap_runtime::open_session(&router_args)
         .await
         .with_context(|| format!("cannot start the Zenoh router on {}", listen.join(", ")))?;
@@ -69,7 +92,11 @@ pub async fn up(profile_path: &Path, common: &CommonArgs) -> anyhow::Result<()> 
         let mut argv = vec!["service".to_string(), spec.name.clone()];
         argv.extend(child_args.to_flags());
         argv.extend(spec.args.clone());
-        supervisors.spawn(supervise(exe.clone(), argv, spec, shutdown.clone()));
+        let log = options
+            .log_dir
+            .as_ref()
+            .map(|dir| dir.join(format!("{}.log", spec.name)));
+        supervisors.spawn(supervise(exe.clone(), argv, spec, log, shutdown.clone()));
     }
     let mut failed = false;
     while let Some(result) = supervisors.join_next().await {
@@ -103,6 +130,7 @@ async fn supervise(
     exe: std::path::PathBuf,
     argv: Vec<String>,
     spec: ServiceSpec,
+    log: Option<std::path::PathBuf>,
     shutdown: CancellationToken,
 ) -> anyhow::Result<()> {
     let name = spec.name.as_str();
@@ -110,7 +138,8 @@ async fn supervise(
     let mut quick_failures = 0u32;
     loop {
         let started = Instant::now();
-        let mut child = spawn(&exe, &argv).with_context(|| format!("cannot start {name}"))?;
+        let mut child =
+            spawn(&exe, &argv, log.as_deref()).with_context(|| format!("cannot start {name}"))?;
         tracing::info!("started {name} (pid {})", child.id().unwrap_or(0));
         let status = tokio::select! {
             status = child.wait() => status.with_context(|| format!("waiting for {name}"))?,
@@ -164,8 +193,15 @@ async fn supervise(
     }
 }
 
-fn spawn(exe: &Path, argv: &[String]) -> std::io::Result<Child> {
+fn spawn(exe: &Path, argv: &[String], log: Option<&Path>) -> std::io::Result<Child> {
     let mut command = Command::new(exe);
+    if let Some(log) = log {
+        let file = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(log)?;
+        command.stdout(file.try_clone()?).stderr(file);
+    }
     // Its own process group: a terminal's Ctrl-C reaches only the launcher, which then stops
     // the children itself (and does not mistake their exit for a failure to restart).
     command.args(argv).kill_on_drop(true).process_group(0);
@@ -253,6 +289,7 @@ mod tests {
             exe,
             argv,
             spec(RestartPolicy::OnFailure, 3),
+            None,
             CancellationToken::new(),
         )
         .await;
@@ -271,6 +308,7 @@ mod tests {
             exe,
             argv,
             spec(RestartPolicy::OnFailure, 5),
+            None,
             CancellationToken::new(),
         )
         .await
@@ -283,6 +321,7 @@ mod tests {
             exe,
             argv,
             spec(RestartPolicy::Never, 5),
+            None,
             CancellationToken::new(),
         )
         .await;
@@ -295,6 +334,7 @@ mod tests {
             exe,
             argv,
             spec(RestartPolicy::Always, 2),
+            None,
             CancellationToken::new(),
         )
         .await;
@@ -315,6 +355,7 @@ mod tests {
             "/bin/sh".into(),
             argv,
             spec(RestartPolicy::Always, 5),
+            None,
             shutdown.clone(),
         ));
         tokio::time::timeout(Duration::from_secs(30), async {

@@ -36,6 +36,8 @@ async fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Train(args) => tapmap::train_cmd::run(&args),
         Command::Eval(args) => tapmap::eval_cmd::run(&args),
         Command::Classify(args) => tapmap::classify_cmd::run(&args),
+        Command::Mission(args) => tapmap::mission_cmd::run(&args, &common).await,
+        Command::Report { runs } => tapmap::report::print_table(&runs),
         Command::Map(MapCommand::Get { json }) => tapmap::map_cmd::get(&common, json).await,
         Command::Map(MapCommand::Export { out }) => tapmap::map_cmd::export(&common, &out).await,
         Command::Map(MapCommand::Import { file }) => tapmap::map_cmd::import(&common, &file).await,
@@ -68,6 +70,14 @@ async fn dispatch(cli: Cli) -> anyhow::Result<()> {
                     tapmap_classifier::service::run(session.clone(), keys, args, shutdown)
                         .await
                         .context("classifier failed")
+                }
+                ServiceCommand::Sim(args) => tapmap_sim::run(session.clone(), keys, args, shutdown)
+                    .await
+                    .context("sim failed"),
+                ServiceCommand::Executor(args) => {
+                    tapmap_executor::run(session.clone(), keys, args, shutdown)
+                        .await
+                        .context("executor failed")
                 }
             };
             session.close().await.ok();

@@ -141,15 +141,7 @@ pub async fn export(common: &CommonArgs, out: &Path) -> anyhow::Result<()> {
         Err(err) => return Err(err).context("cannot get the occupancy grid"),
     };
     session.close().await.ok();
-    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
-    tapmap_mapio::save_map(&grid, &out.join("occupancy.yaml"), Default::default())?;
-    tapmap_mapio::save_material_layer(&grid, &map, &out.join("materials.yaml"))?;
-    tapmap_mapio::save_overlay(&grid, &map, &out.join("overlay.png"))?;
-    std::fs::write(
-        out.join("material_map.json"),
-        serde_json::to_string_pretty(&map_json(&map))?,
-    )
-    .with_context(|| format!("cannot write {}", out.display()))?;
+    write_export(&grid, &map, out)?;
     println!(
         "exported {} x {} cells and {} taps to {} (occupancy.yaml/.pgm, materials.yaml/.png, overlay.png, material_map.json)",
         grid.width,
@@ -157,6 +149,21 @@ pub async fn export(common: &CommonArgs, out: &Path) -> anyhow::Result<()> {
         map.observations.len(),
         out.display()
     );
+    Ok(())
+}
+
+/// Writes the occupancy grid (map_server YAML + PGM), the material layer (YAML + indexed PNG),
+/// the overlay picture and the map as JSON into `out`.
+pub fn write_export(grid: &OccupancyGrid, map: &MaterialMap, out: &Path) -> anyhow::Result<()> {
+    std::fs::create_dir_all(out).with_context(|| format!("cannot create {}", out.display()))?;
+    tapmap_mapio::save_map(grid, &out.join("occupancy.yaml"), Default::default())?;
+    tapmap_mapio::save_material_layer(grid, map, &out.join("materials.yaml"))?;
+    tapmap_mapio::save_overlay(grid, map, &out.join("overlay.png"))?;
+    std::fs::write(
+        out.join("material_map.json"),
+        serde_json::to_string_pretty(&map_json(map))?,
+    )
+    .with_context(|| format!("cannot write {}", out.display()))?;
     Ok(())
 }
 

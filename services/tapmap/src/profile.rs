@@ -170,5 +170,7 @@ mod tests {
         let deploy = Path::new(env!("CARGO_MANIFEST_DIR")).join("../../deploy");
         let local = Profile::load(&deploy.join("local.toml")).unwrap();
         assert!(local.services.iter().any(|s| s.name == "mapper"));
+        let sim = Profile::load(&deploy.join("sim.toml")).unwrap();
+        assert!(sim.services.iter().any(|s| s.name == "executor"));
     }
 }

@@ -1,0 +1,54 @@
+use serde::{Deserialize, Serialize};
+
+use crate::codec::{Message, MessageKind};
+
+/// Where the executor's mission stands.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum MissionPhase {
+    /// Waiting for the map, the pose, the planner.
+    Starting,
+    /// Visiting the tour's tap points.
+    Tapping,
+    /// Driving to the next frontier.
+    Exploring,
+    /// No frontier left and every reachable tap point done.
+    Complete,
+    /// Given up (see `detail`).
+    Failed,
+}
+
+impl MissionPhase {
+    pub fn is_final(self) -> bool {
+        matches!(self, Self::Complete | Self::Failed)
+    }
+}
+
+/// The executor's progress, published on `mission/progress` at every change and answered on
+/// query (a late joiner gets the latest).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct MissionProgress {
+    /// Mission clock (the sim's simulated time, or wall time on a robot).
+    pub stamp_ns: u64,
+    pub phase: MissionPhase,
+    /// Plan → tour → frontier rounds started (Algorithm 1's outer loop).
+    pub round: u32,
+    /// Taps stored by the mapper in this mission, counting those before a restart.
+    pub taps_done: u32,
+    /// Tap points of the current tour not yet visited.
+    pub taps_left: u32,
+    /// Tap points given up (unreachable after retries).
+    pub taps_skipped: u32,
+    /// Empty taps tapped again after a fresh approach.
+    pub taps_retried: u32,
+    /// Taps the adaptive strategy added to locate material changes.
+    pub taps_bisected: u32,
+    pub nav_failures: u32,
+    pub frontiers_visited: u32,
+    pub frontiers_blacklisted: u32,
+    pub exploration_complete: bool,
+    pub detail: String,
+}
+
+impl Message for MissionProgress {
+    const KIND: MessageKind = MessageKind::MissionProgress;
+}

@@ -1,0 +1,674 @@
+//! Algorithm 1: plan → tour → for each tap point drive, orient, close in, tap, wait for the
+//! observation to be stored → next frontier → again, until no frontier is left.
+//!
+//! Everything that matters survives a restart: the taps are in the mapper (the planner plans
+//! only what they do not cover), and the tap in flight, the points given up and the counters
+//! are in the state file. A restarted executor first resends the tap it had in flight, under
+//! the same id: the tap head answers a finished tap from memory and the mapper stores a tap id
+//! once, so no tap is lost or done twice.
+
+use std::time::Duration;
+
+use tapmap_mapper::client::fetch_map;
+use tapmap_runtime::{
+    deliver_until_acked, typed, CancellationToken, RetryPolicy, RuntimeError, Session,
+};
+use tapmap_schemas::{
+    Keys, Material, MissionPhase, MissionProgress, ObservationAck, PlanParams, PlanRequest,
+    PlannedTap, Point2, Pose2D, TapContext, TapId, TapPlan, TapRequest,
+};
+use tokio::sync::watch;
+
+use crate::{
+    robot::{Drive, Robot},
+    state::{MissionState, StateError, StateFile},
+    ExecutorArgs, Strategy,
+};
+
+#[derive(Debug, thiserror::Error)]
+pub enum MissionError {
+    #[error(transparent)]
+    State(#[from] StateError),
+    #[error(transparent)]
+    Runtime(#[from] RuntimeError),
+    #[error("{0}")]
+    GaveUp(String),
+}
+
+/// A tap point and a frontier goal count as the same place within these.
+const SAME_POINT_M: f64 = 0.1;
+const SAME_FRONTIER_M: f64 = 0.5;
+/// A frontier reached this many times and still offered is given up.
+const FRONTIER_VISITS: usize = 2;
+/// Drives to an approach pose are tried this many times before the point is given up.
+const DRIVE_ATTEMPTS: u32 = 2;
+
+pub struct Mission {
+    session: Session,
+    keys: Keys,
+    args: ExecutorArgs,
+    robot: Robot,
+    file: StateFile,
+    state: MissionState,
+    progress: watch::Sender<MissionProgress>,
+    taps_done: u32,
+    taps_left: u32,
+    clock_ns: u64,
+}
+
+impl Mission {
+    pub async fn start(
+        session: &Session,
+        keys: &Keys,
+        args: ExecutorArgs,
+        progress: watch::Sender<MissionProgress>,
+        shutdown: &CancellationToken,
+    ) -> Result<Self, MissionError> {
+        let file = StateFile::new(&args.state);
+        let state = file.load_or_new(&args.mission_id)?;
+        let robot = Robot::connect(
+            session,
+            keys,
+            Duration::from_secs(args.drive_timeout_s),
+            shutdown,
+        )
+        .await?;
+        Ok(Self {
+            session: session.clone(),
+            keys: keys.clone(),
+            args,
+            robot,
+            file,
+            state,
+            progress,
+            taps_done: 0,
+            taps_left: 0,
+            clock_ns: 0,
+        })
+    }
+
+    fn publish(&self, phase: MissionPhase, detail: impl Into<String>) {
+        let counters = &self.state.counters;
+        let progress = MissionProgress {
+            stamp_ns: self.clock_ns,
+            phase,
+            round: counters.rounds,
+            taps_done: self.taps_done,
+            taps_left: self.taps_left,
+            taps_skipped: counters.taps_skipped,
+            taps_retried: counters.taps_retried,
+            taps_bisected: counters.taps_bisected,
+            nav_failures: counters.nav_failures,
+            frontiers_visited: counters.frontiers_visited,
+            frontiers_blacklisted: counters.frontiers_blacklisted,
+            exploration_complete: phase == MissionPhase::Complete,
+            detail: detail.into(),
+        };
+        self.progress.send_replace(progress);
+    }
+
+    fn save(&self) -> Result<(), MissionError> {
+        Ok(self.file.save(&self.state)?)
+    }
+
+    /// Runs the mission to its end (or shutdown). Returns the final phase.
+    pub async fn run(
+        &mut self,
+        shutdown: &CancellationToken,
+    ) -> Result<MissionPhase, MissionError> {
+        self.publish(MissionPhase::Starting, "waiting for the robot's pose");
+        let Some(pose) = self.robot.pose(shutdown).await else {
+            return Ok(MissionPhase::Starting);
+        };
+        self.clock_ns = pose.stamp_ns;
+        self.count_done().await;
+        if self.state.complete {
+            self.publish(MissionPhase::Complete, "the mission was already complete");
+            return Ok(MissionPhase::Complete);
+        }
+        if let Some(request) = self.state.in_flight.clone() {
+            tracing::info!(
+                "resuming: tap {} was in flight; sending it again",
+                request.context.tap_id
+            );
+            if self.deliver(&request, shutdown).await?.is_none() {
+                return Ok(MissionPhase::Starting);
+            }
+        }
+        loop {
+            if shutdown.is_cancelled() {
+                return Ok(MissionPhase::Starting);
+            }
+            if self.state.counters.rounds >= self.args.max_rounds {
+                let detail = format!("gave up after {} rounds", self.args.max_rounds);
+                self.publish(MissionPhase::Failed, detail.clone());
+                return Err(MissionError::GaveUp(detail));
+            }
+            self.state.counters.rounds += 1;
+            self.save()?;
+            let Some(plan) = self.plan(shutdown).await? else {
+                return Ok(MissionPhase::Starting);
+            };
+            let taps: Vec<PlannedTap> = plan
+                .tour
+                .iter()
+                .filter_map(|i| plan.taps.get(*i as usize))
+                .filter(|tap| {
+                    !self
+                        .state
+                        .skipped
+                        .iter()
+                        .any(|s| s.distance_to(&tap.tap_point) < SAME_POINT_M)
+                })
+                .copied()
+                .collect();
+            if !taps.is_empty() {
+                self.tour(&taps, shutdown).await?;
+                continue;
+            }
+            match plan.frontier_goal {
+                None => {
+                    self.state.complete = true;
+                    self.save()?;
+                    self.taps_left = 0;
+                    self.publish(
+                        MissionPhase::Complete,
+                        "no reachable frontier left and every tap point done",
+                    );
+                    return Ok(MissionPhase::Complete);
+                }
+                Some(goal) => {
+                    if !self.explore(goal, shutdown).await? {
+                        return Ok(MissionPhase::Starting);
+                    }
+                }
+            }
+        }
+    }
+
+    /// How many taps of this mission the mapper holds.
+    async fn count_done(&mut self) {
+        let prefix = format!("{}-", self.args.mission_id);
+        match fetch_map(&self.session, &self.keys, Duration::from_secs(5)).await {
+            Ok(map) => {
+                self.taps_done = map
+                    .observations
+                    .iter()
+                    .filter(|s| s.observation.tap_id().as_str().starts_with(&prefix))
+                    .count() as u32;
+            }
+            Err(err) => tracing::warn!("the mapper does not answer yet ({err})"),
+        }
+    }
+
+    /// Asks the planner until it answers with a plan made from a map at least as new as the
+    /// robot's last stop.
+    async fn plan(
+        &mut self,
+        shutdown: &CancellationToken,
+    ) -> Result<Option<TapPlan>, MissionError> {
+        let mut warned = false;
+        let mut stale = 0u32;
+        loop {
+            let Some(pose) = self.robot.pose(shutdown).await else {
+                return Ok(None);
+            };
+            let request = PlanRequest {
+                map_from_base_link: pose.map_from_base_link,
+                params: PlanParams {
+                    gamma_m: self.args.gamma_m,
+                    standoff_m: self.args.standoff_m,
+                    ..PlanParams::default()
+                },
+                blacklist: self.state.blacklist.clone(),
+            };
+            let key = self.keys.plan_taps();
+            let answer = tokio::select! {
+                _ = shutdown.cancelled() => return Ok(None),
+                answer = typed::query::<PlanRequest, TapPlan>(
+                    &self.session,
+                    &key,
+                    Some(&request),
+                    Duration::from_secs(30),
+                ) => answer,
+            };
+            match answer {
+                Ok(plan) if plan.map_stamp_ns >= self.clock_ns || stale >= 20 => {
+                    return Ok(Some(plan))
+                }
+                Ok(_) => stale += 1,
+                Err(err) => {
+                    if !warned {
+                        tracing::warn!("no plan yet ({err}); asking again");
+                        warned = true;
+                    }
+                }
+            }
+            tokio::select! {
+                _ = shutdown.cancelled() => return Ok(None),
+                _ = tokio::time::sleep(Duration::from_millis(100)) => {}
+            }
+        }
+    }
+
+    async fn tour(
+        &mut self,
+        taps: &[PlannedTap],
+        shutdown: &CancellationToken,
+    ) -> Result<(), MissionError> {
+        let mut labelled: Vec<(PlannedTap, Material)> = Vec::new();
+        for (k, tap) in taps.iter().enumerate() {
+            self.taps_left = (taps.len() - k) as u32;
+            self.publish(
+                MissionPhase::Tapping,
+                format!(
+                    "tap point ({:.2}, {:.2})",
+                    tap.tap_point.x_m, tap.tap_point.y_m
+                ),
+            );
+            let Some(mut label) = self.visit(tap, 0, shutdown).await? else {
+                if shutdown.is_cancelled() {
+                    return Ok(());
+                }
+                continue;
+            };
+            if label == Material::Empty && self.args.retry_empty {
+                // The tip met nothing: approach again (a fresh localisation) and tap once more.
+                self.state.counters.taps_retried += 1;
+                self.save()?;
+                if let Some(again) = self.visit(tap, 1, shutdown).await? {
+                    label = again;
+                }
+            }
+            labelled.push((*tap, label));
+        }
+        if self.args.strategy == Strategy::Adaptive {
+            self.refine(labelled, shutdown).await?;
+        }
+        self.taps_left = 0;
+        Ok(())
+    }
+
+    /// The adaptive strategy: between two neighbouring taps of one segment that heard different
+    /// materials, tap the midpoint, and keep bisecting the half where the labels still differ
+    /// until the change is located within `min_gap_m` (a door flush with a wall gets its edges
+    /// found with a few taps, not a dense γ everywhere).
+    async fn refine(
+        &mut self,
+        labelled: Vec<(PlannedTap, Material)>,
+        shutdown: &CancellationToken,
+    ) -> Result<(), MissionError> {
+        let mut pairs = changes(&labelled, self.args.min_gap_m);
+        while let Some((a, b)) = pairs.pop() {
+            if shutdown.is_cancelled() {
+                return Ok(());
+            }
+            let Some(middle) = midpoint(&a.0, &b.0) else {
+                continue;
+            };
+            self.publish(
+                MissionPhase::Tapping,
+                format!(
+                    "bisecting {} | {} at ({:.2}, {:.2})",
+                    a.1, b.1, middle.tap_point.x_m, middle.tap_point.y_m
+                ),
+            );
+            self.state.counters.taps_bisected += 1;
+            let Some(label) = self.visit(&middle, 0, shutdown).await? else {
+                continue;
+            };
+            let gap = a.0.tap_point.distance_to(&b.0.tap_point) / 2.0;
+            if gap <= self.args.min_gap_m || label == Material::Empty {
+                continue;
+            }
+            if label != a.1 {
+                pairs.push((a, (middle, label)));
+            }
+            if label != b.1 {
+                pairs.push(((middle, label), b));
+            }
+        }
+        Ok(())
+    }
+
+    /// Drives to a tap point, closes in, taps; the label it got, or `None` when the point was
+    /// given up (or shutdown came).
+    async fn visit(
+        &mut self,
+        tap: &PlannedTap,
+        attempt: u32,
+        shutdown: &CancellationToken,
+    ) -> Result<Option<Material>, MissionError> {
+        let mut arrived = None;
+        for _ in 0..DRIVE_ATTEMPTS {
+            match self.robot.drive(tap.approach, 0.03, shutdown).await? {
+                Drive::Arrived { stamp_ns } => {
+                    arrived = Some(stamp_ns);
+                    break;
+                }
+                Drive::Cancelled => return Ok(None),
+                Drive::Failed { state, detail } => {
+                    self.state.counters.nav_failures += 1;
+                    tracing::info!(
+                        "approach to ({:.2}, {:.2}) {state:?}: {detail}",
+                        tap.tap_point.x_m,
+                        tap.tap_point.y_m
+                    );
+                }
+            }
+        }
+        let Some(stamp_ns) = arrived else {
+            self.state.counters.taps_skipped += 1;
+            self.state.skipped.push(tap.tap_point);
+            self.save()?;
+            return Ok(None);
+        };
+        self.clock_ns = self.clock_ns.max(stamp_ns);
+        let stamp_ns = self.close_in(stamp_ns, shutdown).await?;
+        let Some(pose) = self.robot.pose_after(stamp_ns, shutdown).await else {
+            return Ok(None);
+        };
+        self.clock_ns = self.clock_ns.max(pose.stamp_ns);
+        let tap_id = tap_id(&self.args.mission_id, tap.tap_point, attempt)
+            .map_err(|err| MissionError::GaveUp(format!("bad tap id: {err}")))?;
+        let request = TapRequest {
+            stamp_ns: pose.stamp_ns,
+            context: TapContext {
+                tap_id: tap_id.clone(),
+                tap_point: tap.tap_point,
+                tap_yaw_rad: tap.tap_yaw_rad,
+                map_from_base_link: pose.map_from_base_link,
+                segment: Some(tap.segment),
+                ground_truth: None,
+            },
+        };
+        let Some(_ack) = self.deliver(&request, shutdown).await? else {
+            return Ok(None);
+        };
+        let label = match fetch_map(&self.session, &self.keys, Duration::from_secs(5)).await {
+            Ok(map) => map
+                .observations
+                .iter()
+                .find(|s| s.observation.tap_id() == &tap_id)
+                .map(|s| s.observation.label),
+            Err(err) => {
+                tracing::warn!("cannot read back tap {tap_id}: {err}");
+                None
+            }
+        };
+        Ok(Some(label.unwrap_or(Material::Empty)))
+    }
+
+    /// At the approach pose: reads the range straight ahead and drives so that the surface lies
+    /// in the middle of the solenoid's stroke. Returns the stamp to read the pose after.
+    async fn close_in(
+        &mut self,
+        stamp_ns: u64,
+        shutdown: &CancellationToken,
+    ) -> Result<u64, MissionError> {
+        let Some(scan) = self.robot.scan_after(stamp_ns, shutdown).await else {
+            tracing::debug!("no sweep after arriving; tapping from where it stands");
+            return Ok(stamp_ns);
+        };
+        let Some(range) = scan.range_ahead(2f32.to_radians()) else {
+            return Ok(stamp_ns);
+        };
+        let forward = range as f64 - (self.args.tip_rest_m + self.args.stroke_m / 2.0);
+        if forward.abs() < 0.002 || !(-0.2..=0.5).contains(&forward) {
+            return Ok(stamp_ns);
+        }
+        let Some(pose) = self.robot.pose_after(stamp_ns, shutdown).await else {
+            return Ok(stamp_ns);
+        };
+        let at = pose.map_from_base_link;
+        let target = Pose2D::new(
+            at.x_m + forward * at.yaw_rad.cos(),
+            at.y_m + forward * at.yaw_rad.sin(),
+            at.yaw_rad,
+        );
+        match self.robot.drive(target, 0.005, shutdown).await? {
+            Drive::Arrived { stamp_ns } => {
+                self.clock_ns = self.clock_ns.max(stamp_ns);
+                Ok(stamp_ns)
+            }
+            Drive::Cancelled => Ok(stamp_ns),
+            Drive::Failed { detail, .. } => {
+                tracing::debug!("could not close in ({detail}); tapping from the approach pose");
+                Ok(stamp_ns)
+            }
+        }
+    }
+
+    /// Asks the tap head for the tap until the mapper has stored it.
+    async fn deliver(
+        &mut self,
+        request: &TapRequest,
+        shutdown: &CancellationToken,
+    ) -> Result<Option<ObservationAck>, MissionError> {
+        let tap_id = &request.context.tap_id;
+        self.state.in_flight = Some(request.clone());
+        self.save()?;
+        self.file.journal(&format!("requested {tap_id}"))?;
+        let policy = RetryPolicy {
+            attempt_timeout: Duration::from_secs(10),
+            ..RetryPolicy::default()
+        };
+        let ack: ObservationAck = match deliver_until_acked(
+            &self.session,
+            &self.keys.tap_request(tap_id),
+            request,
+            policy,
+            shutdown,
+        )
+        .await
+        {
+            Ok(ack) => ack,
+            Err(RuntimeError::Cancelled) => return Ok(None),
+            Err(RuntimeError::Refused { reason, .. }) => {
+                // The tap can never be made (the tap head or a stage refused it for good).
+                tracing::warn!("tap {tap_id} refused: {reason}");
+                self.state.in_flight = None;
+                self.state.counters.taps_skipped += 1;
+                self.state.skipped.push(request.context.tap_point);
+                self.save()?;
+                self.file.journal(&format!("refused {tap_id}"))?;
+                return Ok(None);
+            }
+            Err(err) => return Err(err.into()),
+        };
+        self.state.in_flight = None;
+        self.save()?;
+        self.file
+            .journal(&format!("stored {tap_id} {} {}", ack.seq, ack.duplicate))?;
+        if !ack.duplicate {
+            self.taps_done += 1;
+        }
+        self.publish(MissionPhase::Tapping, format!("tap {tap_id} stored"));
+        Ok(Some(ack))
+    }
+
+    /// Drives to a frontier; false on shutdown.
+    async fn explore(
+        &mut self,
+        goal: Pose2D,
+        shutdown: &CancellationToken,
+    ) -> Result<bool, MissionError> {
+        let at = goal.position();
+        self.publish(
+            MissionPhase::Exploring,
+            format!("frontier ({:.2}, {:.2})", at.x_m, at.y_m),
+        );
+        let reached_before = self
+            .state
+            .frontiers_reached
+            .iter()
+            .filter(|p| p.distance_to(&at) < SAME_FRONTIER_M)
+            .count();
+        if reached_before >= FRONTIER_VISITS {
+            // Reached before and still offered: whatever is unknown there cannot be seen.
+            self.blacklist(at)?;
+            return Ok(true);
+        }
+        match self.robot.drive(goal, 0.5, shutdown).await? {
+            Drive::Arrived { stamp_ns } => {
+                self.clock_ns = self.clock_ns.max(stamp_ns);
+                self.state.counters.frontiers_visited += 1;
+                self.state.frontiers_reached.push(at);
+                self.save()?;
+                Ok(true)
+            }
+            Drive::Cancelled => Ok(false),
+            Drive::Failed { state, detail } => {
+                tracing::info!(
+                    "frontier ({:.2}, {:.2}) {state:?}: {detail}",
+                    at.x_m,
+                    at.y_m
+                );
+                self.state.counters.nav_failures += 1;
+                self.blacklist(at)?;
+                Ok(true)
+            }
+        }
+    }
+
+    fn blacklist(&mut self, at: Point2) -> Result<(), MissionError> {
+        self.state.blacklist.push(at);
+        self.state.counters.frontiers_blacklisted += 1;
+        self.save()
+    }
+}
+
+/// Neighbouring taps of one segment (in order along it) whose labels differ, farther apart than
+/// `min_gap_m`. Empty taps say nothing about the material and are left out.
+fn changes(
+    labelled: &[(PlannedTap, Material)],
+    min_gap_m: f64,
+) -> Vec<((PlannedTap, Material), (PlannedTap, Material))> {
+    let mut by_segment: std::collections::BTreeMap<u64, Vec<(PlannedTap, Material)>> =
+        Default::default();
+    for (tap, label) in labelled {
+        if *label != Material::Empty {
+            by_segment
+                .entry(tap.segment.segment_id)
+                .or_default()
+                .push((*tap, *label));
+        }
+    }
+    let mut pairs = Vec::new();
+    for taps in by_segment.values_mut() {
+        let start = taps[0].0.segment.start;
+        taps.sort_by(|a, b| {
+            start
+                .distance_to(&a.0.tap_point)
+                .total_cmp(&start.distance_to(&b.0.tap_point))
+        });
+        for pair in taps.windows(2) {
+            if pair[0].1 != pair[1].1
+                && pair[0].0.tap_point.distance_to(&pair[1].0.tap_point) > min_gap_m
+            {
+                pairs.push((pair[0], pair[1]));
+            }
+        }
+    }
+    pairs
+}
+
+/// The tap halfway between two taps of one straight stretch: the point, the approach pose and
+/// the heading interpolated. `None` when they face different ways (not one flat surface).
+fn midpoint(a: &PlannedTap, b: &PlannedTap) -> Option<PlannedTap> {
+    let turn = (b.tap_yaw_rad - a.tap_yaw_rad + std::f64::consts::PI)
+        .rem_euclid(std::f64::consts::TAU)
+        - std::f64::consts::PI;
+    if turn.abs() > 0.2 {
+        return None;
+    }
+    let mid = |p: f64, q: f64| (p + q) / 2.0;
+    let yaw = a.tap_yaw_rad + turn / 2.0;
+    Some(PlannedTap {
+        tap_point: Point2::new(
+            mid(a.tap_point.x_m, b.tap_point.x_m),
+            mid(a.tap_point.y_m, b.tap_point.y_m),
+        ),
+        tap_yaw_rad: yaw,
+        approach: Pose2D::new(
+            mid(a.approach.x_m, b.approach.x_m),
+            mid(a.approach.y_m, b.approach.y_m),
+            yaw,
+        ),
+        segment: a.segment,
+    })
+}
+
+/// A tap's id: the mission, the point in centimetres, and the attempt (`-r1` for a retry).
+/// The same point gets the same id, so a replanned point already tapped is stored once.
+pub fn tap_id(
+    mission_id: &str,
+    point: Point2,
+    attempt: u32,
+) -> Result<TapId, tapmap_schemas::InvalidMessage> {
+    let x = (point.x_m * 100.0).round() as i64;
+    let y = (point.y_m * 100.0).round() as i64;
+    let id = if attempt == 0 {
+        format!("{mission_id}-{x}_{y}")
+    } else {
+        format!("{mission_id}-{x}_{y}-r{attempt}")
+    };
+    TapId::new(id)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn planned(x: f64, segment_id: u64) -> PlannedTap {
+        PlannedTap {
+            tap_point: Point2::new(x, 4.0),
+            tap_yaw_rad: std::f64::consts::FRAC_PI_2,
+            approach: Pose2D::new(x, 3.65, std::f64::consts::FRAC_PI_2),
+            segment: tapmap_schemas::SegmentRef {
+                segment_id,
+                start: Point2::new(0.0, 4.0),
+                end: Point2::new(10.0, 4.0),
+            },
+        }
+    }
+
+    #[test]
+    fn label_changes_along_a_segment_are_found_and_halved() {
+        // Wall, wall, wood (a door), wall along one segment; an empty tap says nothing.
+        let labelled = vec![
+            (planned(3.0, 1), Material::Wood),
+            (planned(1.0, 1), Material::Wall),
+            (planned(2.0, 1), Material::Wall),
+            (planned(4.0, 1), Material::Wall),
+            (planned(5.0, 1), Material::Empty),
+            (planned(6.0, 2), Material::Metal),
+        ];
+        let pairs = changes(&labelled, 0.25);
+        let spans: Vec<(f64, f64)> = pairs
+            .iter()
+            .map(|(a, b)| (a.0.tap_point.x_m, b.0.tap_point.x_m))
+            .collect();
+        assert_eq!(spans, vec![(2.0, 3.0), (3.0, 4.0)]);
+        assert!(changes(&labelled, 1.5).is_empty(), "closer than the gap");
+        let middle = midpoint(&pairs[0].0 .0, &pairs[0].1 .0).unwrap();
+        assert_eq!(middle.tap_point, Point2::new(2.5, 4.0));
+        assert_eq!(middle.approach.position(), Point2::new(2.5, 3.65));
+        // Taps that face different ways are not one surface.
+        let mut turned = planned(2.0, 1);
+        turned.tap_yaw_rad = 0.0;
+        assert!(midpoint(&planned(1.0, 1), &turned).is_none());
+    }
+
+    #[test]
+    fn tap_ids_name_the_point_and_the_attempt() {
+        assert_eq!(
+            tap_id("m1", Point2::new(1.234, -0.5), 0).unwrap().as_str(),
+            "m1-123_-50"
+        );
+        assert_eq!(
+            tap_id("m1", Point2::new(1.234, -0.5), 1).unwrap().as_str(),
+            "m1-123_-50-r1"
+        );
+    }
+}

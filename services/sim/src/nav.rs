@@ -1,0 +1,302 @@
+//! Navigation on the map the robot has built (not the world it cannot see): A* over cells kept
+//! clear of obstacles by the robot's radius (unknown space passable but dearer, as navfn's
+//! `allow_unknown`), then the path pulled straight where the map allows (line of sight). The
+//! simulation replans every half metre on the map as it grows, as move_base does.
+
+use pathfinding::directed::astar::astar;
+use tapmap_schemas::{OccupancyGrid, Point2};
+
+use crate::{raster::traverse, world::solid_distance};
+
+/// Occupancy at or above this is an obstacle, at or below `FREE_MAX` free (never `== 0`).
+const OCCUPIED_MIN: i8 = 65;
+const FREE_MAX: i8 = 25;
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PathParams {
+    pub robot_radius_m: f64,
+    /// Near the start and the goal the robot may pass closer to obstacles (to leave a wall it
+    /// tapped, or to close in on one): down to this clearance, within `near_m`.
+    pub close_clearance_m: f64,
+    pub near_m: f64,
+}
+
+impl Default for PathParams {
+    fn default() -> Self {
+        Self {
+            robot_radius_m: 0.2,
+            close_clearance_m: 0.12,
+            near_m: 0.45,
+        }
+    }
+}
+
+/// The map prepared for planning: free cells and their clearance from obstacles.
+pub struct NavMap {
+    width: i64,
+    height: i64,
+    res: f64,
+    origin: Point2,
+    /// 0 free, 1 unknown (passable, as navfn's allow_unknown), 2 occupied.
+    class: Vec<u8>,
+    clearance_m: Vec<f64>,
+}
+
+const FREE: u8 = 0;
+const UNKNOWN: u8 = 1;
+const BLOCKED: u8 = 2;
+
+impl NavMap {
+    pub fn new(grid: &OccupancyGrid) -> Self {
+        let cells: Vec<i8> = grid.cells_i8().collect();
+        let class = cells
+            .iter()
+            .map(|c| {
+                if (0..=FREE_MAX).contains(c) {
+                    FREE
+                } else if *c >= OCCUPIED_MIN {
+                    BLOCKED
+                } else {
+                    UNKNOWN
+                }
+            })
+            .collect();
+        let clearance_m = solid_distance(
+            grid.width,
+            grid.height,
+            grid.resolution_m as f64,
+            |i| cells[i] >= OCCUPIED_MIN,
+            1.0,
+        );
+        Self {
+            width: grid.width as i64,
+            height: grid.height as i64,
+            res: grid.resolution_m as f64,
+            origin: grid.origin.position(),
+            class,
+            clearance_m,
+        }
+    }
+
+    fn index(&self, (x, y): (i64, i64)) -> Option<usize> {
+        (x >= 0 && y >= 0 && x < self.width && y < self.height)
+            .then(|| (y * self.width + x) as usize)
+    }
+
+    pub fn cell_of(&self, p: Point2) -> (i64, i64) {
+        (
+            ((p.x_m - self.origin.x_m) / self.res).floor() as i64,
+            ((p.y_m - self.origin.y_m) / self.res).floor() as i64,
+        )
+    }
+
+    pub fn centre(&self, (x, y): (i64, i64)) -> Point2 {
+        Point2::new(
+            self.origin.x_m + (x as f64 + 0.5) * self.res,
+            self.origin.y_m + (y as f64 + 0.5) * self.res,
+        )
+    }
+
+    /// Whether the robot may stand on `cell` on a trip from `start` to `goal`: not occupied,
+    /// and clear of obstacles by the robot's radius (less near the start and the goal).
+    fn passable(&self, cell: (i64, i64), start: Point2, goal: Point2, p: &PathParams) -> bool {
+        let Some(i) = self.index(cell) else {
+            return false;
+        };
+        if self.class[i] == BLOCKED {
+            return false;
+        }
+        let clearance = self.clearance_m[i];
+        if clearance > p.robot_radius_m {
+            return true;
+        }
+        let at = self.centre(cell);
+        clearance > p.close_clearance_m
+            && (at.distance_to(&start) < p.near_m || at.distance_to(&goal) < p.near_m)
+    }
+
+    /// The nearest passable cell to `goal` within `tolerance_m`.
+    fn snap(
+        &self,
+        goal: Point2,
+        tolerance_m: f64,
+        start: Point2,
+        p: &PathParams,
+    ) -> Option<(i64, i64)> {
+        let (gx, gy) = self.cell_of(goal);
+        let r = (tolerance_m / self.res).ceil() as i64;
+        let mut best: Option<(f64, (i64, i64))> = None;
+        for dy in -r..=r {
+            for dx in -r..=r {
+                let cell = (gx + dx, gy + dy);
+                let d = self.centre(cell).distance_to(&goal);
+                if (dx, dy) != (0, 0) && d > tolerance_m {
+                    continue;
+                }
+                if self.passable(cell, start, goal, p) && best.is_none_or(|(b, _)| d < b) {
+                    best = Some((d, cell));
+                }
+            }
+        }
+        best.map(|(_, cell)| cell)
+    }
+
+    fn line_clear(
+        &self,
+        a: Point2,
+        b: Point2,
+        start: Point2,
+        goal: Point2,
+        p: &PathParams,
+    ) -> bool {
+        let length = a.distance_to(&b);
+        if length < 1e-9 {
+            return true;
+        }
+        let direction = Point2::new((b.x_m - a.x_m) / length, (b.y_m - a.y_m) / length);
+        let mut clear = true;
+        traverse(self.origin, self.res, a, direction, length, |x, y, _| {
+            clear = self.passable((x, y), start, goal, p);
+            clear
+        });
+        clear
+    }
+
+    /// Waypoints from `start` to (near) `goal`, the start excluded; `Err` says why there is none.
+    pub fn plan(
+        &self,
+        start: Point2,
+        goal: Point2,
+        tolerance_m: f64,
+        p: &PathParams,
+    ) -> Result<Vec<Point2>, String> {
+        let start_cell = self.cell_of(start);
+        if self.index(start_cell).is_none() {
+            return Err("the robot is outside the map".into());
+        }
+        let goal_cell = self
+            .snap(goal, tolerance_m.max(self.res * 0.5), start, p)
+            .ok_or_else(|| {
+                format!(
+                    "no free cell clear of obstacles within {tolerance_m:.2} m of the goal \
+                     ({:.2}, {:.2})",
+                    goal.x_m, goal.y_m
+                )
+            })?;
+        let diagonal = (self.res * std::f64::consts::SQRT_2 * 1000.0).round() as u64;
+        let straight = (self.res * 1000.0).round() as u64;
+        let found = astar(
+            &start_cell,
+            |&(x, y)| {
+                let mut next = Vec::with_capacity(8);
+                for (dx, dy) in [
+                    (1, 0),
+                    (-1, 0),
+                    (0, 1),
+                    (0, -1),
+                    (1, 1),
+                    (1, -1),
+                    (-1, 1),
+                    (-1, -1),
+                ] {
+                    let cell = (x + dx, y + dy);
+                    if self.passable(cell, start, goal, p) {
+                        let step = if dx != 0 && dy != 0 {
+                            diagonal
+                        } else {
+                            straight
+                        };
+                        // Unknown space is passable but dearer: known free space first.
+                        let unknown = self.index(cell).is_some_and(|i| self.class[i] == UNKNOWN);
+                        next.push((cell, if unknown { step * 3 } else { step }));
+                    }
+                }
+                next
+            },
+            |&(x, y)| {
+                let (ax, ay) = ((x - goal_cell.0).abs(), (y - goal_cell.1).abs());
+                let (lo, hi) = (ax.min(ay) as u64, ax.max(ay) as u64);
+                lo * diagonal + (hi - lo) * straight
+            },
+            |cell| *cell == goal_cell,
+        );
+        let Some((cells, _)) = found else {
+            return Err(format!(
+                "no path to ({:.2}, {:.2}) clear of obstacles",
+                goal.x_m, goal.y_m
+            ));
+        };
+        // The exact goal when it is the snapped cell's own point, else the cell's centre.
+        let end = if self.cell_of(goal) == goal_cell {
+            goal
+        } else {
+            self.centre(goal_cell)
+        };
+        let mut points: Vec<Point2> = cells.iter().skip(1).map(|c| self.centre(*c)).collect();
+        if let Some(last) = points.last_mut() {
+            *last = end;
+        } else if start.distance_to(&end) > 1e-9 {
+            points.push(end);
+        }
+        // Pull the path straight: from each kept point, jump to the farthest one in sight.
+        let mut pulled = Vec::new();
+        let mut from = start;
+        let mut i = 0;
+        while i < points.len() {
+            let mut j = points.len() - 1;
+            while j > i && !self.line_clear(from, points[j], start, goal, p) {
+                j -= 1;
+            }
+            pulled.push(points[j]);
+            from = points[j];
+            i = j + 1;
+        }
+        Ok(pulled)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tapmap_schemas::Pose2D;
+
+    /// A 6 m x 3 m free map at 0.05 m with a wall across x = 3 m except a 1 m gap at the top.
+    fn map_with_gap() -> OccupancyGrid {
+        let (w, h) = (120u32, 60u32);
+        let mut cells = vec![0i8; (w * h) as usize];
+        for y in 0..40 {
+            cells[(y * w + 60) as usize] = 100;
+        }
+        OccupancyGrid::new(0, 0.05, w, h, Pose2D::default(), cells).unwrap()
+    }
+
+    #[test]
+    fn the_path_goes_round_the_wall_through_the_gap() {
+        let map = NavMap::new(&map_with_gap());
+        let params = PathParams::default();
+        let path = map
+            .plan(Point2::new(1.0, 0.5), Point2::new(5.0, 0.5), 0.05, &params)
+            .unwrap();
+        assert_eq!(*path.last().unwrap(), Point2::new(5.0, 0.5));
+        // Through the gap: some waypoint above the wall's end (y = 2 m) plus the radius.
+        assert!(path.iter().any(|p| p.y_m > 2.15), "{path:?}");
+        // Straight lines, not cell-by-cell steps.
+        assert!(path.len() <= 4, "{path:?}");
+    }
+
+    #[test]
+    fn unreachable_goals_are_refused_with_a_reason() {
+        let map = NavMap::new(&map_with_gap());
+        let params = PathParams::default();
+        // Inside the wall, with no free cell within the tolerance.
+        let err = map
+            .plan(Point2::new(1.0, 0.5), Point2::new(3.02, 1.0), 0.05, &params)
+            .unwrap_err();
+        assert!(err.contains("no free cell"), "{err}");
+        // Outside the map.
+        let err = map
+            .plan(Point2::new(-1.0, 0.5), Point2::new(5.0, 0.5), 0.05, &params)
+            .unwrap_err();
+        assert!(err.contains("outside"), "{err}");
+    }
+}
