@@ -10,8 +10,8 @@ objects:
   - {name: door-flush-2, box: [11.00, 4.00, 12.00, 4.15], size: 1.4}
   - {name: door-metal, box: [15.00, 0.35, 16.00, 0.50], size: 1.35}
   - {name: door-recessed, box: [7.00, 4.40, 8.20, 4.55], size: 1.4}
-  - {name: cabinet-1, box: [5.50, 0.50, 6.50, 1.30], size: 1.2}
-  - {name: box-unreachable, box: [6.50, 0.50, 6.80, 0.75], size: 0.75}
+  - {name: cabinet-1, box: [5.50, 0.50, 6.50, 1.50], size: 1.2}
+  - {name: box-unreachable, box: [6.50, 0.50, 6.75, 0.75], size: 0.75}
   - {name: cylinder, box: [9.32, 2.92, 9.68, 3.28], size: 0.7}
   - {name: frame, box: [14.00, 3.80, 15.50, 4.00], size: 1.0}
   - {name: cabinet-2, box: [17.00, 3.45, 18.00, 4.00], size: 1.2}

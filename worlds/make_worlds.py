@@ -114,9 +114,9 @@ def hallway():
     w.rect(8.2, y1, 8.2 + T, 4.55, "wall")
     w.rect(7.0, 4.4, 8.2, 4.55, "wood", "door-recessed", 1.4)
     # A metal cabinet on the bottom wall, a pillar, and the cardboard box wedged between them.
-    w.rect(5.5, y0, 6.5, 1.3, "metal", "cabinet-1", 1.2)
-    w.rect(6.5, y0, 6.8, 0.75, "cardboard", "box-unreachable", 0.75)
-    w.rect(6.8, y0, 7.1, 1.3, "concrete")
+    w.rect(5.5, y0, 6.5, 1.5, "metal", "cabinet-1", 1.2)
+    w.rect(6.5, y0, 6.75, 0.75, "cardboard", "box-unreachable", 0.75)
+    w.rect(6.75, y0, 7.05, 1.5, "concrete")
     # A metal gas cylinder in the hallway, a wooden frame and a second cabinet on the top wall.
     w.disc(9.5, 3.1, 0.18, "metal", "cylinder", 0.7)
     w.rect(14.0, 3.8, 15.5, y1, "wood", "frame", 1.0)

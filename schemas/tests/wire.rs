@@ -333,3 +333,70 @@ proptest! {
         let _ = decode::<MaterialObservation>(&bytes);
     }
 }
+
+#[test]
+fn sim_and_mission_messages_round_trip_and_are_checked() {
+    let scan = LaserScan {
+        stamp_ns: 9,
+        angle_min_rad: -std::f32::consts::PI,
+        angle_increment_rad: std::f32::consts::FRAC_PI_2,
+        range_min_m: 0.05,
+        range_max_m: 8.0,
+        ranges_m: vec![1.0, f32::INFINITY, 2.5, 0.5],
+    };
+    assert_eq!(decode::<LaserScan>(&encode(&scan)).unwrap(), scan);
+    // Beam 2 points straight ahead.
+    assert_eq!(scan.range_ahead(0.1), Some(2.5));
+    let bad = LaserScan {
+        range_max_m: 0.0,
+        ..scan.clone()
+    };
+    assert!(matches!(
+        decode::<LaserScan>(&encode(&bad)),
+        Err(DecodeError::Invalid { .. })
+    ));
+
+    let contact = TapContact {
+        stamp_ns: 3,
+        tap_id: TapId::new("m1-12_34").unwrap(),
+        hit: Some(ContactHit {
+            material: Material::Wood,
+            object: "door".into(),
+            size: 1.4,
+            position: 0.5,
+            depth_m: 0.007,
+        }),
+        true_map_from_base_link: Pose2D::new(1.0, 2.0, 0.5),
+    };
+    assert_eq!(decode::<TapContact>(&encode(&contact)).unwrap(), contact);
+    let mut bad = contact.clone();
+    if let Some(hit) = bad.hit.as_mut() {
+        hit.position = 2.0;
+    }
+    assert!(decode::<TapContact>(&encode(&bad)).is_err());
+
+    let progress = MissionProgress {
+        stamp_ns: 1,
+        phase: MissionPhase::Tapping,
+        round: 2,
+        taps_done: 3,
+        taps_left: 4,
+        taps_skipped: 0,
+        taps_retried: 1,
+        taps_bisected: 0,
+        nav_failures: 0,
+        frontiers_visited: 1,
+        frontiers_blacklisted: 0,
+        exploration_complete: false,
+        detail: "tap point".into(),
+    };
+    assert_eq!(
+        decode::<MissionProgress>(&encode(&progress)).unwrap(),
+        progress
+    );
+    // A progress report is not a sim state.
+    assert!(matches!(
+        decode::<SimState>(&encode(&progress)),
+        Err(DecodeError::WrongKind { .. })
+    ));
+}

@@ -11,6 +11,9 @@ use crate::{
 /// How far (m) a tapped point may lie from a segment's boundary cells and still count on it.
 pub const ANCHOR_TOLERANCE_M: f64 = 0.25;
 
+/// A planned point closer than this many γ to a tap already made is covered by it.
+pub const COVERED_FRACTION: f64 = 0.6;
+
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct TapParams {
     /// Spacing of taps along a segment (γ).
@@ -133,6 +136,15 @@ pub fn place(
             let (x, y) = grid.coords(segment.path[index]);
             let centre = grid.centre(x as f64, y as f64);
             let surface = offset(centre, normal, grid.resolution_m / 2.0);
+            // A tap already made nearby covers this point, whatever segment it was planned on:
+            // as the map grows, the same boundary is cut into segments differently, and a
+            // piece that holds no anchor of its own would otherwise be tapped again.
+            if tapped
+                .iter()
+                .any(|t| t.distance_to(&surface) < COVERED_FRACTION * params.gamma_m)
+            {
+                continue;
+            }
             let (tap_point, approach) =
                 approach_pose(grid, surface, tangent, normal, params, reachable)
                     .map_or((surface, None), |(p, a)| (p, Some(a)));

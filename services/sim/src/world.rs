@@ -118,6 +118,9 @@ pub struct World {
     pub objects: Vec<WorldObject>,
 }
 
+/// Directions tried from each standing place when looking for what can be tapped.
+const REACH_DIRECTIONS: usize = 72;
+
 /// How far (RGB distance) a pixel may be from a palette colour and still be it.
 const COLOUR_TOLERANCE: i32 = 48;
 
@@ -359,8 +362,8 @@ impl World {
             .collect()
     }
 
-    /// Materials a robot of `robot_radius_m` starting at `start` can stand in front of: it
-    /// reaches a pose whose centre is within `reach_m` of one of the material's cells.
+    /// Materials a robot of `robot_radius_m` starting at `start` can tap: from some pose it can
+    /// reach, a straight line of at most `reach_m` meets the material before anything else.
     pub fn materials_reachable(&self, robot_radius_m: f64, reach_m: f64) -> Vec<Material> {
         let clearance = self.clearance_m();
         let w = self.width as i64;
@@ -374,18 +377,19 @@ impl World {
             seen[(sy * w + sx) as usize] = true;
             stack.push((sx, sy));
         }
-        let reach_cells = (reach_m / self.resolution_m).ceil() as i64;
         let mut found = [false; Material::COUNT];
         while let Some((x, y)) = stack.pop() {
             if clearance[(y * w + x) as usize] <= reach_m + self.resolution_m {
-                for dy in -reach_cells..=reach_cells {
-                    for dx in -reach_cells..=reach_cells {
-                        if ((dx * dx + dy * dy) as f64) * self.resolution_m.powi(2)
-                            > reach_m * reach_m
-                        {
-                            continue;
-                        }
-                        if let Some(Cell::Solid(material)) = self.cell(x + dx, y + dy) {
+                // What a tap from here could hit: the first solid cell along each direction
+                // (an obstacle in between hides what lies behind it).
+                let centre = Point2::new(
+                    self.origin.x_m + (x as f64 + 0.5) * self.resolution_m,
+                    self.origin.y_m + (y as f64 + 0.5) * self.resolution_m,
+                );
+                for k in 0..REACH_DIRECTIONS {
+                    let yaw = k as f64 * std::f64::consts::TAU / REACH_DIRECTIONS as f64;
+                    if let Some((_, (hx, hy))) = crate::lidar::cast(self, centre, yaw, reach_m) {
+                        if let Some(Cell::Solid(material)) = self.cell(hx, hy) {
                             found[material.index()] = true;
                         }
                     }
