@@ -246,12 +246,18 @@ pub async fn run(args: &MissionArgs, common: &CommonArgs) -> anyhow::Result<()> 
 
     let signals = tapmap_runtime::shutdown_on_signals();
     let stop_services = signals.child_token();
+    // Cancelled when the launcher returns early (a service it could not keep running).
+    let services_gone = CancellationToken::new();
     let launcher = {
-        let (common, stop) = (common.clone(), stop_services.clone());
+        let (common, stop, gone) = (common.clone(), stop_services.clone(), services_gone.clone());
         let options = LaunchOptions {
             log_dir: Some(out.join("logs")),
         };
-        tokio::spawn(async move { run_profile(profile, &common, stop, options).await })
+        tokio::spawn(async move {
+            let result = run_profile(profile, &common, stop, options).await;
+            gone.cancel();
+            result
+        })
     };
     let result = async {
         let session = connect(
@@ -260,7 +266,7 @@ pub async fn run(args: &MissionArgs, common: &CommonArgs) -> anyhow::Result<()> 
             Instant::now() + Duration::from_secs(60),
         )
         .await?;
-        let progress = follow(&session, &keys, args, &signals, started).await;
+        let progress = follow(&session, &keys, args, &signals, &services_gone, started).await;
         let run = match &progress {
             Ok(_) => finish(&session, &keys).await,
             Err(_) => Err(anyhow::anyhow!("the mission did not finish")),
@@ -321,6 +327,7 @@ async fn follow(
     keys: &Keys,
     args: &MissionArgs,
     signals: &CancellationToken,
+    services_gone: &CancellationToken,
     started: Instant,
 ) -> anyhow::Result<MissionProgress> {
     let updates =
@@ -336,6 +343,9 @@ async fn follow(
     loop {
         let progress = tokio::select! {
             _ = signals.cancelled() => bail!("interrupted"),
+            _ = services_gone.cancelled() => {
+                bail!("a service could not be kept running (see the logs/ of the run folder)")
+            }
             Some(received) = updates.recv() => Some(received.message),
             _ = poll.tick() => {
                 if Instant::now() >= deadline {
