@@ -79,23 +79,6 @@ pub struct ExecutorArgs {
 }
 
 impl ExecutorArgs {
-    pub fn new(state: PathBuf) -> Self {
-        Self {
-            strategy: Strategy::Uniform,
-            min_gap_m: 0.25,
-            gamma_m: 1.0,
-            standoff_m: 0.35,
-            tip_rest_m: 0.25,
-            stroke_m: 0.015,
-            mission_id: "m1".into(),
-            state,
-            retry_empty: true,
-            drive_timeout_s: 120,
-            max_rounds: 400,
-            exit_when_done: false,
-        }
-    }
-
     fn check(&self) -> Result<(), ExecutorError> {
         let ok_id = !self.mission_id.is_empty()
             && self.mission_id.len() <= 24

@@ -73,18 +73,6 @@ pub struct SimArgs {
 }
 
 impl SimArgs {
-    pub fn new(world: PathBuf) -> Self {
-        Self {
-            world,
-            seed: 1,
-            noise: 1.0,
-            real_time_factor: 0.0,
-            speed_mps: RobotParams::default().speed_mps,
-            tip_rest_m: RobotParams::default().tip_rest_m,
-            republish_ms: 1000,
-        }
-    }
-
     fn check(&self) -> Result<(), SimError> {
         let positive = |name: &str, v: f64, allow_zero: bool| {
             if v.is_finite() && (v > 0.0 || allow_zero && v == 0.0) {
