@@ -43,6 +43,11 @@ impl Keys {
         })
     }
 
+    /// The robot these keys belong to.
+    pub fn robot_id(&self) -> &str {
+        &self.prefix[ROOT.len() + 1..]
+    }
+
     fn key(&self, suffix: &str) -> String {
         format!("{}/{suffix}", self.prefix)
     }
@@ -144,6 +149,31 @@ impl Keys {
         self.key("material/map")
     }
 
+    /// A site's replica of the material map (a base station's mapper in replica mode): the
+    /// same queryable and live updates as [`Keys::material_map`], kept when the link to the
+    /// robot drops.
+    pub fn replica_material_map(&self, site: &str) -> Result<String, KeyError> {
+        check_name("site name", site)?;
+        Ok(self.key(&format!("replica/{site}/material/map")))
+    }
+
+    /// A site replica's store of clean clips (as [`Keys::audio_clean`]).
+    pub fn replica_audio_clean_all(&self, site: &str) -> Result<String, KeyError> {
+        check_name("site name", site)?;
+        Ok(self.key(&format!("replica/{site}/audio/clean/*")))
+    }
+
+    pub fn replica_audio_clean(&self, site: &str, tap_id: &TapId) -> Result<String, KeyError> {
+        check_name("site name", site)?;
+        Ok(self.key(&format!("replica/{site}/audio/clean/{tap_id}")))
+    }
+
+    /// A site replica's copy of the latest occupancy grid.
+    pub fn replica_occupancy(&self, site: &str) -> Result<String, KeyError> {
+        check_name("site name", site)?;
+        Ok(self.key(&format!("replica/{site}/map/occupancy")))
+    }
+
     /// The planner's queryable for tap plans.
     pub fn plan_taps(&self) -> String {
         self.key("plan/taps")
@@ -211,6 +241,7 @@ mod tests {
     #[test]
     fn keys_are_under_the_robot() {
         let keys = Keys::new("jackal-1").unwrap();
+        assert_eq!(keys.robot_id(), "jackal-1");
         assert_eq!(keys.occupancy(), "tapmap/jackal-1/map/occupancy");
         assert_eq!(keys.material_map(), "tapmap/jackal-1/material/map");
         let tap = TapId::new("m1-0007").unwrap();

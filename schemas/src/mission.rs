@@ -1,6 +1,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::codec::{Message, MessageKind};
+use crate::Point2;
 
 /// Where the executor's mission stands.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -25,7 +26,7 @@ impl MissionPhase {
 
 /// The executor's progress, published on `mission/progress` at every change and answered on
 /// query (a late joiner gets the latest).
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MissionProgress {
     /// Mission clock (the sim's simulated time, or wall time on a robot).
     pub stamp_ns: u64,
@@ -47,6 +48,11 @@ pub struct MissionProgress {
     pub frontiers_blacklisted: u32,
     pub exploration_complete: bool,
     pub detail: String,
+    /// The tap points of the current tour still to visit, in visiting order (`map` frame), for
+    /// operators' displays.
+    pub tour_left: Vec<Point2>,
+    /// Where the robot is driving to explore, while it explores.
+    pub frontier_goal: Option<Point2>,
 }
 
 impl Message for MissionProgress {

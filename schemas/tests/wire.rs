@@ -389,6 +389,8 @@ fn sim_and_mission_messages_round_trip_and_are_checked() {
         frontiers_blacklisted: 0,
         exploration_complete: false,
         detail: "tap point".into(),
+        tour_left: vec![Point2::new(1.0, 2.0), Point2::new(3.0, 4.0)],
+        frontier_goal: None,
     };
     assert_eq!(
         decode::<MissionProgress>(&encode(&progress)).unwrap(),

@@ -148,6 +148,8 @@ pub async fn run(
         frontiers_blacklisted: 0,
         exploration_complete: false,
         detail: String::new(),
+        tour_left: Vec::new(),
+        frontier_goal: None,
     });
     let server = tokio::spawn(serve_progress(
         session.clone(),

@@ -53,6 +53,9 @@ pub struct Mission {
     progress: watch::Sender<MissionProgress>,
     taps_done: u32,
     taps_left: u32,
+    /// The current tour's tap points still to visit, for displays.
+    tour_left: Vec<Point2>,
+    frontier_goal: Option<Point2>,
     clock_ns: u64,
 }
 
@@ -83,6 +86,8 @@ impl Mission {
             progress,
             taps_done: 0,
             taps_left: 0,
+            tour_left: Vec::new(),
+            frontier_goal: None,
             clock_ns: 0,
         })
     }
@@ -103,6 +108,12 @@ impl Mission {
             frontiers_blacklisted: counters.frontiers_blacklisted,
             exploration_complete: phase == MissionPhase::Complete,
             detail: detail.into(),
+            tour_left: self.tour_left.clone(),
+            frontier_goal: if phase == MissionPhase::Exploring {
+                self.frontier_goal
+            } else {
+                None
+            },
         };
         self.progress.send_replace(progress);
     }
@@ -171,6 +182,7 @@ impl Mission {
                     self.state.complete = true;
                     self.save()?;
                     self.taps_left = 0;
+                    self.tour_left.clear();
                     self.publish(
                         MissionPhase::Complete,
                         "no reachable frontier left and every tap point done",
@@ -259,6 +271,7 @@ impl Mission {
         let mut labelled: Vec<(PlannedTap, Material)> = Vec::new();
         for (k, tap) in taps.iter().enumerate() {
             self.taps_left = (taps.len() - k) as u32;
+            self.tour_left = taps[k..].iter().map(|t| t.tap_point).collect();
             self.publish(
                 MissionPhase::Tapping,
                 format!(
@@ -286,6 +299,7 @@ impl Mission {
             self.refine(labelled, shutdown).await?;
         }
         self.taps_left = 0;
+        self.tour_left.clear();
         Ok(())
     }
 
@@ -494,6 +508,7 @@ impl Mission {
         shutdown: &CancellationToken,
     ) -> Result<bool, MissionError> {
         let at = goal.position();
+        self.frontier_goal = Some(at);
         self.publish(
             MissionPhase::Exploring,
             format!("frontier ({:.2}, {:.2})", at.x_m, at.y_m),

@@ -30,15 +30,26 @@ pub async fn fetch_map(
     typed::get(session, &keys.material_map(), timeout).await
 }
 
+/// The whole material map served on `map_key` (the robot's mapper, or a site's replica).
+pub async fn fetch_map_at(
+    session: &Session,
+    map_key: &str,
+    timeout: Duration,
+) -> Result<MaterialMap, RuntimeError> {
+    typed::get(session, map_key, timeout).await
+}
+
 /// A live copy of the material map: the whole map once, then each update; on a gap (a missed
 /// update, a mapper restart) it re-queries the whole map.
 pub struct MapFollower {
     session: Session,
-    keys: Keys,
+    map_key: String,
     updates: TypedSubscriber<MaterialMapUpdate>,
     map: MaterialMap,
     requeries: u64,
     timeout: Duration,
+    /// A failed fetch is logged once until one succeeds again.
+    unreachable: bool,
 }
 
 impl MapFollower {
@@ -49,25 +60,45 @@ impl MapFollower {
         keys: &Keys,
         timeout: Duration,
     ) -> Result<Self, RuntimeError> {
-        let updates = TypedSubscriber::declare(session, &keys.material_map()).await?;
+        Self::start_on(session, &keys.material_map(), timeout).await
+    }
+
+    /// Follows the map served on `map_key` (the robot's `material/map`, or a site replica's).
+    pub async fn start_on(
+        session: &Session,
+        map_key: &str,
+        timeout: Duration,
+    ) -> Result<Self, RuntimeError> {
+        let updates = TypedSubscriber::declare(session, map_key).await?;
         let mut follower = Self {
             session: session.clone(),
-            keys: keys.clone(),
+            map_key: map_key.to_string(),
             updates,
             map: MaterialMap::default(),
             requeries: 0,
             timeout,
+            unreachable: false,
         };
         follower.requery().await;
         follower.requeries = 0;
         Ok(follower)
     }
 
-    async fn requery(&mut self) {
-        match fetch_map(&self.session, &self.keys, self.timeout).await {
+    /// Fetches the whole map again (after a link came back, say, when no update may follow to
+    /// show the gap). Returns whether the mapper answered.
+    pub async fn resync(&mut self) -> bool {
+        self.requery().await
+    }
+
+    async fn requery(&mut self) -> bool {
+        match fetch_map_at(&self.session, &self.map_key, self.timeout).await {
             Ok(map) if map.seq >= self.map.seq => {
+                if std::mem::take(&mut self.unreachable) {
+                    tracing::info!("material map at {} reachable again", self.map_key);
+                }
                 self.map = map;
                 self.requeries += 1;
+                true
             }
             Ok(map) => {
                 // A mapper serving less than we saw lost data or is another mapper: say so once.
@@ -78,8 +109,15 @@ impl MapFollower {
                 );
                 self.map = map;
                 self.requeries += 1;
+                true
             }
-            Err(err) => tracing::warn!("material map not fetched: {err}"),
+            Err(err) => {
+                if !self.unreachable {
+                    tracing::warn!("material map not fetched from {}: {err}", self.map_key);
+                    self.unreachable = true;
+                }
+                false
+            }
         }
     }
 

@@ -14,6 +14,7 @@
 
 pub mod client;
 pub mod fusion;
+mod replica;
 pub mod store;
 
 use std::{
@@ -59,6 +60,14 @@ pub struct MapperArgs {
     /// How close (m) two planned segments must lie to be fused as one boundary.
     #[arg(long, default_value_t = fusion::DEFAULT_TOLERANCE_M)]
     pub fusion_tolerance_m: f64,
+    /// Run as a site's replica of the robot's mapper (a base station's copy that survives the
+    /// link dropping): follow the robot's material map into this database and serve it on
+    /// `replica/<SITE>/material/map` (and the clips and grid under `replica/<SITE>/`).
+    #[arg(long, value_name = "SITE")]
+    pub replica_site: Option<String>,
+    /// A replica fetches the robot's whole map this often (ms) to catch up after a link loss.
+    #[arg(long, default_value_t = 2000)]
+    pub resync_ms: u64,
 }
 
 impl MapperArgs {
@@ -67,11 +76,13 @@ impl MapperArgs {
             db,
             grid_flush_ms: 1000,
             fusion_tolerance_m: fusion::DEFAULT_TOLERANCE_M,
+            replica_site: None,
+            resync_ms: 2000,
         }
     }
 }
 
-type SharedStore = Arc<Mutex<Store>>;
+pub(crate) type SharedStore = Arc<Mutex<Store>>;
 
 /// Runs a blocking database call off the async threads.
 async fn with_store<T: Send + 'static>(
@@ -111,19 +122,10 @@ pub async fn run(
     let store: SharedStore = Arc::new(Mutex::new(
         tokio::task::spawn_blocking(move || Store::open(&db)).await??,
     ));
-    let (observations, grid, clips) = with_store(&store, |store| {
-        Ok((
-            store.observations()?,
-            store.latest_grid()?,
-            store.clean_clip_count()?,
-        ))
-    })
-    .await?;
-    let map = MaterialMap {
-        seq: observations.last().map_or(0, |last| last.seq),
-        segments: fusion::fuse(&observations, args.fusion_tolerance_m),
-        observations,
-    };
+    if let Some(site) = args.replica_site.clone() {
+        return replica::run(session, keys, args, site, store, shutdown).await;
+    }
+    let (map, grid, clips) = load(&store, args.fusion_tolerance_m).await?;
     tracing::info!(
         "material map at {}: {} observations, {} segments, {} clips, grid {}",
         args.db.display(),
@@ -336,30 +338,56 @@ impl Mapper {
     }
 
     async fn on_clip_query(&self, query: TypedQuery) {
-        let tap_id = match TapId::new(Keys::last_segment(query.key())) {
-            Ok(tap_id) => tap_id,
-            Err(err) => {
-                refuse(&query, &err.to_string()).await;
-                return;
+        answer_clip_query(&self.store, query).await;
+    }
+}
+
+/// The map, the latest grid and the clip count a database holds (at start).
+pub(crate) async fn load(
+    store: &SharedStore,
+    fusion_tolerance_m: f64,
+) -> Result<(MaterialMap, Option<OccupancyGrid>, u64), MapperError> {
+    let (observations, grid, clips) = with_store(store, |store| {
+        Ok((
+            store.observations()?,
+            store.latest_grid()?,
+            store.clean_clip_count()?,
+        ))
+    })
+    .await?;
+    let map = MaterialMap {
+        seq: observations.last().map_or(0, |last| last.seq),
+        segments: fusion::fuse(&observations, fusion_tolerance_m),
+        observations,
+    };
+    Ok((map, grid, clips))
+}
+
+/// Answers a query on `…/audio/clean/<tap_id>` from the database.
+pub(crate) async fn answer_clip_query(store: &SharedStore, query: TypedQuery) {
+    let tap_id = match TapId::new(Keys::last_segment(query.key())) {
+        Ok(tap_id) => tap_id,
+        Err(err) => {
+            refuse(&query, &err.to_string()).await;
+            return;
+        }
+    };
+    let wanted = tap_id.clone();
+    match with_store(store, move |store| store.clean_clip(&wanted)).await {
+        Ok(Some(clip)) => {
+            if let Err(err) = query.reply(&clip).await {
+                tracing::warn!("clip reply failed: {err}");
             }
-        };
-        let wanted = tap_id.clone();
-        match with_store(&self.store, move |store| store.clean_clip(&wanted)).await {
-            Ok(Some(clip)) => {
-                if let Err(err) = query.reply(&clip).await {
-                    tracing::warn!("clip reply failed: {err}");
-                }
-            }
-            Ok(None) => refuse(&query, &format!("no clean audio stored for tap {tap_id}")).await,
-            Err(err) => {
-                tracing::error!("cannot read clip {tap_id}: {err}");
-                refuse(&query, "the mapper's database failed").await;
-            }
+        }
+        Ok(None) => refuse(&query, &format!("no clean audio stored for tap {tap_id}")).await,
+        Err(err) => {
+            tracing::error!("cannot read clip {tap_id}: {err}");
+            refuse(&query, "the database failed").await;
         }
     }
 }
 
-async fn refuse(query: &TypedQuery, reason: &str) {
+pub(crate) async fn refuse(query: &TypedQuery, reason: &str) {
     if let Err(err) = query.refuse(reason).await {
         tracing::debug!("refusal not sent: {err}");
     }

@@ -96,6 +96,8 @@ pub enum ServiceCommand {
     Sim(tapmap_sim::SimArgs),
     /// The mission: Algorithm 1's loop of planning, touring, tapping and exploring.
     Executor(tapmap_executor::ExecutorArgs),
+    /// The operator's live page of the material map (HTTP, server-sent events).
+    Dashboard(tapmap_dashboard::DashboardArgs),
 }
 
 impl ServiceCommand {
@@ -108,5 +110,6 @@ impl ServiceCommand {
         "classifier",
         "sim",
         "executor",
+        "dashboard",
     ];
 }

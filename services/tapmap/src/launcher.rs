@@ -55,35 +55,70 @@ pub async fn run_profile(
         .clone()
         .unwrap_or_else(|| common.robot_id.clone());
     tapmap_schemas::Keys::new(&robot_id).context("robot id")?;
-    let listen = if !common.listen.is_empty() {
-        common.listen.clone()
-    } else if !profile.router.listen.is_empty() {
-        profile.router.listen.clone()
+    // An operator's laptop runs no router: its services are clients of the base station's.
+    let client_of = if profile.router.client_of.is_empty() {
+        None
+    } else if !common.connect.is_empty() {
+        Some(common.connect.clone())
     } else {
-        vec!["tcp/127.0.0.1:7447".to_string()]
+        Some(profile.router.client_of.clone())
     };
-    let router_args = CommonArgs {
-        robot_id: robot_id.clone(),
-        mode: Mode::Router,
-        connect: profile.router.connect.clone(),
-        listen: listen.clone(),
-        zenoh_config: profile.router.zenoh_config.clone(),
-        multicast_scouting: common.multicast_scouting,
+    let mut router = None;
+    let service_endpoints = match client_of {
+        Some(endpoints) => {
+            tracing::info!(
+                "no router here; services are clients of {}",
+                endpoints.join(", ")
+            );
+            endpoints
+        }
+        None => {
+            let listen = if !common.listen.is_empty() {
+                common.listen.clone()
+            } else if !profile.router.listen.is_empty() {
+                profile.router.listen.clone()
+            } else {
+                vec!["tcp/127.0.0.1:7447".to_string()]
+            };
+            let connect = if !common.connect.is_empty() {
+                common.connect.clone()
+            } else {
+                profile.router.connect.clone()
+            };
+            let router_args = CommonArgs {
+                robot_id: robot_id.clone(),
+                mode: Mode::Router,
+                connect: connect.clone(),
+                listen: listen.clone(),
+                zenoh_config: profile.router.zenoh_config.clone(),
+                multicast_scouting: common.multicast_scouting,
+            };
+            router = Some(
+                tapmap_runtime::open_session(&router_args)
+                    .await
+                    .with_context(|| {
+                        format!("cannot start the Zenoh router on {}", listen.join(", "))
+                    })?,
+            );
+            tracing::info!(
+                "router listening on {} for robot {robot_id}{}",
+                listen.join(", "),
+                if connect.is_empty() {
+                    String::new()
+                } else {
+                    format!(", connecting to {}", connect.join(", "))
+                }
+            );
+            vec![local_endpoint(&listen[0])]
+        }
     };
-    let router = tapmap_runtime::open_session(&router_args)
-        .await
-        .with_context(|| format!("cannot start the Zenoh router on {}", listen.join(", ")))?;
-    tracing::info!(
-        "router listening on {} for robot {robot_id}",
-        listen.join(", ")
-    );
 
     let child_args = CommonArgs {
         robot_id,
         mode: Mode::Client,
-        connect: vec![local_endpoint(&listen[0])],
+        connect: service_endpoints,
         listen: vec![],
-        zenoh_config: None,
+        zenoh_config: profile.router.services_zenoh_config.clone(),
         multicast_scouting: false,
     };
     let exe = std::env::current_exe().context("cannot find the tapmap executable")?;
@@ -112,7 +147,9 @@ pub async fn run_profile(
             }
         }
     }
-    router.close().await.ok();
+    if let Some(router) = router {
+        router.close().await.ok();
+    }
     if failed && !shutdown.is_cancelled() {
         anyhow::bail!("a service could not be kept running");
     }

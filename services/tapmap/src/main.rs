@@ -79,6 +79,11 @@ async fn dispatch(cli: Cli) -> anyhow::Result<()> {
                         .await
                         .context("executor failed")
                 }
+                ServiceCommand::Dashboard(args) => {
+                    tapmap_dashboard::run(session.clone(), keys, args, shutdown)
+                        .await
+                        .context("dashboard failed")
+                }
             };
             session.close().await.ok();
             result

@@ -69,6 +69,12 @@ pub struct MissionArgs {
     /// Print report.json to stdout at the end.
     #[arg(long)]
     pub json: bool,
+    /// Where the live operator page is served (if the port is taken, a free one is used).
+    #[arg(long, default_value = "127.0.0.1:8090")]
+    pub dashboard: std::net::SocketAddr,
+    /// Serve no operator page.
+    #[arg(long)]
+    pub no_dashboard: bool,
 }
 
 /// Files that mark a folder as a previous run folder (safe to replace).
@@ -95,6 +101,20 @@ fn prepare_out(out: &Path) -> anyhow::Result<()> {
             .with_context(|| format!("cannot create {}", out.join(sub).display()))?;
     }
     Ok(())
+}
+
+/// `wanted` if it can be bound now, else (or for port 0) a free port on the same address.
+fn dashboard_address(wanted: std::net::SocketAddr) -> anyhow::Result<std::net::SocketAddr> {
+    if wanted.port() != 0 && std::net::TcpListener::bind(wanted).is_ok() {
+        return Ok(wanted);
+    }
+    let listener = std::net::TcpListener::bind((wanted.ip(), 0))
+        .with_context(|| format!("cannot serve the operator page on {}", wanted.ip()))?;
+    let chosen = listener.local_addr()?;
+    if wanted.port() != 0 {
+        eprintln!("mission: {wanted} is taken; the operator page uses {chosen}");
+    }
+    Ok(chosen)
 }
 
 fn free_loopback_port() -> anyhow::Result<u16> {
@@ -124,65 +144,75 @@ pub fn mission_profile(
     out: &Path,
     robot_id: &str,
     endpoint: &str,
+    dashboard: Option<std::net::SocketAddr>,
 ) -> Profile {
     let path = |p: &Path| p.display().to_string();
     let synth = tapmap_audio::SynthParams::default();
     let s = |v: &dyn ToString| v.to_string();
+    let mut services = vec![
+        service(
+            "mapper",
+            vec!["--db".into(), path(&out.join("mapper.sqlite"))],
+        ),
+        service("planner", vec![]),
+        service(
+            "sim",
+            vec![
+                "--world".into(),
+                path(world),
+                "--seed".into(),
+                s(&args.seed),
+                "--noise".into(),
+                s(&args.noise),
+                "--real-time-factor".into(),
+                s(&args.real_time_factor),
+            ],
+        ),
+        service(
+            "audio-capture",
+            vec![
+                "--backend".into(),
+                "simulated".into(),
+                "--seed".into(),
+                s(&args.seed),
+                "--motor-rms".into(),
+                s(&(synth.motor_rms as f64 * args.noise)),
+                "--ambient-rms".into(),
+                s(&(synth.ambient_rms as f64 * args.noise)),
+            ],
+        ),
+        service("denoiser", vec![]),
+        service("classifier", vec![]),
+        service(
+            "executor",
+            vec![
+                "--gamma".into(),
+                s(&args.gamma),
+                "--strategy".into(),
+                args.strategy.name().into(),
+                "--min-gap-m".into(),
+                s(&args.min_gap_m),
+                "--state".into(),
+                path(&out.join("executor.json")),
+            ],
+        ),
+    ];
+    if let Some(addr) = dashboard {
+        services.push(service(
+            "dashboard",
+            vec!["--http-listen".into(), addr.to_string()],
+        ));
+    }
     Profile {
         robot_id: Some(robot_id.to_string()),
         router: RouterSpec {
             listen: vec![endpoint.to_string()],
             connect: vec![],
             zenoh_config: None,
+            services_zenoh_config: None,
+            client_of: vec![],
         },
-        services: vec![
-            service(
-                "mapper",
-                vec!["--db".into(), path(&out.join("mapper.sqlite"))],
-            ),
-            service("planner", vec![]),
-            service(
-                "sim",
-                vec![
-                    "--world".into(),
-                    path(world),
-                    "--seed".into(),
-                    s(&args.seed),
-                    "--noise".into(),
-                    s(&args.noise),
-                    "--real-time-factor".into(),
-                    s(&args.real_time_factor),
-                ],
-            ),
-            service(
-                "audio-capture",
-                vec![
-                    "--backend".into(),
-                    "simulated".into(),
-                    "--seed".into(),
-                    s(&args.seed),
-                    "--motor-rms".into(),
-                    s(&(synth.motor_rms as f64 * args.noise)),
-                    "--ambient-rms".into(),
-                    s(&(synth.ambient_rms as f64 * args.noise)),
-                ],
-            ),
-            service("denoiser", vec![]),
-            service("classifier", vec![]),
-            service(
-                "executor",
-                vec![
-                    "--gamma".into(),
-                    s(&args.gamma),
-                    "--strategy".into(),
-                    args.strategy.name().into(),
-                    "--min-gap-m".into(),
-                    s(&args.min_gap_m),
-                    "--state".into(),
-                    path(&out.join("executor.json")),
-                ],
-            ),
-        ],
+        services,
     }
 }
 
@@ -227,7 +257,11 @@ pub async fn run(args: &MissionArgs, common: &CommonArgs) -> anyhow::Result<()> 
     };
     let robot_id = common.robot_id.clone();
     let keys = Keys::new(&robot_id)?;
-    let profile = mission_profile(args, &world_path, &out, &robot_id, &endpoint);
+    let dashboard = match args.no_dashboard {
+        true => None,
+        false => Some(dashboard_address(args.dashboard)?),
+    };
+    let profile = mission_profile(args, &world_path, &out, &robot_id, &endpoint, dashboard);
     eprintln!(
         "mission: {} ({:.0} m x {:.0} m; {}) with γ = {} m, seed {}, noise × {}; run folder {}",
         world.name,
@@ -243,6 +277,9 @@ pub async fn run(args: &MissionArgs, common: &CommonArgs) -> anyhow::Result<()> 
         args.noise,
         out.display()
     );
+    if let Some(addr) = dashboard {
+        eprintln!("mission: live operator page at http://{addr}/");
+    }
 
     let signals = tapmap_runtime::shutdown_on_signals();
     let stop_services = signals.child_token();

@@ -7,6 +7,8 @@
 //! listen = ["tcp/127.0.0.1:7447"]   # where the services (and tapmap status) connect
 //! connect = []                      # other routers (a base station connects to the robot)
 //! # zenoh_config = "router.json5"   # a file zenohd also accepts; listen/connect override it
+//! # services_zenoh_config = "services.json5"  # the services' Zenoh file (their login)
+//! # client_of = ["tcp/10.0.0.2:7448"] # no router here: the services are clients of that one
 //!
 //! [[services]]
 //! name = "mapper"
@@ -47,6 +49,12 @@ pub struct RouterSpec {
     #[serde(default)]
     pub connect: Vec<String>,
     pub zenoh_config: Option<PathBuf>,
+    /// The Zenoh configuration file every service opens its session with (credentials, say);
+    /// the launcher sets its mode and endpoint.
+    pub services_zenoh_config: Option<PathBuf>,
+    /// Run no router: the services are clients of these endpoints (an operator's laptop).
+    #[serde(default)]
+    pub client_of: Vec<String>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Deserialize)]
@@ -111,6 +119,15 @@ impl Profile {
     }
 
     fn check(&self) -> anyhow::Result<()> {
+        if !self.router.client_of.is_empty()
+            && (!self.router.listen.is_empty()
+                || !self.router.connect.is_empty()
+                || self.router.zenoh_config.is_some())
+        {
+            bail!(
+                "[router] client_of runs no router: it cannot have listen, connect or zenoh_config"
+            );
+        }
         let mut seen = std::collections::HashSet::new();
         for service in &self.services {
             if !ServiceCommand::NAMES.contains(&service.name.as_str()) {
@@ -172,5 +189,22 @@ mod tests {
         assert!(local.services.iter().any(|s| s.name == "mapper"));
         let sim = Profile::load(&deploy.join("sim.toml")).unwrap();
         assert!(sim.services.iter().any(|s| s.name == "executor"));
+        let robot = Profile::load(&deploy.join("robot.toml")).unwrap();
+        let base = Profile::load(&deploy.join("base-station.toml")).unwrap();
+        let operator = Profile::load(&deploy.join("operator.toml")).unwrap();
+        assert!(base.services.iter().any(|s| s.name == "dashboard"));
+        assert!(!operator.router.client_of.is_empty());
+        // Every Zenoh file they name parses as a Zenoh configuration.
+        for profile in [&robot, &base, &operator] {
+            let files = [
+                &profile.router.zenoh_config,
+                &profile.router.services_zenoh_config,
+            ];
+            for file in files.into_iter().flatten() {
+                let path = deploy.join("..").join(file);
+                zenoh::Config::from_file(&path)
+                    .unwrap_or_else(|err| panic!("{}: {err}", path.display()));
+            }
+        }
     }
 }

@@ -1,7 +1,8 @@
 //! What the end-to-end tests share.
 
 use std::{
-    process::Child,
+    path::{Path, PathBuf},
+    process::{Child, Command, Stdio},
     time::{Duration, Instant},
 };
 
@@ -41,5 +42,104 @@ impl Drop for Stopped {
             let _ = self.0.kill();
             let _ = self.0.wait();
         }
+    }
+}
+
+#[allow(dead_code)]
+pub fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../..")
+}
+
+#[allow(dead_code)]
+/// The shipped profile `name`, with `edits` (text replacements) applied, written into `dir`.
+pub fn profile(dir: &Path, name: &str, edits: &[(&str, String)]) -> PathBuf {
+    let mut text = std::fs::read_to_string(repo().join("deploy").join(name)).unwrap();
+    for (from, to) in edits {
+        assert!(text.contains(from), "{name} no longer holds {from:?}");
+        text = text.replace(from, to);
+    }
+    let path = dir.join(name);
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// `tapmap up --profile PROFILE FLAGS` in `dir`, its output in `dir/log`.
+#[allow(dead_code)]
+pub fn up(dir: &Path, profile: &Path, flags: &[String], log: &str) -> Stopped {
+    up_with_env(dir, profile, flags, log, &[])
+}
+
+/// As [`up`], with extra environment variables.
+#[allow(dead_code)]
+pub fn up_with_env(
+    dir: &Path,
+    profile: &Path,
+    flags: &[String],
+    log: &str,
+    env: &[(&str, &str)],
+) -> Stopped {
+    let log = std::fs::File::create(dir.join(log)).unwrap();
+    let child = Command::new(env!("CARGO_BIN_EXE_tapmap"))
+        .arg("up")
+        .arg("--profile")
+        .arg(profile)
+        .args(flags)
+        .current_dir(dir)
+        .env("RUST_LOG", "info")
+        .envs(env.iter().copied())
+        .stdin(Stdio::null())
+        .stdout(log.try_clone().unwrap())
+        .stderr(log)
+        .spawn()
+        .expect("tapmap up starts");
+    Stopped(child)
+}
+
+#[allow(dead_code)]
+/// A client session with one of the shipped logins.
+pub async fn login(dir: &Path, file: &str, endpoint: &str) -> zenoh::Session {
+    let mut config = zenoh::Config::from_file(dir.join("deploy/zenoh").join(file)).unwrap();
+    config
+        .insert_json5("connect/endpoints", &format!("[\"{endpoint}\"]"))
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(60);
+    loop {
+        match zenoh::open(config.clone()).await {
+            Ok(session) => return session,
+            Err(err) if Instant::now() > deadline => panic!("cannot log in with {file}: {err}"),
+            Err(_) => tokio::time::sleep(Duration::from_millis(200)).await,
+        }
+    }
+}
+
+#[allow(dead_code)]
+/// Polls `probe` every 200 ms until it gives a value; panics after `timeout`.
+pub async fn wait_for<T>(
+    what: &str,
+    timeout: Duration,
+    mut probe: impl AsyncFnMut() -> Option<T>,
+) -> T {
+    let deadline = Instant::now() + timeout;
+    loop {
+        if let Some(value) = probe().await {
+            return value;
+        }
+        assert!(Instant::now() < deadline, "timed out waiting for {what}");
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+}
+
+/// The shipped Zenoh router and login files, copied to `dir/deploy/zenoh` (where the profiles
+/// name them, relative to the launcher's working directory).
+#[allow(dead_code)]
+pub fn copy_zenoh_files(dir: &Path) {
+    std::fs::create_dir_all(dir.join("deploy/zenoh")).unwrap();
+    for entry in std::fs::read_dir(repo().join("deploy/zenoh")).unwrap() {
+        let entry = entry.unwrap();
+        std::fs::copy(
+            entry.path(),
+            dir.join("deploy/zenoh").join(entry.file_name()),
+        )
+        .unwrap();
     }
 }
