@@ -98,6 +98,9 @@ pub enum ServiceCommand {
     Executor(tapmap_executor::ExecutorArgs),
     /// The operator's live page of the material map (HTTP, server-sent events).
     Dashboard(tapmap_dashboard::DashboardArgs),
+    /// A ROS 1 robot in place of the sim: GMapping's map and tf, move_base, the LiDAR.
+    #[command(name = "ros-bridge")]
+    RosBridge(tapmap_ros_bridge::RosBridgeArgs),
 }
 
 impl ServiceCommand {
@@ -111,5 +114,6 @@ impl ServiceCommand {
         "sim",
         "executor",
         "dashboard",
+        "ros-bridge",
     ];
 }

@@ -84,6 +84,11 @@ async fn dispatch(cli: Cli) -> anyhow::Result<()> {
                         .await
                         .context("dashboard failed")
                 }
+                ServiceCommand::RosBridge(args) => {
+                    tapmap_ros_bridge::run(session.clone(), keys, args, shutdown)
+                        .await
+                        .context("ros-bridge failed")
+                }
             };
             session.close().await.ok();
             result
