@@ -204,6 +204,9 @@ pub fn scan_to_base_link(scan: &sensor_msgs::LaserScan, base_from_laser: &Transf
     let angle_min = scan.angle_min + yaw;
     let mut range_min = f32::INFINITY;
     let mut range_max = 0.0f32;
+    // A full sweep wraps around; a partial one keeps only the returns inside its fan.
+    let full = (increment.abs() * beams as f32) >= std::f32::consts::TAU - increment.abs();
+    let binnable = increment.is_finite() && increment.abs() >= f32::EPSILON;
     for (i, range) in scan.ranges.iter().enumerate() {
         if !(range.is_finite() && *range >= scan.range_min && *range <= scan.range_max) {
             continue;
@@ -217,16 +220,20 @@ pub fn scan_to_base_link(scan: &sensor_msgs::LaserScan, base_from_laser: &Transf
         let (bearing, distance) = (at[1].atan2(at[0]) as f32, at[0].hypot(at[1]) as f32);
         range_min = range_min.min(distance);
         range_max = range_max.max(distance);
-        if increment.abs() < f32::EPSILON || beams == 0 {
+        if !binnable {
             continue;
         }
-        let steps = ((bearing - angle_min) / increment).round();
-        let bin = (steps as i64).rem_euclid(beams as i64) as usize;
-        // A full sweep wraps; a partial one only keeps returns inside its fan.
-        let full = (increment.abs() * beams as f32) >= std::f32::consts::TAU - increment.abs();
-        if !full && !(0.0..beams as f32).contains(&steps) {
+        // How far round from the first beam, in the sweep's own direction, in [0, 2π).
+        let round = if increment > 0.0 {
+            (bearing - angle_min).rem_euclid(std::f32::consts::TAU)
+        } else {
+            (angle_min - bearing).rem_euclid(std::f32::consts::TAU)
+        };
+        let steps = (round / increment.abs()).round() as usize;
+        if !full && steps >= beams {
             continue;
         }
+        let bin = steps % beams;
         if distance < ranges[bin] {
             ranges[bin] = distance;
         }
@@ -412,6 +419,30 @@ mod tests {
         let moved = scan_to_base_link(&sweep(scan_ranges), &Transform3::planar(0.2, 0.0, 0.0));
         let ahead = moved.range_ahead(0.02).expect("a return ahead");
         assert!((ahead - 1.2).abs() < 0.01, "ahead {ahead}");
+    }
+
+    #[test]
+    fn a_fan_that_wraps_behind_the_robot_keeps_its_returns() {
+        // A 120° fan on a laser 0.2 m ahead, turned 150°: it covers 90° ... 210° (= -150°) in
+        // base_link. Its beam 30° left of its axis looks straight back, past base_link's
+        // origin, at a point 0.8 m behind it.
+        let fan = sensor_msgs::LaserScan {
+            angle_min: -60f32.to_radians(),
+            angle_max: 60f32.to_radians(),
+            angle_increment: 1f32.to_radians(),
+            range_min: 0.05,
+            range_max: 10.0,
+            ranges: vec![1.0; 121],
+            ..Default::default()
+        };
+        let moved = scan_to_base_link(&fan, &Transform3::planar(0.2, 0.0, 150f64.to_radians()));
+        let behind = ((180.0 - 90.0) / 1.0) as usize;
+        assert!((moved.angle_min_rad - 90f32.to_radians()).abs() < 1e-5);
+        assert!(
+            (moved.ranges_m[behind] - 0.8).abs() < 0.01,
+            "{}",
+            moved.ranges_m[behind]
+        );
     }
 
     #[test]
