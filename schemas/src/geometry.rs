@@ -2,6 +2,13 @@ use serde::{Deserialize, Serialize};
 
 use crate::{codec::finite, InvalidMessage};
 
+/// `angle_rad` wrapped into [−π, π): the one angle wrap every crate uses (headings, turns,
+/// bearings).
+pub fn wrap_angle_rad(angle_rad: f64) -> f64 {
+    use std::f64::consts::{PI, TAU};
+    (angle_rad + PI).rem_euclid(TAU) - PI
+}
+
 /// A point in the `map` frame, metres.
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct Point2 {

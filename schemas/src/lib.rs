@@ -20,20 +20,21 @@ mod material;
 mod mission;
 mod nav;
 mod plan;
+pub mod services;
 mod sim;
 mod status;
 mod tap;
 
 pub use audio::{CleanClip, RawClip, Samples};
 pub use codec::{decode, encode, DecodeError, Message, MessageKind, WIRE_VERSION};
-pub use geometry::{Point2, Pose2D};
+pub use geometry::{wrap_angle_rad, Point2, Pose2D};
 pub use grid::{OccupancyGrid, RobotPose, CELL_UNKNOWN};
 pub use keys::{KeyError, Keys};
 pub use material::{
     FusedSegment, Material, MaterialMap, MaterialMapUpdate, MaterialObservation, MaterialSpan,
     ObservationAck, StoredObservation,
 };
-pub use mission::{MissionPhase, MissionProgress};
+pub use mission::{MissionCounters, MissionPhase, MissionProgress};
 pub use nav::{NavCancel, NavGoal, NavState, NavStatus};
 pub use plan::{PlanParams, PlanRequest, PlannedTap, TapPlan};
 pub use sim::{ContactHit, LaserScan, SimState, TapContact};

@@ -27,9 +27,7 @@ impl LaserScan {
             .enumerate()
             .filter(|(i, _)| {
                 let angle = self.angle_min_rad + *i as f32 * self.angle_increment_rad;
-                let wrapped = (angle + std::f32::consts::PI).rem_euclid(std::f32::consts::TAU)
-                    - std::f32::consts::PI;
-                wrapped.abs() <= half_width_rad
+                crate::wrap_angle_rad(f64::from(angle)).abs() <= f64::from(half_width_rad)
             })
             .map(|(_, r)| *r)
             .filter(|r| r.is_finite() && *r >= self.range_min_m && *r <= self.range_max_m)

@@ -378,15 +378,14 @@ fn sim_and_mission_messages_round_trip_and_are_checked() {
     let progress = MissionProgress {
         stamp_ns: 1,
         phase: MissionPhase::Tapping,
-        round: 2,
+        counters: MissionCounters {
+            rounds: 2,
+            taps_retried: 1,
+            frontiers_visited: 1,
+            ..MissionCounters::default()
+        },
         taps_done: 3,
         taps_left: 4,
-        taps_skipped: 0,
-        taps_retried: 1,
-        taps_bisected: 0,
-        nav_failures: 0,
-        frontiers_visited: 1,
-        frontiers_blacklisted: 0,
         exploration_complete: false,
         detail: "tap point".into(),
         tour_left: vec![Point2::new(1.0, 2.0), Point2::new(3.0, 4.0)],

@@ -18,3 +18,4 @@ pub mod service;
 pub mod solenoid;
 
 pub use backend::{Capture, CaptureError, ReplayHead, SimulatedHead, TapHead};
+pub use service::{run, CaptureArgs, SERVICE};

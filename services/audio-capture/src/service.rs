@@ -7,7 +7,8 @@ use std::path::PathBuf;
 
 use tapmap_audio::{SynthParams, CLIP_SAMPLE_RATE_HZ};
 use tapmap_runtime::{
-    typed, wall_clock_ns, CancellationToken, Inbox, PassedOn, RuntimeError, Session, StatusReporter,
+    run_stage, typed, wall_clock_ns, CancellationToken, Inbox, RuntimeError, Session, Stage,
+    StatusReporter, Work,
 };
 use tapmap_schemas::{Keys, RawClip, Samples, ServiceState, TapContact, TapRequest};
 
@@ -18,7 +19,7 @@ use crate::{
 };
 
 /// The service's name: its liveliness token is `alive/audio-capture`.
-pub const SERVICE: &str = "audio-capture";
+pub const SERVICE: &str = tapmap_schemas::services::AUDIO_CAPTURE;
 
 /// How long the simulated head waits for the simulator to say what the tip met.
 const CONTACT_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(3);
@@ -199,100 +200,99 @@ pub fn record(
     Ok((clip, quality.problem()))
 }
 
+/// The tap head as a pipeline stage: a tap request in, the tap's two-channel clip out.
+struct Capture {
+    session: Session,
+    keys: Keys,
+    head: Box<dyn TapHead>,
+    failed: u64,
+    flagged: u64,
+}
+
+impl Stage for Capture {
+    type In = TapRequest;
+    type Out = RawClip;
+    const COUNTER: &'static str = "taps";
+
+    async fn process(&mut self, request: &TapRequest, status: &StatusReporter) -> Work<RawClip> {
+        let tap_id = &request.context.tap_id;
+        if self.head.needs_contact() && request.context.ground_truth.is_none() {
+            match typed::query::<TapRequest, TapContact>(
+                &self.session,
+                &self.keys.sim_contact(),
+                Some(request),
+                CONTACT_TIMEOUT,
+            )
+            .await
+            {
+                Ok(contact) => self.head.met(&contact),
+                Err(RuntimeError::Refused { reason, .. }) => {
+                    tracing::warn!("tap {tap_id}: the simulator refused it: {reason}");
+                    return Work::Refuse(format!("the simulator refused the tap: {reason}"));
+                }
+                Err(err) => {
+                    // Unanswered, the sender resends it: by then the sim may be back.
+                    tracing::warn!("tap {tap_id}: no contact from the simulator ({err})");
+                    return Work::Unanswered;
+                }
+            }
+        }
+        let (clip, problem) = match record(self.head.as_mut(), request) {
+            Ok(recorded) => recorded,
+            Err(err) => {
+                self.failed += 1;
+                tracing::error!("tap {tap_id}: {err}");
+                status.set_counter("failed", self.failed);
+                status
+                    .set_state(ServiceState::Degraded, format!("tap {tap_id}: {err}"))
+                    .await;
+                return Work::Refuse(format!("tap failed: {err}"));
+            }
+        };
+        match &problem {
+            Some(problem) => {
+                self.flagged += 1;
+                tracing::warn!("tap {tap_id}: {problem}");
+                status.set_counter("flagged", self.flagged);
+                status
+                    .set_state(ServiceState::Degraded, format!("tap {tap_id}: {problem}"))
+                    .await;
+            }
+            None => {
+                let detail = format!("{} backend", self.head.name());
+                status.set_state(ServiceState::Ready, detail).await
+            }
+        }
+        if let Err(err) = typed::put(&self.session, &self.keys.audio_raw(tap_id), &clip).await {
+            tracing::warn!("raw clip {tap_id} not published: {err}");
+        }
+        Work::PassOn {
+            key: self.keys.denoise(tap_id),
+            next: clip,
+        }
+    }
+}
+
 pub async fn run(
     session: Session,
     keys: Keys,
     args: CaptureArgs,
     shutdown: CancellationToken,
 ) -> Result<(), CaptureServiceError> {
-    let mut head = args.open_head()?;
+    let head = args.open_head()?;
     tracing::info!("tap head: {} backend", head.name());
-    let mut inbox = Inbox::<TapRequest>::declare(&session, &keys.tap_request_all()).await?;
+    let inbox = Inbox::<TapRequest>::declare(&session, &keys.tap_request_all()).await?;
     let status = StatusReporter::start(&session, &keys, SERVICE).await?;
     status
         .set_state(ServiceState::Ready, format!("{} backend", head.name()))
         .await;
-    let (mut taps, mut failed, mut flagged) = (0u64, 0u64, 0u64);
-    loop {
-        let delivery = tokio::select! {
-            _ = shutdown.cancelled() => break,
-            delivery = inbox.next() => match delivery {
-                Some(delivery) => delivery,
-                None => break,
-            },
-        };
-        let tap_id = delivery.message.context.tap_id.clone();
-        if head.needs_contact() && delivery.message.context.ground_truth.is_none() {
-            match typed::query::<TapRequest, TapContact>(
-                &session,
-                &keys.sim_contact(),
-                Some(&delivery.message),
-                CONTACT_TIMEOUT,
-            )
-            .await
-            {
-                Ok(contact) => head.met(&contact),
-                Err(RuntimeError::Refused { reason, .. }) => {
-                    tracing::warn!("tap {tap_id}: the simulator refused it: {reason}");
-                    delivery
-                        .refuse(&format!("the simulator refused the tap: {reason}"))
-                        .await;
-                    continue;
-                }
-                Err(err) => {
-                    // Unanswered, the sender resends it: by then the sim may be back.
-                    tracing::warn!("tap {tap_id}: no contact from the simulator ({err})");
-                    drop(delivery);
-                    continue;
-                }
-            }
-        }
-        let (clip, problem) = match record(head.as_mut(), &delivery.message) {
-            Ok(recorded) => recorded,
-            Err(err) => {
-                failed += 1;
-                tracing::error!("tap {tap_id}: {err}");
-                status.set_counter("failed", failed);
-                status
-                    .set_state(ServiceState::Degraded, format!("tap {tap_id}: {err}"))
-                    .await;
-                delivery.refuse(&format!("tap failed: {err}")).await;
-                continue;
-            }
-        };
-        match &problem {
-            Some(problem) => {
-                flagged += 1;
-                tracing::warn!("tap {tap_id}: {problem}");
-                status.set_counter("flagged", flagged);
-                status
-                    .set_state(ServiceState::Degraded, format!("tap {tap_id}: {problem}"))
-                    .await;
-            }
-            None => {
-                status
-                    .set_state(ServiceState::Ready, format!("{} backend", head.name()))
-                    .await
-            }
-        }
-        if let Err(err) = typed::put(&session, &keys.audio_raw(&tap_id), &clip).await {
-            tracing::warn!("raw clip {tap_id} not published: {err}");
-        }
-        let key = keys.denoise(&tap_id);
-        match delivery
-            .pass_on(&mut inbox, &session, &key, &clip, &shutdown)
-            .await
-        {
-            PassedOn::Stored(_) => taps += 1,
-            PassedOn::Refused(_) => {}
-            PassedOn::Cancelled => break,
-        }
-        status.set_counter("taps", taps);
-        inbox.report(&status);
-        status.publish().await;
-    }
-    status
-        .set_state(ServiceState::Stopping, "shutting down")
-        .await;
+    let mut stage = Capture {
+        session: session.clone(),
+        keys,
+        head,
+        failed: 0,
+        flagged: 0,
+    };
+    run_stage(&session, inbox, &status, &mut stage, &shutdown).await?;
     Ok(())
 }

@@ -1,13 +1,184 @@
-//! The classifier service's algorithms: the paper's features (Section IV-2, MFCC exactly as
-//! librosa computes them, [`mfcc`]), the way a recording becomes the model's input ([`input`]),
-//! the model file's metadata ([`model`]) and the CNN run from ONNX ([`inference`]).
+//! The classifier service: clean clips in (delivered by the denoiser on
+//! `pipeline/classify/<tap_id>`), a [`MaterialObservation`] out, with every class probability,
+//! the top label and the model id, delivered to the mapper until it is stored. The denoiser's
+//! delivery is answered with the mapper's acknowledgement.
 
-pub mod inference;
-pub mod input;
-pub mod mfcc;
-pub mod model;
-pub mod service;
+use std::path::PathBuf;
 
-pub use inference::{Backend, CnnModel, Prediction};
-pub use mfcc::{Features, Mfcc, MfccError, MfccSettings};
-pub use model::{FeatureSettings, ModelError, ModelInfo};
+use tapmap_runtime::{
+    run_stage, wall_clock_ns, CancellationToken, Inbox, RuntimeError, Session, Stage,
+    StatusReporter, Work,
+};
+use tapmap_schemas::{CleanClip, Keys, Material, MaterialObservation, ServiceState};
+
+use tapmap_model::{input::FeatureExtractor, Backend, CnnModel, ModelError};
+
+/// The service's name: its liveliness token is `alive/classifier`.
+pub const SERVICE: &str = tapmap_schemas::services::CLASSIFIER;
+
+/// The model shipped in `models/`, built into the binary so the service runs from anywhere.
+pub const DEFAULT_MODEL: &[u8] = include_bytes!("../../../models/tapmap-default.onnx");
+pub const DEFAULT_MODEL_NAME: &str = "tapmap-default";
+
+#[derive(Debug, thiserror::Error)]
+pub enum ClassifierError {
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    #[error("{0}")]
+    Classes(String),
+    #[error(transparent)]
+    Input(#[from] tapmap_model::input::InputError),
+    #[error(transparent)]
+    Runtime(#[from] RuntimeError),
+    #[error("model loading task failed: {0}")]
+    Join(#[from] tokio::task::JoinError),
+}
+
+#[derive(Debug, Clone, Default, clap::Args)]
+pub struct ClassifierArgs {
+    /// The ONNX model (from `tapmap train`); default: the shipped tapmap-default model.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    /// Run the model on ONNX Runtime loaded from this shared library instead of the built-in
+    /// tract engine (e.g. site-packages/onnxruntime/capi/libonnxruntime.so.1.*).
+    #[arg(long, env = "TAPMAP_ONNXRUNTIME")]
+    pub onnxruntime: Option<PathBuf>,
+}
+
+impl ClassifierArgs {
+    pub fn backend(&self) -> Backend {
+        match &self.onnxruntime {
+            Some(library) => Backend::OnnxRuntime {
+                library: library.clone(),
+            },
+            None => Backend::Tract,
+        }
+    }
+
+    /// Loads the chosen model (blocking: call off the async threads).
+    pub fn load_model(&self) -> Result<CnnModel, ModelError> {
+        let backend = self.backend();
+        match &self.model {
+            Some(path) => CnnModel::load(path, &backend),
+            None => CnnModel::from_bytes(
+                DEFAULT_MODEL,
+                DEFAULT_MODEL_NAME,
+                "models/tapmap-default.onnx (built in)",
+                &backend,
+            ),
+        }
+    }
+}
+
+/// Where each of the model's classes goes in a [`Material::ALL`]-ordered probability vector.
+pub fn material_order(classes: &[String]) -> Result<Vec<Material>, String> {
+    classes
+        .iter()
+        .map(|class| {
+            Material::from_name(class).ok_or_else(|| {
+                format!(
+                    "the model's class {class:?} is not a tapmap material ({}); a model for the \
+                     classifier service must use those names",
+                    Material::ALL.map(Material::name).join(", ")
+                )
+            })
+        })
+        .collect()
+}
+
+/// Turns the model's prediction into an observation of `clip`.
+pub fn observe(
+    model: &mut CnnModel,
+    extractor: &FeatureExtractor,
+    materials: &[Material],
+    clip: &CleanClip,
+) -> Result<MaterialObservation, String> {
+    let rate = extractor.settings().mfcc.sample_rate_hz;
+    if clip.sample_rate_hz != rate {
+        return Err(format!(
+            "clip at {} Hz, the model takes {rate} Hz",
+            clip.sample_rate_hz
+        ));
+    }
+    let features = extractor
+        .from_samples(&clip.samples.to_f32())
+        .map_err(|e| e.to_string())?;
+    let prediction = model.predict(&features).map_err(|e| e.to_string())?;
+    let mut probabilities = vec![0.0f32; Material::COUNT];
+    for (material, p) in materials.iter().zip(&prediction.probabilities) {
+        probabilities[material.index()] += p;
+    }
+    Ok(MaterialObservation {
+        stamp_ns: wall_clock_ns(),
+        context: clip.context.clone(),
+        probabilities,
+        label: materials[prediction.top],
+        model_id: model.model_id().to_string(),
+    })
+}
+
+/// The classifier as a pipeline stage: a clean clip in, its observation out.
+struct Classify {
+    keys: Keys,
+    model: CnnModel,
+    extractor: FeatureExtractor,
+    materials: Vec<Material>,
+}
+
+impl Stage for Classify {
+    type In = CleanClip;
+    type Out = MaterialObservation;
+    const COUNTER: &'static str = "observations";
+
+    async fn process(&mut self, clip: &CleanClip, _: &StatusReporter) -> Work<MaterialObservation> {
+        match observe(&mut self.model, &self.extractor, &self.materials, clip) {
+            Ok(observation) => {
+                tracing::debug!(
+                    "tap {}: {} ({:.2})",
+                    observation.context.tap_id,
+                    observation.label,
+                    observation.probability(observation.label)
+                );
+                Work::PassOn {
+                    key: self.keys.observation(&observation.context.tap_id),
+                    next: observation,
+                }
+            }
+            Err(reason) => {
+                tracing::warn!("tap {}: cannot classify: {reason}", clip.context.tap_id);
+                Work::Refuse(format!("cannot classify: {reason}"))
+            }
+        }
+    }
+}
+
+pub async fn run(
+    session: Session,
+    keys: Keys,
+    args: ClassifierArgs,
+    shutdown: CancellationToken,
+) -> Result<(), ClassifierError> {
+    let loader = args.clone();
+    let model = tokio::task::spawn_blocking(move || loader.load_model()).await??;
+    let materials = material_order(model.classes()).map_err(ClassifierError::Classes)?;
+    let extractor = FeatureExtractor::new(model.info().features)?;
+    tracing::info!(
+        "model {} on {} ({} classes)",
+        model.model_id(),
+        args.backend().name(),
+        materials.len()
+    );
+    let inbox = Inbox::<CleanClip>::declare(&session, &keys.classify_all()).await?;
+    let status = StatusReporter::start(&session, &keys, SERVICE).await?;
+    status
+        .set_state(ServiceState::Ready, format!("model {}", model.model_id()))
+        .await;
+    let mut stage = Classify {
+        keys,
+        model,
+        extractor,
+        materials,
+    };
+    run_stage(&session, inbox, &status, &mut stage, &shutdown).await?;
+    Ok(())
+}

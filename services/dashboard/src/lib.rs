@@ -19,7 +19,7 @@ use std::{
     time::{Duration, Instant},
 };
 
-use tapmap_mapper::client::MapFollower;
+use tapmap_mapper_client::{MapChange, MapFollower};
 use tapmap_runtime::{
     typed::{self, TypedSubscriber},
     CancellationToken, RuntimeError, Session, StatusReporter,
@@ -31,7 +31,7 @@ use zenoh::sample::SampleKind;
 use crate::state::{DashboardState, PageEvent, Snapshot, TapDetail};
 
 /// The service's name: its liveliness token is `alive/dashboard`.
-pub const SERVICE: &str = "dashboard";
+pub const SERVICE: &str = tapmap_schemas::services::DASHBOARD;
 
 #[derive(Debug, thiserror::Error)]
 pub enum DashboardError {
@@ -154,7 +154,7 @@ pub async fn run(
         ),
         None => (
             keys.material_map(),
-            tapmap_mapper::SERVICE.to_string(),
+            tapmap_schemas::services::MAPPER.to_string(),
             keys.occupancy(),
         ),
     };
@@ -239,7 +239,11 @@ async fn follow(
         .history(true)
         .await
         .map_err(RuntimeError::from)?;
-    let mut follower = MapFollower::start_on(session, map_key, Duration::from_secs(5)).await?;
+    let mut follower = MapFollower::start_on(session, map_key, Duration::from_secs(5))
+        .await?
+        .resync_every(Duration::from_millis(args.resync_ms.max(100)))
+        .resync_when_alive(&keys.alive(map_service).map_err(RuntimeError::from)?)
+        .await?;
     hub.change(|state| state.apply_map(follower.map()));
     if let Ok(grid) = http::fetch_grid(session, grid_key).await {
         hub.set_grid(grid);
@@ -257,14 +261,18 @@ async fn follow(
     let mut last_pose = Instant::now() - Duration::from_secs(3600);
     let mut tick = tokio::time::interval(Duration::from_millis(50));
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-    let mut resync = tokio::time::interval(Duration::from_millis(args.resync_ms.max(100)));
-    resync.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let mut report = tokio::time::interval(Duration::from_millis(args.resync_ms.max(100)));
+    report.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     loop {
         tokio::select! {
             _ = shutdown.cancelled() => break,
-            next = follower.next() => {
-                let Some(map) = next else { break };
-                hub.change(|state| state.apply_map(map));
+            event = follower.event() => {
+                let Some(event) = event else { break };
+                match follower.handle(event).await {
+                    Some(MapChange::Update(update)) => hub.change(|state| state.apply_update(&update)),
+                    Some(MapChange::Whole) => hub.change(|state| state.apply_map(follower.map())),
+                    None => {}
+                }
                 status.set_counter("markers", hub.lock().marker_count() as u64);
             }
             Some(received) = grids.recv() => pending_grid = Some(received.message),
@@ -274,9 +282,6 @@ async fn follow(
                 let service = Keys::last_segment(sample.key_expr().as_str()).to_string();
                 let up = sample.kind() == SampleKind::Put;
                 hub.change(|state| state.set_alive(&service, up));
-                if up && service == map_service && follower.resync().await {
-                    hub.change(|state| state.apply_map(follower.map()));
-                }
             }
             _ = tick.tick() => {
                 if pending_pose.is_some()
@@ -296,10 +301,7 @@ async fn follow(
                     }
                 }
             }
-            _ = resync.tick() => {
-                if follower.resync().await {
-                    hub.change(|state| state.apply_map(follower.map()));
-                }
+            _ = report.tick() => {
                 status.set_counter("markers", hub.lock().marker_count() as u64);
                 status.set_counter("map_seq", hub.lock().map_seq());
                 status.publish().await;

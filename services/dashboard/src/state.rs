@@ -9,7 +9,8 @@ use std::collections::{BTreeSet, HashMap};
 
 use serde::Serialize;
 use tapmap_schemas::{
-    Material, MaterialMap, MaterialObservation, MissionProgress, OccupancyGrid, RobotPose,
+    Material, MaterialMap, MaterialMapUpdate, MaterialObservation, MissionProgress, OccupancyGrid,
+    RobotPose,
 };
 
 /// One tap on the map, as the page draws it.
@@ -118,6 +119,8 @@ pub struct DashboardState {
     version: u64,
     map_seq: u64,
     markers: Vec<Marker>,
+    /// Where each tap's marker is in `markers`.
+    marker_index: HashMap<String, usize>,
     observations: HashMap<String, (u64, MaterialObservation)>,
     grid: Option<GridInfo>,
     pose: Option<PoseView>,
@@ -162,6 +165,7 @@ impl DashboardState {
             version: 0,
             map_seq: 0,
             markers: Vec::new(),
+            marker_index: HashMap::new(),
             observations: HashMap::new(),
             grid: None,
             pose: None,
@@ -219,32 +223,56 @@ impl DashboardState {
         })
     }
 
-    /// Takes in the material map as it is now; returns the markers that changed.
+    /// Takes in the material map as it is now (fetched whole); returns the markers that
+    /// changed.
     pub fn apply_map(&mut self, map: &MaterialMap) -> Option<PageEvent> {
         let reset = map.seq < self.map_seq;
         if reset {
             // Another mapper, or one that lost data: start over from what it serves.
             self.markers.clear();
+            self.marker_index.clear();
             self.observations.clear();
         }
-        let mut changed = Vec::new();
-        for stored in &map.observations {
-            let tap_id = stored.observation.tap_id().as_str();
-            let fresh = marker(stored.seq, &stored.observation);
-            match self.observations.get(tap_id) {
-                Some((seq, _)) if *seq == stored.seq => continue,
-                Some(_) => {
-                    if let Some(old) = self.markers.iter_mut().find(|m| m.tap_id == tap_id) {
-                        *old = fresh.clone();
-                    }
-                }
-                None => self.markers.push(fresh.clone()),
-            }
-            self.observations
-                .insert(tap_id.to_string(), (stored.seq, stored.observation.clone()));
-            changed.push(fresh);
-        }
+        let changed: Vec<Marker> = map
+            .observations
+            .iter()
+            .filter_map(|stored| self.take(stored.seq, &stored.observation))
+            .collect();
         self.map_seq = map.seq;
+        self.markers_event(reset, changed)
+    }
+
+    /// Takes in one update of the map (the next after what it holds); returns its marker.
+    pub fn apply_update(&mut self, update: &MaterialMapUpdate) -> Option<PageEvent> {
+        if update.seq <= self.map_seq {
+            return None;
+        }
+        let changed = self.take(update.seq, &update.observation);
+        self.map_seq = update.seq;
+        self.markers_event(false, changed.into_iter().collect())
+    }
+
+    /// Holds one stored observation; its marker if it is new or changed.
+    fn take(&mut self, seq: u64, observation: &MaterialObservation) -> Option<Marker> {
+        let tap_id = observation.tap_id().as_str();
+        if matches!(self.observations.get(tap_id), Some((held, _)) if *held == seq) {
+            return None;
+        }
+        let fresh = marker(seq, observation);
+        match self.marker_index.get(tap_id) {
+            Some(&index) => self.markers[index] = fresh.clone(),
+            None => {
+                self.marker_index
+                    .insert(tap_id.to_string(), self.markers.len());
+                self.markers.push(fresh.clone());
+            }
+        }
+        self.observations
+            .insert(tap_id.to_string(), (seq, observation.clone()));
+        Some(fresh)
+    }
+
+    fn markers_event(&mut self, reset: bool, changed: Vec<Marker>) -> Option<PageEvent> {
         if changed.is_empty() && !reset {
             return None;
         }
@@ -405,6 +433,40 @@ mod tests {
         assert_eq!(snapshot.map_seq, 2);
         assert_eq!(snapshot.legend.len(), Material::COUNT);
         assert_eq!(snapshot.legend[0].color, "#87ceeb");
+    }
+
+    #[test]
+    fn an_update_sends_its_one_marker_and_agrees_with_the_whole_map() {
+        let mut by_update = DashboardState::new("r1", "k");
+        by_update.apply_map(&map(vec![stored(1, "a", Material::Wood)]));
+        let update = |stored: StoredObservation| MaterialMapUpdate {
+            seq: stored.seq,
+            observation: stored.observation,
+            segments: vec![],
+        };
+        let event = by_update
+            .apply_update(&update(stored(2, "b", Material::Metal)))
+            .unwrap();
+        assert!(event.data.contains("\"tap_id\":\"b\""));
+        assert!(!event.data.contains("\"tap_id\":\"a\""));
+        assert!(event.data.contains("\"reset\":false"));
+        // An update already held (it raced the first fetch) sends nothing.
+        assert!(by_update
+            .apply_update(&update(stored(2, "b", Material::Metal)))
+            .is_none());
+        by_update.apply_update(&update(stored(3, "c", Material::Glass)));
+
+        let mut by_map = DashboardState::new("r1", "k");
+        by_map.apply_map(&map(vec![
+            stored(1, "a", Material::Wood),
+            stored(2, "b", Material::Metal),
+            stored(3, "c", Material::Glass),
+        ]));
+        let (a, b) = (by_update.snapshot(), by_map.snapshot());
+        assert_eq!(a.markers, b.markers);
+        assert_eq!(a.map_seq, 3);
+        assert_eq!(b.map_seq, 3);
+        assert_eq!(by_update.tap("c").unwrap().label, "glass");
     }
 
     #[test]

@@ -10,13 +10,13 @@ use std::path::PathBuf;
 use tapmap_runtime::{
     typed::TypedQueryable, CancellationToken, RuntimeError, Session, StatusReporter,
 };
-use tapmap_schemas::{Keys, MissionPhase, MissionProgress, ServiceState};
+use tapmap_schemas::{Keys, MissionCounters, MissionPhase, MissionProgress, ServiceState};
 use tokio::sync::watch;
 
 pub use mission::{Mission, MissionError};
 
 /// The service's name: its liveliness token is `alive/executor`.
-pub const SERVICE: &str = "executor";
+pub const SERVICE: &str = tapmap_schemas::services::EXECUTOR;
 
 /// How tap points are chosen along a segment.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
@@ -137,15 +137,9 @@ pub async fn run(
     let (progress_tx, progress_rx) = watch::channel(MissionProgress {
         stamp_ns: 0,
         phase: MissionPhase::Starting,
-        round: 0,
+        counters: MissionCounters::default(),
         taps_done: 0,
         taps_left: 0,
-        taps_skipped: 0,
-        taps_retried: 0,
-        taps_bisected: 0,
-        nav_failures: 0,
-        frontiers_visited: 0,
-        frontiers_blacklisted: 0,
         exploration_complete: false,
         detail: String::new(),
         tour_left: Vec::new(),

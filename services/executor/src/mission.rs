@@ -9,13 +9,13 @@
 
 use std::time::Duration;
 
-use tapmap_mapper::client::fetch_map;
+use tapmap_mapper_client::fetch_map;
 use tapmap_runtime::{
     deliver_until_acked, typed, CancellationToken, RetryPolicy, RuntimeError, Session,
 };
 use tapmap_schemas::{
-    Keys, Material, MissionPhase, MissionProgress, ObservationAck, PlanParams, PlanRequest,
-    PlannedTap, Point2, Pose2D, TapContext, TapId, TapPlan, TapRequest,
+    wrap_angle_rad, Keys, Material, MissionPhase, MissionProgress, ObservationAck, PlanParams,
+    PlanRequest, PlannedTap, Point2, Pose2D, TapContext, TapId, TapPlan, TapRequest,
 };
 use tokio::sync::watch;
 
@@ -93,19 +93,13 @@ impl Mission {
     }
 
     fn publish(&self, phase: MissionPhase, detail: impl Into<String>) {
-        let counters = &self.state.counters;
+        let counters = self.state.counters;
         let progress = MissionProgress {
             stamp_ns: self.clock_ns,
             phase,
-            round: counters.rounds,
+            counters,
             taps_done: self.taps_done,
             taps_left: self.taps_left,
-            taps_skipped: counters.taps_skipped,
-            taps_retried: counters.taps_retried,
-            taps_bisected: counters.taps_bisected,
-            nav_failures: counters.nav_failures,
-            frontiers_visited: counters.frontiers_visited,
-            frontiers_blacklisted: counters.frontiers_blacklisted,
             exploration_complete: phase == MissionPhase::Complete,
             detail: detail.into(),
             tour_left: self.tour_left.clone(),
@@ -591,9 +585,7 @@ fn changes(
 /// The tap halfway between two taps of one straight stretch: the point, the approach pose and
 /// the heading interpolated. `None` when they face different ways (not one flat surface).
 fn midpoint(a: &PlannedTap, b: &PlannedTap) -> Option<PlannedTap> {
-    let turn = (b.tap_yaw_rad - a.tap_yaw_rad + std::f64::consts::PI)
-        .rem_euclid(std::f64::consts::TAU)
-        - std::f64::consts::PI;
+    let turn = wrap_angle_rad(b.tap_yaw_rad - a.tap_yaw_rad);
     if turn.abs() > 0.2 {
         return None;
     }

@@ -9,7 +9,7 @@ use std::{
 };
 
 use serde::{Deserialize, Serialize};
-use tapmap_schemas::{Point2, TapRequest};
+use tapmap_schemas::{MissionCounters, Point2, TapRequest};
 
 #[derive(Debug, thiserror::Error)]
 pub enum StateError {
@@ -28,18 +28,6 @@ pub enum StateError {
 }
 
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
-pub struct Counters {
-    pub rounds: u32,
-    pub nav_failures: u32,
-    pub taps_skipped: u32,
-    pub taps_retried: u32,
-    /// Taps the adaptive strategy added between taps that heard different materials.
-    pub taps_bisected: u32,
-    pub frontiers_visited: u32,
-    pub frontiers_blacklisted: u32,
-}
-
-#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct MissionState {
     pub mission_id: String,
     /// The tap asked of the tap head and not yet acknowledged.
@@ -50,7 +38,7 @@ pub struct MissionState {
     pub blacklist: Vec<Point2>,
     /// Frontier goals reached, to notice one that keeps coming back.
     pub frontiers_reached: Vec<Point2>,
-    pub counters: Counters,
+    pub counters: MissionCounters,
     pub complete: bool,
 }
 

@@ -3,16 +3,15 @@
 //! * Every material observation is committed to SQLite ([`store`]) before it is acknowledged;
 //!   writes are idempotent by tap id. Senders deliver observations as queries on
 //!   `material/observation/<tap_id>` and retry until the acknowledgement comes
-//!   ([`client::send_observation`]), so an observation sent while the mapper is down is stored
+//!   ([`tapmap_mapper_client::send_observation`]), so an observation sent while the mapper is down is stored
 //!   once it is back.
 //! * The whole map is served on the `material/map` queryable (late joiners get everything) and
 //!   each change is published there as a [`MaterialMapUpdate`] with a gap-free sequence number;
-//!   [`client::MapFollower`] re-queries when it sees a gap.
+//!   [`tapmap_mapper_client::MapFollower`] re-queries when it sees a gap.
 //! * Observations are fused into per-segment labels ([`fusion`]).
 //! * The latest occupancy grid and each tap's clean audio are stored too, and served on
 //!   `map/occupancy` and `audio/clean/<tap_id>`.
 
-pub mod client;
 pub mod fusion;
 mod replica;
 pub mod store;
@@ -35,7 +34,7 @@ use tapmap_schemas::{
 pub use store::{Store, StoreError};
 
 /// The service's name: its liveliness token is `alive/mapper`.
-pub const SERVICE: &str = "mapper";
+pub const SERVICE: &str = tapmap_schemas::services::MAPPER;
 
 #[derive(Debug, thiserror::Error)]
 pub enum MapperError {
@@ -211,17 +210,11 @@ impl Mapper {
     }
 
     async fn on_observation(&mut self, query: TypedQuery) {
-        let observation = match query.payload::<MaterialObservation>() {
-            Some(Ok(observation)) => observation,
-            Some(Err(err)) => {
-                tracing::warn!("refused an observation: {err}");
-                refuse(&query, &err.to_string()).await;
-                return;
-            }
-            None => {
-                refuse(&query, "a query here must carry a MaterialObservation").await;
-                return;
-            }
+        let Some(observation) = query
+            .payload_or_refuse::<MaterialObservation>("observation")
+            .await
+        else {
+            return;
         };
         let key_tap_id = Keys::last_segment(query.key());
         if key_tap_id != observation.tap_id().as_str() {
@@ -230,7 +223,7 @@ impl Mapper {
                 observation.tap_id()
             );
             tracing::warn!("refused an observation: {reason}");
-            refuse(&query, &reason).await;
+            query.refuse_or_log(&reason).await;
             return;
         }
         let to_store = observation.clone();
@@ -368,7 +361,7 @@ pub(crate) async fn answer_clip_query(store: &SharedStore, query: TypedQuery) {
     let tap_id = match TapId::new(Keys::last_segment(query.key())) {
         Ok(tap_id) => tap_id,
         Err(err) => {
-            refuse(&query, &err.to_string()).await;
+            query.refuse_or_log(&err.to_string()).await;
             return;
         }
     };
@@ -379,16 +372,14 @@ pub(crate) async fn answer_clip_query(store: &SharedStore, query: TypedQuery) {
                 tracing::warn!("clip reply failed: {err}");
             }
         }
-        Ok(None) => refuse(&query, &format!("no clean audio stored for tap {tap_id}")).await,
+        Ok(None) => {
+            query
+                .refuse_or_log(&format!("no clean audio stored for tap {tap_id}"))
+                .await
+        }
         Err(err) => {
             tracing::error!("cannot read clip {tap_id}: {err}");
-            refuse(&query, "the database failed").await;
+            query.refuse_or_log("the database failed").await;
         }
-    }
-}
-
-pub(crate) async fn refuse(query: &TypedQuery, reason: &str) {
-    if let Err(err) = query.refuse(reason).await {
-        tracing::debug!("refusal not sent: {err}");
     }
 }

@@ -10,17 +10,19 @@
 
 use std::time::Duration;
 
+use std::collections::HashSet;
 use tapmap_runtime::{
     typed::{self, TypedPublisher, TypedQueryable, TypedSubscriber},
     wall_clock_ns, CancellationToken, RuntimeError, Session, StatusReporter,
 };
+
+use tapmap_mapper_client::{MapChange, MapFollower};
 use tapmap_schemas::{
     CleanClip, Keys, MaterialMap, MaterialMapUpdate, OccupancyGrid, ServiceState,
     StoredObservation, TapId,
 };
-use zenoh::sample::SampleKind;
 
-use crate::{client::MapFollower, fusion, with_store, MapperArgs, MapperError, SharedStore};
+use crate::{fusion, with_store, MapperArgs, MapperError, SharedStore};
 
 /// How long a query to the robot may take before the replica gives up on it for now.
 const FETCH_TIMEOUT: Duration = Duration::from_secs(3);
@@ -31,6 +33,8 @@ struct Replica {
     args: MapperArgs,
     store: SharedStore,
     map: MaterialMap,
+    /// The taps `map` holds.
+    held: HashSet<TapId>,
     updates: TypedPublisher<MaterialMapUpdate>,
     grid: Option<OccupancyGrid>,
     grid_dirty: bool,
@@ -76,12 +80,17 @@ pub(crate) async fn run(
         TypedSubscriber::<OccupancyGrid>::declare_latest(&session, &keys.occupancy()).await?;
     let live_clips =
         TypedSubscriber::<CleanClip>::declare(&session, &keys.audio_clean_all()).await?;
-    let mapper_alive = session
-        .liveliness()
-        .declare_subscriber(keys.alive(crate::SERVICE).map_err(RuntimeError::from)?)
-        .await
-        .map_err(RuntimeError::from)?;
-    let mut follower = MapFollower::start_on(&session, &keys.material_map(), FETCH_TIMEOUT).await?;
+    let resync_every = Duration::from_millis(args.resync_ms.max(100));
+    let mut follower = MapFollower::start_on(&session, &keys.material_map(), FETCH_TIMEOUT)
+        .await?
+        .resync_every(resync_every)
+        .resync_when_alive(&keys.alive(crate::SERVICE).map_err(RuntimeError::from)?)
+        .await?;
+    let held = map
+        .observations
+        .iter()
+        .map(|stored| stored.observation.tap_id().clone())
+        .collect();
 
     let mut replica = Replica {
         session: session.clone(),
@@ -89,6 +98,7 @@ pub(crate) async fn run(
         args,
         store,
         map,
+        held,
         updates,
         grid,
         grid_dirty: false,
@@ -96,33 +106,36 @@ pub(crate) async fn run(
         clips_missing: Vec::new(),
     };
     let status = StatusReporter::start(&session, &keys, &format!("replica-{site}")).await?;
-    replica.absorb(follower.map().clone()).await;
+    replica.absorb(follower.map()).await;
     replica.report(&status);
     status.set_state(ServiceState::Ready, "replicating").await;
 
-    let mut resync = tokio::time::interval(Duration::from_millis(replica.args.resync_ms.max(100)));
-    resync.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let mut housekeeping = tokio::time::interval(resync_every);
+    housekeeping.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     loop {
         tokio::select! {
             _ = shutdown.cancelled() => break,
-            next = follower.next() => {
-                let Some(map) = next else { break };
-                let map = map.clone();
-                replica.absorb(map).await;
+            event = follower.event() => {
+                let Some(event) = event else { break };
+                match follower.handle(event).await {
+                    Some(MapChange::Update(update)) => {
+                        let update = *update;
+                        replica.absorb_one(StoredObservation {
+                            seq: update.seq,
+                            observation: update.observation,
+                        })
+                        .await;
+                    }
+                    Some(MapChange::Whole) => replica.absorb(follower.map()).await,
+                    None => {}
+                }
                 replica.report(&status);
             }
-            Ok(sample) = mapper_alive.recv_async() => {
-                if sample.kind() == SampleKind::Put {
-                    tracing::info!("the robot's mapper is reachable: catching up");
-                    if follower.resync().await {
-                        replica.absorb(follower.map().clone()).await;
-                    }
-                    replica.report(&status);
-                }
-            }
-            _ = resync.tick() => {
-                if follower.resync().await {
-                    replica.absorb(follower.map().clone()).await;
+            _ = housekeeping.tick() => {
+                // What could not be stored before (a database error) is taken again from the
+                // copy the follower holds.
+                if replica.held.len() < follower.map().observations.len() {
+                    replica.absorb(follower.map()).await;
                 }
                 replica.fetch_missing_clips().await;
                 replica.flush_grid().await;
@@ -169,60 +182,65 @@ impl Replica {
     }
 
     /// Stores and publishes every observation of `source` this replica does not hold yet.
-    async fn absorb(&mut self, source: MaterialMap) {
-        let held: std::collections::HashSet<TapId> = self
-            .map
-            .observations
-            .iter()
-            .map(|s| s.observation.tap_id().clone())
-            .collect();
-        for stored in source.observations {
-            let tap_id = stored.observation.tap_id().clone();
-            if held.contains(&tap_id) {
-                continue;
+    async fn absorb(&mut self, source: &MaterialMap) {
+        for stored in &source.observations {
+            if !self.held.contains(stored.observation.tap_id())
+                && !self.absorb_one(stored.clone()).await
+            {
+                return;
             }
-            let observation = stored.observation.clone();
-            let result = with_store(&self.store, move |store| {
-                store.insert_observation(&observation, wall_clock_ns())
-            })
-            .await;
-            let saved = match result {
-                Ok(saved) => saved,
-                Err(err) => {
-                    // Not held, so the next resync tries again.
-                    tracing::error!("replica cannot store observation {tap_id}: {err}");
-                    return;
-                }
-            };
-            if saved.duplicate {
-                continue;
-            }
-            if saved.seq != stored.seq {
-                tracing::warn!(
-                    "replica seq {} for tap {tap_id}, the robot's is {} (this database holds \
-                     another history)",
-                    saved.seq,
-                    stored.seq
-                );
-            }
-            self.map.seq = saved.seq;
-            self.map.observations.push(StoredObservation {
-                seq: saved.seq,
-                observation: stored.observation.clone(),
-            });
-            let segments = fusion::fuse(&self.map.observations, self.args.fusion_tolerance_m);
-            let changed = fusion::changed(&self.map.segments, &segments);
-            self.map.segments = segments;
-            let update = MaterialMapUpdate {
-                seq: saved.seq,
-                observation: stored.observation,
-                segments: changed,
-            };
-            if let Err(err) = self.updates.put(&update).await {
-                tracing::warn!("replica update {} not published: {err}", update.seq);
-            }
-            self.fetch_clip(tap_id).await;
         }
+    }
+
+    /// Stores and publishes one observation unless it is held already; false when it could not
+    /// be stored (it stays not held, so a later resync tries again).
+    async fn absorb_one(&mut self, stored: StoredObservation) -> bool {
+        let tap_id = stored.observation.tap_id().clone();
+        if self.held.contains(&tap_id) {
+            return true;
+        }
+        let observation = stored.observation.clone();
+        let result = with_store(&self.store, move |store| {
+            store.insert_observation(&observation, wall_clock_ns())
+        })
+        .await;
+        let saved = match result {
+            Ok(saved) => saved,
+            Err(err) => {
+                tracing::error!("replica cannot store observation {tap_id}: {err}");
+                return false;
+            }
+        };
+        self.held.insert(tap_id.clone());
+        if saved.duplicate {
+            return true;
+        }
+        if saved.seq != stored.seq {
+            tracing::warn!(
+                "replica seq {} for tap {tap_id}, the robot's is {} (this database holds \
+                 another history)",
+                saved.seq,
+                stored.seq
+            );
+        }
+        self.map.seq = saved.seq;
+        self.map.observations.push(StoredObservation {
+            seq: saved.seq,
+            observation: stored.observation.clone(),
+        });
+        let segments = fusion::fuse(&self.map.observations, self.args.fusion_tolerance_m);
+        let changed = fusion::changed(&self.map.segments, &segments);
+        self.map.segments = segments;
+        let update = MaterialMapUpdate {
+            seq: saved.seq,
+            observation: stored.observation,
+            segments: changed,
+        };
+        if let Err(err) = self.updates.put(&update).await {
+            tracing::warn!("replica update {} not published: {err}", update.seq);
+        }
+        self.fetch_clip(tap_id).await;
+        true
     }
 
     /// Fetches a tap's clean clip from the robot's mapper unless it is already stored.

@@ -2,10 +2,8 @@
 
 use std::time::Duration;
 
-use tapmap_mapper::{
-    client::{fetch_map, send_observation, MapFollower},
-    MapperArgs,
-};
+use tapmap_mapper::MapperArgs;
+use tapmap_mapper_client::{fetch_map, send_observation, MapFollower};
 use tapmap_runtime::{
     testing::{loopback_client, loopback_router},
     typed::{self, TypedPublisher},

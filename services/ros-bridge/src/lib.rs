@@ -31,7 +31,7 @@ use tapmap_runtime::{CancellationToken, RuntimeError, Session};
 use tapmap_schemas::Keys;
 
 /// The service's name: its liveliness token is `alive/ros-bridge`.
-pub const SERVICE: &str = "ros-bridge";
+pub const SERVICE: &str = tapmap_schemas::services::ROS_BRIDGE;
 
 #[derive(Debug, thiserror::Error)]
 pub enum BridgeError {

@@ -1,23 +1,366 @@
-//! The simulated robot, the embedded default that stands in for GMapping, the ROS navigation
-//! stack and the robot's hardware, so a whole mission runs on a laptop.
+//! The sim service: the embedded stand-in for GMapping, the navigation stack and the robot's
+//! hardware. It publishes what the ros-bridge publishes on a robot (`map/occupancy`, `pose`,
+//! `scan`, `nav/status`), takes goals on `nav/goal` and `nav/cancel`, answers the simulated tap
+//! head on `sim/contact`, and reports its clock and odometry on `sim/state`.
 //!
-//! * [`world`]: worlds drawn as pictures whose colours are materials, with per-object
-//!   properties, and the materials a robot can reach in them.
-//! * [`lidar`]: a 2D LiDAR by exact ray casting, with range noise.
-//! * [`slam`]: log-odds occupancy mapping into GMapping's −1/0/100 grid, at the pose the robot
-//!   believes (localisation error blurs the map as it would on a robot).
-//! * [`nav`]: A* on the map built so far, kept clear by the robot's radius, pulled straight.
-//! * [`simulation`]: the robot itself: true pose and estimate, driving on a simulated clock, and
-//!   the solenoid tapper (a tap hits what lies within its 15 mm stroke, or is empty).
-//! * [`service`]: all of it on the keys the ros-bridge uses on a real robot.
+//! A goal is driven on a blocking thread; its poses, scans and the map it ends with are
+//! published in order before its final status, so whoever plans after a `Succeeded` sees the map
+//! it was reached with. A goal sent again with the same id is answered with its status, not
+//! driven twice.
 
-pub mod lidar;
-pub mod nav;
-mod raster;
-pub mod service;
-pub mod simulation;
-pub mod slam;
-pub mod world;
+use std::{
+    collections::HashMap,
+    path::PathBuf,
+    sync::{
+        atomic::{AtomicBool, Ordering},
+        Arc, Mutex,
+    },
+    time::Duration,
+};
 
-pub use service::{run, SimArgs, SERVICE};
-pub use world::World;
+use tapmap_runtime::{
+    typed::{TypedPublisher, TypedQuery, TypedQueryable, TypedSubscriber},
+    CancellationToken, RuntimeError, Session, StatusReporter,
+};
+use tapmap_schemas::{
+    Keys, LaserScan, NavCancel, NavGoal, NavState, NavStatus, OccupancyGrid, RobotPose,
+    ServiceState, SimState, TapRequest,
+};
+use tokio::sync::mpsc;
+
+use tapmap_simulation::{
+    simulation::{NavOutcome, NoiseParams, RobotParams, SimEvent, Simulation},
+    world::{World, WorldError},
+};
+
+pub const SERVICE: &str = tapmap_schemas::services::SIM;
+
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    #[error(transparent)]
+    World(#[from] WorldError),
+    #[error(transparent)]
+    Runtime(#[from] RuntimeError),
+    #[error("{0}")]
+    Args(String),
+}
+
+#[derive(Debug, Clone, clap::Args)]
+pub struct SimArgs {
+    /// The world: a YAML naming a material-coloured PNG (see worlds/README.md).
+    #[arg(long)]
+    pub world: PathBuf,
+    /// Seed of every random draw (LiDAR noise, localisation error).
+    #[arg(long, default_value_t = 1)]
+    pub seed: u64,
+    /// Scale of the sensor noise: 1 is a robot like the paper's (1 cm, 0.5° localisation
+    /// error; 4 mm LiDAR noise), 0 a perfect one.
+    #[arg(long, default_value_t = 1.0)]
+    pub noise: f64,
+    /// Simulated seconds per wall second; 0 runs as fast as the other services keep up.
+    #[arg(long, default_value_t = 0.0)]
+    pub real_time_factor: f64,
+    /// Driving speed, m/s.
+    #[arg(long, default_value_t = RobotParams::default().speed_mps)]
+    pub speed_mps: f64,
+    /// Distance from base_link to the solenoid's tip at rest, m (the executor must agree).
+    #[arg(long, default_value_t = RobotParams::default().tip_rest_m)]
+    pub tip_rest_m: f64,
+    /// How often the map, pose and state are published again while idle, ms (for late
+    /// joiners).
+    #[arg(long, default_value_t = 1000)]
+    pub republish_ms: u64,
+}
+
+impl SimArgs {
+    fn check(&self) -> Result<(), SimError> {
+        let positive = |name: &str, v: f64, allow_zero: bool| {
+            if v.is_finite() && (v > 0.0 || allow_zero && v == 0.0) {
+                Ok(())
+            } else {
+                Err(SimError::Args(format!(
+                    "{name} must be a positive number, not {v}"
+                )))
+            }
+        };
+        positive("--noise", self.noise, true)?;
+        positive("--real-time-factor", self.real_time_factor, true)?;
+        positive("--speed-mps", self.speed_mps, false)?;
+        positive("--tip-rest-m", self.tip_rest_m, false)
+    }
+}
+
+type Shared = Arc<Mutex<Simulation>>;
+
+fn lock(sim: &Shared) -> std::sync::MutexGuard<'_, Simulation> {
+    sim.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
+struct Outputs {
+    grid: TypedPublisher<OccupancyGrid>,
+    pose: TypedPublisher<RobotPose>,
+    scan: TypedPublisher<LaserScan>,
+    nav_status: TypedPublisher<NavStatus>,
+    state: TypedPublisher<SimState>,
+}
+
+impl Outputs {
+    async fn event(&self, event: SimEvent) {
+        let result = match &event {
+            SimEvent::Pose(pose) => self.pose.put(pose).await,
+            SimEvent::Scan(scan) => self.scan.put(scan).await,
+            SimEvent::Grid(grid) => self.grid.put(grid).await,
+        };
+        if let Err(err) = result {
+            tracing::warn!("could not publish: {err}");
+        }
+    }
+
+    async fn status(&self, status: &NavStatus) {
+        if let Err(err) = self.nav_status.put(status).await {
+            tracing::warn!("nav status {} not published: {err}", status.goal_id);
+        }
+    }
+
+    async fn snapshot(&self, sim: &Shared) {
+        let (grid, pose, state) = {
+            let sim = lock(sim);
+            (sim.grid(), sim.estimate(), sim.state())
+        };
+        self.event(SimEvent::Grid(grid)).await;
+        self.event(SimEvent::Pose(pose)).await;
+        if let Err(err) = self.state.put(&state).await {
+            tracing::warn!("sim state not published: {err}");
+        }
+    }
+}
+
+struct ActiveGoal {
+    goal_id: u64,
+    cancel: Arc<AtomicBool>,
+    handle: tokio::task::JoinHandle<(NavOutcome, u64)>,
+}
+
+pub async fn run(
+    session: Session,
+    keys: Keys,
+    args: SimArgs,
+    shutdown: CancellationToken,
+) -> Result<(), SimError> {
+    args.check()?;
+    let world = World::load(&args.world)?;
+    let robot = RobotParams {
+        speed_mps: args.speed_mps,
+        tip_rest_m: args.tip_rest_m,
+        ..RobotParams::default()
+    };
+    tracing::info!(
+        "world {}: {:.1} m x {:.1} m at {} m, materials {:?}",
+        world.name,
+        world.width_m(),
+        world.height_m(),
+        world.resolution_m,
+        world.materials_present()
+    );
+    let world_name = world.name.clone();
+    let sim: Shared = Arc::new(Mutex::new(Simulation::new(
+        world,
+        robot,
+        NoiseParams::scaled(args.noise),
+        args.seed,
+    )));
+    let outputs = Outputs {
+        grid: TypedPublisher::declare(&session, &keys.occupancy()).await?,
+        pose: TypedPublisher::declare(&session, &keys.pose()).await?,
+        scan: TypedPublisher::declare(&session, &keys.scan()).await?,
+        nav_status: TypedPublisher::declare(&session, &keys.nav_status()).await?,
+        state: TypedPublisher::declare(&session, &keys.sim_state()).await?,
+    };
+    let goals = TypedSubscriber::<NavGoal>::declare(&session, &keys.nav_goal()).await?;
+    let cancels = TypedSubscriber::<NavCancel>::declare(&session, &keys.nav_cancel()).await?;
+    let contacts = TypedQueryable::declare(&session, &keys.sim_contact()).await?;
+    let state_queries = TypedQueryable::declare(&session, &keys.sim_state()).await?;
+    let status = StatusReporter::start(&session, &keys, SERVICE).await?;
+    status
+        .set_state(ServiceState::Ready, format!("world {world_name}"))
+        .await;
+    outputs.snapshot(&sim).await;
+
+    let (events_tx, mut events_rx) = mpsc::unbounded_channel::<SimEvent>();
+    let mut finished: HashMap<u64, NavStatus> = HashMap::new();
+    let mut active: Option<ActiveGoal> = None;
+    let mut pending: Option<NavGoal> = None;
+    let mut republish = tokio::time::interval(Duration::from_millis(args.republish_ms.max(50)));
+    let (mut succeeded, mut failed, mut taps) = (0u64, 0u64, 0u64);
+    loop {
+        tokio::select! {
+            biased;
+            _ = shutdown.cancelled() => break,
+            Some(event) = events_rx.recv() => outputs.event(event).await,
+            joined = async {
+                match active.as_mut() {
+                    Some(goal) => (&mut goal.handle).await,
+                    None => std::future::pending().await,
+                }
+            } => {
+                let Some(done) = active.take() else { continue };
+                // Everything the drive produced goes out before its final status.
+                while let Ok(event) = events_rx.try_recv() {
+                    outputs.event(event).await;
+                }
+                let final_status = match joined {
+                    Ok((outcome, clock_ns)) => NavStatus {
+                        goal_id: done.goal_id,
+                        stamp_ns: clock_ns,
+                        state: outcome.state,
+                        detail: outcome.detail,
+                    },
+                    Err(err) => NavStatus {
+                        goal_id: done.goal_id,
+                        stamp_ns: lock(&sim).clock_ns(),
+                        state: NavState::Aborted,
+                        detail: format!("the simulator's drive failed: {err}"),
+                    },
+                };
+                if final_status.state == NavState::Succeeded {
+                    succeeded += 1;
+                } else {
+                    failed += 1;
+                    tracing::info!("goal {} {:?}: {}", final_status.goal_id, final_status.state, final_status.detail);
+                }
+                status.set_counter("goals_succeeded", succeeded);
+                status.set_counter("goals_failed", failed);
+                outputs.status(&final_status).await;
+                let state = lock(&sim).state();
+                if let Err(err) = outputs.state.put(&state).await {
+                    tracing::warn!("sim state not published: {err}");
+                }
+                finished.insert(done.goal_id, final_status);
+                if let Some(next) = pending.take() {
+                    active = Some(start_goal(&sim, next, &events_tx, &outputs, args.real_time_factor).await);
+                }
+            }
+            Some(received) = goals.recv() => {
+                let goal = received.message;
+                if let Some(known) = finished.get(&goal.goal_id) {
+                    outputs.status(known).await;
+                } else if active.as_ref().is_some_and(|a| a.goal_id == goal.goal_id)
+                    || pending.as_ref().is_some_and(|p| p.goal_id == goal.goal_id)
+                {
+                    // A resend of the goal being driven: it is under way.
+                    outputs.status(&NavStatus {
+                        goal_id: goal.goal_id,
+                        stamp_ns: goal.stamp_ns,
+                        state: NavState::Active,
+                        detail: String::new(),
+                    }).await;
+                } else if let Some(current) = &active {
+                    // A new goal preempts the one being driven (as move_base does).
+                    current.cancel.store(true, Ordering::Relaxed);
+                    pending = Some(goal);
+                } else {
+                    active = Some(start_goal(&sim, goal, &events_tx, &outputs, args.real_time_factor).await);
+                }
+            }
+            Some(received) = cancels.recv() => {
+                if let Some(current) = active.as_ref().filter(|a| a.goal_id == received.message.goal_id) {
+                    current.cancel.store(true, Ordering::Relaxed);
+                }
+            }
+            Some(query) = contacts.recv() => {
+                if answer_contact(&sim, &query, active.is_some()).await {
+                    taps += 1;
+                    status.set_counter("taps", taps);
+                }
+            }
+            Some(query) = state_queries.recv() => {
+                let state = lock(&sim).state();
+                if let Err(err) = query.reply(&state).await {
+                    tracing::debug!("sim state reply failed: {err}");
+                }
+            }
+            _ = republish.tick() => {
+                if active.is_none() {
+                    outputs.snapshot(&sim).await;
+                }
+            }
+        }
+    }
+    if let Some(goal) = active {
+        goal.cancel.store(true, Ordering::Relaxed);
+    }
+    status
+        .set_state(ServiceState::Stopping, "shutting down")
+        .await;
+    Ok(())
+}
+
+async fn start_goal(
+    sim: &Shared,
+    goal: NavGoal,
+    events: &mpsc::UnboundedSender<SimEvent>,
+    outputs: &Outputs,
+    real_time_factor: f64,
+) -> ActiveGoal {
+    outputs
+        .status(&NavStatus {
+            goal_id: goal.goal_id,
+            stamp_ns: goal.stamp_ns,
+            state: NavState::Active,
+            detail: String::new(),
+        })
+        .await;
+    let cancel = Arc::new(AtomicBool::new(false));
+    let goal_id = goal.goal_id;
+    let handle = {
+        let (sim, events, cancel) = (Arc::clone(sim), events.clone(), Arc::clone(&cancel));
+        tokio::task::spawn_blocking(move || {
+            let mut sim = lock(&sim);
+            let mut buffer = Vec::new();
+            let mut paced_to = sim.clock_ns();
+            let outcome = sim.navigate(&goal, &mut buffer, |buffer, clock_ns| {
+                for event in buffer.drain(..) {
+                    // The receiver lives as long as the service loop; a send after shutdown
+                    // has no one to tell.
+                    let _ = events.send(event);
+                }
+                if real_time_factor > 0.0 {
+                    let wait = (clock_ns.saturating_sub(paced_to)) as f64 / 1e9 / real_time_factor;
+                    std::thread::sleep(Duration::from_secs_f64(wait.min(60.0)));
+                    paced_to = clock_ns;
+                }
+                cancel.load(Ordering::Relaxed)
+            });
+            for event in buffer.drain(..) {
+                let _ = events.send(event);
+            }
+            (outcome, sim.clock_ns())
+        })
+    };
+    ActiveGoal {
+        goal_id,
+        cancel,
+        handle,
+    }
+}
+
+/// Answers one `sim/contact` query; true when a contact was sent.
+async fn answer_contact(sim: &Shared, query: &TypedQuery, driving: bool) -> bool {
+    let Some(request) = query.payload_or_refuse::<TapRequest>("contact").await else {
+        return false;
+    };
+    if driving {
+        let reason = "the robot is driving; tap once it has stopped";
+        tracing::warn!("contact refused: {reason}");
+        query.refuse_or_log(reason).await;
+        return false;
+    }
+    let contact = lock(sim).contact(&request.context.tap_id);
+    match query.reply(&contact).await {
+        Ok(()) => true,
+        Err(err) => {
+            tracing::warn!("contact reply failed: {err}");
+            false
+        }
+    }
+}

@@ -1,0 +1,16 @@
+//! The `tapmap` CLI's commands and the launcher that supervises service processes.
+
+pub mod classify_cmd;
+pub mod cli;
+pub mod eval_cmd;
+pub mod features_cmd;
+pub mod launcher;
+pub mod map_cmd;
+pub mod mission_cmd;
+pub mod plan_cmd;
+pub mod profile;
+pub mod report;
+pub mod services;
+pub mod status;
+pub mod synth_cmd;
+pub mod train_cmd;

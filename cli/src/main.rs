@@ -1,0 +1,53 @@
+//! `tapmap`: one CLI for the whole system. `tapmap up` runs a deployment profile (a Zenoh router
+//! in-process and each service as a child process of this same binary, `tapmap service <name>`),
+//! `tapmap status` lists what is alive, `tapmap map …` reads and writes the material map.
+
+use anyhow::Context;
+use clap::Parser;
+use tapmap::cli::{Cli, Command, MapCommand};
+
+fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    tapmap_runtime::init_tracing();
+    let runtime = match tokio::runtime::Runtime::new() {
+        Ok(runtime) => runtime,
+        Err(err) => {
+            eprintln!("error: cannot start the async runtime: {err}");
+            return std::process::ExitCode::FAILURE;
+        }
+    };
+    match runtime.block_on(dispatch(cli)) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(err) => {
+            eprintln!("error: {err:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+async fn dispatch(cli: Cli) -> anyhow::Result<()> {
+    let common = cli.common;
+    match cli.command {
+        Command::Up { profile } => tapmap::launcher::up(&profile, &common).await,
+        Command::Status { json } => tapmap::status::print(&common, json).await,
+        Command::Plan(args) => tapmap::plan_cmd::run(&args),
+        Command::Features(args) => tapmap::features_cmd::run(&args),
+        Command::Synth(args) => tapmap::synth_cmd::run(&args),
+        Command::Train(args) => tapmap::train_cmd::run(&args),
+        Command::Eval(args) => tapmap::eval_cmd::run(&args),
+        Command::Classify(args) => tapmap::classify_cmd::run(&args),
+        Command::Mission(args) => tapmap::mission_cmd::run(&args, &common).await,
+        Command::Report { runs } => tapmap::report::print_table(&runs),
+        Command::Map(MapCommand::Get { json }) => tapmap::map_cmd::get(&common, json).await,
+        Command::Map(MapCommand::Export { out }) => tapmap::map_cmd::export(&common, &out).await,
+        Command::Map(MapCommand::Import { file }) => tapmap::map_cmd::import(&common, &file).await,
+        Command::Service(service) => {
+            let (session, keys, shutdown) = tapmap_runtime::start(&common)
+                .await
+                .context("cannot join the Zenoh network")?;
+            let result = service.run(session.clone(), keys, shutdown).await;
+            session.close().await.ok();
+            result
+        }
+    }
+}

@@ -1,0 +1,329 @@
+//! A mission's report in the form of the paper's Table I: taps correct/total per material,
+//! overall accuracy, materials found of those present, empty taps, distance, mission time.
+
+use std::{collections::BTreeMap, path::Path};
+
+use anyhow::Context;
+use serde::{Deserialize, Serialize};
+use tapmap_schemas::{Material, MaterialMap, MissionCounters, MissionProgress};
+
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Score {
+    pub correct: u32,
+    pub total: u32,
+}
+
+/// `report.json`. The fields named in the mission issue are stable for scripts.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Report {
+    pub world: String,
+    pub gamma_m: f64,
+    pub strategy: String,
+    pub seed: u64,
+    pub noise: f64,
+    pub exploration_complete: bool,
+    pub materials_present: Vec<String>,
+    /// Present and standing where the robot can get within tapping reach.
+    pub materials_reachable: Vec<String>,
+    /// Materials with at least one tap labelled correctly.
+    pub materials_found: Vec<String>,
+    pub taps_total: u32,
+    pub taps_correct: u32,
+    /// Taps whose tip met nothing (the ground truth is empty).
+    pub taps_empty: u32,
+    /// Taps the (simulated) solenoid fired: equal to `taps_total` when no tap was lost or
+    /// done twice.
+    pub taps_fired: u64,
+    /// taps_correct / taps_total, empty taps included (they are a class the CNN must tell).
+    pub accuracy: f64,
+    /// Correct and total taps per ground-truth class (every class, empty included).
+    pub per_material: BTreeMap<String, Score>,
+    pub sim_time_s: f64,
+    pub wall_time_s: f64,
+    pub distance_m: f64,
+    /// The executor's counters (written beside the other fields in report.json).
+    #[serde(flatten)]
+    pub counters: MissionCounters,
+    pub model_id: String,
+}
+
+/// What the mission knew besides the map.
+pub struct RunFacts<'a> {
+    pub world: &'a str,
+    pub gamma_m: f64,
+    pub strategy: &'a str,
+    pub seed: u64,
+    pub noise: f64,
+    pub materials_present: &'a [Material],
+    pub materials_reachable: &'a [Material],
+    pub progress: Option<&'a MissionProgress>,
+    pub sim_time_s: f64,
+    pub wall_time_s: f64,
+    pub distance_m: f64,
+    pub taps_fired: u64,
+}
+
+fn names(materials: &[Material]) -> Vec<String> {
+    materials.iter().map(|m| m.name().to_string()).collect()
+}
+
+impl Report {
+    pub fn new(map: &MaterialMap, facts: &RunFacts) -> Self {
+        let mut per_material: BTreeMap<String, Score> = BTreeMap::new();
+        let (mut total, mut correct, mut empty) = (0u32, 0u32, 0u32);
+        let mut found = [false; Material::COUNT];
+        for stored in &map.observations {
+            let observation = &stored.observation;
+            let Some(truth) = observation.context.ground_truth else {
+                continue;
+            };
+            total += 1;
+            let score = per_material.entry(truth.name().to_string()).or_default();
+            score.total += 1;
+            if truth == Material::Empty {
+                empty += 1;
+            }
+            if observation.label == truth {
+                score.correct += 1;
+                correct += 1;
+                if truth.is_material() {
+                    found[truth.index()] = true;
+                }
+            }
+        }
+        let found: Vec<Material> = Material::ALL
+            .into_iter()
+            .filter(|m| found[m.index()])
+            .collect();
+        let model_id = map
+            .observations
+            .first()
+            .map(|s| s.observation.model_id.clone())
+            .unwrap_or_default();
+        let progress = facts.progress;
+        Self {
+            world: facts.world.to_string(),
+            gamma_m: facts.gamma_m,
+            strategy: facts.strategy.to_string(),
+            seed: facts.seed,
+            noise: facts.noise,
+            exploration_complete: progress.is_some_and(|p| p.exploration_complete),
+            materials_present: names(facts.materials_present),
+            materials_reachable: names(facts.materials_reachable),
+            materials_found: names(&found),
+            taps_total: total,
+            taps_correct: correct,
+            taps_empty: empty,
+            taps_fired: facts.taps_fired,
+            accuracy: if total == 0 {
+                0.0
+            } else {
+                correct as f64 / total as f64
+            },
+            per_material,
+            sim_time_s: facts.sim_time_s,
+            wall_time_s: facts.wall_time_s,
+            distance_m: facts.distance_m,
+            counters: progress.map_or_else(MissionCounters::default, |p| p.counters),
+            model_id,
+        }
+    }
+
+    pub fn load(path: &Path) -> anyhow::Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .with_context(|| format!("cannot read {}", path.display()))?;
+        serde_json::from_str(&text).with_context(|| format!("{} is not a report", path.display()))
+    }
+
+    /// One row of Table I: `x` for classes not in the world.
+    fn row(&self) -> String {
+        let cells: Vec<String> = TABLE_CLASSES
+            .iter()
+            .map(|m| match self.per_material.get(m.name()) {
+                Some(score) => format!("{}/{}", score.correct, score.total),
+                None if self.materials_present.iter().any(|p| p == m.name()) => "0/0".into(),
+                None => "x".into(),
+            })
+            .collect();
+        format!(
+            "| {} | {} | {} | {} | {} | {:.2} | {}/{} | {:.0} | {:.1} | {:.1} |",
+            self.world,
+            self.gamma_m,
+            self.strategy,
+            cells.join(" | "),
+            self.taps_total,
+            self.accuracy,
+            self.materials_found.len(),
+            self.materials_present.len(),
+            self.sim_time_s,
+            self.distance_m,
+            self.wall_time_s,
+        )
+    }
+
+    pub fn to_markdown(&self) -> String {
+        let mut text = format!(
+            "# Mission report: {} with γ = {} m ({})\n\n",
+            self.world, self.gamma_m, self.strategy
+        );
+        text.push_str(&table(std::slice::from_ref(self)));
+        text.push_str(&format!(
+            "\n- Exploration complete: {}\n- Materials present: {}\n- Materials reachable: {}\n\
+             - Materials found (a tap labelled correctly): {}\n- Taps: {} ({} correct, {} empty \
+             taps, {} retried, {} added by bisection, {} points given up)\n- Distance driven: {:.1} m; simulated \
+             mission time {:.0} s; wall time {:.1} s\n- Rounds: {}; frontiers visited {}, given \
+             up {}; failed drives {}\n- Model: {}; seed {}, noise × {}\n",
+            if self.exploration_complete {
+                "yes"
+            } else {
+                "no"
+            },
+            self.materials_present.join(", "),
+            self.materials_reachable.join(", "),
+            self.materials_found.join(", "),
+            self.taps_total,
+            self.taps_correct,
+            self.taps_empty,
+            self.counters.taps_retried,
+            self.counters.taps_bisected,
+            self.counters.taps_skipped,
+            self.distance_m,
+            self.sim_time_s,
+            self.wall_time_s,
+            self.counters.rounds,
+            self.counters.frontiers_visited,
+            self.counters.frontiers_blacklisted,
+            self.counters.nav_failures,
+            self.model_id,
+            self.seed,
+            self.noise,
+        ));
+        text
+    }
+}
+
+/// `tapmap report RUN...`: Table I of the runs, in the order given.
+pub fn print_table(runs: &[std::path::PathBuf]) -> anyhow::Result<()> {
+    let reports = runs
+        .iter()
+        .map(|run| {
+            let path = if run.is_dir() {
+                run.join("report.json")
+            } else {
+                run.clone()
+            };
+            Report::load(&path)
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    print!("{}", table(&reports));
+    Ok(())
+}
+
+/// The paper's column order, then glass and the empty taps.
+const TABLE_CLASSES: [Material; 8] = [
+    Material::Metal,
+    Material::Wood,
+    Material::Cardboard,
+    Material::Plastic,
+    Material::Concrete,
+    Material::Wall,
+    Material::Glass,
+    Material::Empty,
+];
+
+/// Table I for several runs.
+pub fn table(reports: &[Report]) -> String {
+    let header: Vec<&str> = TABLE_CLASSES.iter().map(|m| m.name()).collect();
+    let mut text = format!(
+        "| world | γ (m) | strategy | {} | taps | accuracy | found/present | sim time (s) | distance (m) | wall time (s) |\n",
+        header.join(" | ")
+    );
+    text.push_str(&format!("|{}\n", "---|".repeat(header.len() + 8)));
+    for report in reports {
+        text.push_str(&report.row());
+        text.push('\n');
+    }
+    text
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tapmap_schemas::{
+        MaterialObservation, Point2, Pose2D, StoredObservation, TapContext, TapId,
+    };
+
+    fn stored(seq: u64, truth: Material, label: Material) -> StoredObservation {
+        let mut probabilities = vec![0.0; Material::COUNT];
+        probabilities[label.index()] = 1.0;
+        StoredObservation {
+            seq,
+            observation: MaterialObservation {
+                stamp_ns: 0,
+                context: TapContext {
+                    tap_id: TapId::new(format!("t{seq}")).unwrap(),
+                    tap_point: Point2::new(0.0, 0.0),
+                    tap_yaw_rad: 0.0,
+                    map_from_base_link: Pose2D::default(),
+                    segment: None,
+                    ground_truth: Some(truth),
+                },
+                probabilities,
+                label,
+                model_id: "m".into(),
+            },
+        }
+    }
+
+    #[test]
+    fn the_report_scores_taps_against_the_truth() {
+        let map = MaterialMap {
+            seq: 4,
+            observations: vec![
+                stored(1, Material::Metal, Material::Metal),
+                stored(2, Material::Metal, Material::Wood),
+                stored(3, Material::Empty, Material::Empty),
+                stored(4, Material::Wood, Material::Metal),
+            ],
+            segments: vec![],
+        };
+        let present = [Material::Metal, Material::Wood, Material::Wall];
+        let report = Report::new(
+            &map,
+            &RunFacts {
+                world: "w",
+                gamma_m: 1.0,
+                strategy: "uniform",
+                seed: 1,
+                noise: 1.0,
+                materials_present: &present,
+                materials_reachable: &present,
+                progress: None,
+                sim_time_s: 10.0,
+                wall_time_s: 1.0,
+                distance_m: 3.0,
+                taps_fired: 4,
+            },
+        );
+        assert_eq!(report.taps_total, 4);
+        assert_eq!(report.taps_correct, 2);
+        assert_eq!(report.taps_empty, 1);
+        assert_eq!(report.accuracy, 0.5);
+        assert_eq!(report.materials_found, vec!["metal"]);
+        assert_eq!(
+            report.per_material["metal"],
+            Score {
+                correct: 1,
+                total: 2
+            }
+        );
+        let markdown = report.to_markdown();
+        // Metal 1/2, wood 0/1, cardboard absent, wall present but never tapped.
+        assert!(
+            markdown.contains(
+                "| w | 1 | uniform | 1/2 | 0/1 | x | x | x | 0/0 | x | 1/1 | 4 | 0.50 | 1/3 |"
+            ),
+            "{markdown}"
+        );
+    }
+}

@@ -1,0 +1,241 @@
+//! The paper's Section V and Algorithm 1: where to tap, and where to explore next.
+//!
+//! The pipeline, each step its own module:
+//! 1. [`grid`]: classify every cell free / occupied / unknown by thresholds (never `== 0`).
+//! 2. [`boundary`]: boundary cells (occupied with a free 8-neighbour), the boundary graph
+//!    (petgraph), its connected components, and dropping those shorter than σ.
+//! 3. [`corners`]: Shi-Tomasi corners with OpenCV's goodFeaturesToTrack response and selection.
+//! 4. [`segments`]: components split at corners into segments, each ordered into a polyline.
+//! 5. [`taps`]: tap points spaced γ apart (midpoint below 1.5 γ), the yaw that faces the
+//!    boundary, and an approach pose in reachable free space.
+//!
+//! Coordinates: cells are (column, row) with row 0 at the grid's origin (bottom), as in
+//! nav_msgs/OccupancyGrid; points are metres in the map frame.
+
+pub mod boundary;
+pub mod corners;
+pub mod frontiers;
+pub mod grid;
+pub mod paths;
+pub mod segments;
+pub mod taps;
+pub mod tour;
+
+pub use grid::{CellClass, ClassifiedGrid, Thresholds};
+
+use std::time::Instant;
+
+use tapmap_schemas::{OccupancyGrid, PlanParams, Pose2D};
+
+use crate::{
+    boundary::Boundary, corners::Corner, paths::DistanceField, segments::Segment, taps::TapPoint,
+};
+
+/// The robot's footprint radius used for approach clearance, metres.
+pub const DEFAULT_ROBOT_RADIUS_M: f64 = 0.2;
+
+/// Everything the tap-point stage computes, for the service, the CLI and its pictures.
+#[derive(Debug, Clone)]
+pub struct TapPlanning {
+    pub boundary_cells: usize,
+    pub components: usize,
+    pub dropped_components: usize,
+    pub corners: Vec<Corner>,
+    pub segments: Vec<Segment>,
+    pub taps: Vec<TapPoint>,
+    /// Milliseconds per stage, in order.
+    pub timings_ms: Vec<(&'static str, f64)>,
+}
+
+/// Algorithm 1, lines 6–25, on one grid. With a robot pose, approach poses must be reachable
+/// from it through free space. `tapped` are the points already tapped (from the mapper): only
+/// what they do not cover is planned.
+pub fn plan_taps(
+    grid: &OccupancyGrid,
+    params: &PlanParams,
+    thresholds: Thresholds,
+    robot: Option<Pose2D>,
+    tapped: &[tapmap_schemas::Point2],
+) -> TapPlanning {
+    let clock = Instant::now();
+    let classified = ClassifiedGrid::new(grid, thresholds);
+    let classify_ms = clock.elapsed().as_secs_f64() * 1e3;
+    let robot_field = robot
+        .and_then(|pose| classified.cell_of(pose.position()))
+        .map(|start| DistanceField::from_start(&classified, start));
+    taps_on(
+        &classified,
+        classify_ms,
+        params,
+        robot_field.as_ref(),
+        tapped,
+    )
+}
+
+/// The tap-point stages on an already classified grid (`classify_ms`: what classifying took),
+/// with approach poses that `robot_field` (a search from the robot) reaches.
+fn taps_on(
+    classified: &ClassifiedGrid,
+    classify_ms: f64,
+    params: &PlanParams,
+    robot_field: Option<&DistanceField>,
+    tapped: &[tapmap_schemas::Point2],
+) -> TapPlanning {
+    let mut timings_ms = vec![("classify", classify_ms)];
+    let mut clock = Instant::now();
+    let mut lap = |name: &'static str, timings: &mut Vec<(&'static str, f64)>| {
+        timings.push((name, clock.elapsed().as_secs_f64() * 1e3));
+        clock = Instant::now();
+    };
+    let boundary = Boundary::extract(classified, params.sigma_cells as usize);
+    lap("boundary", &mut timings_ms);
+    let corners = corners::good_features_to_track(
+        classified,
+        corners::CornerParams {
+            quality_level: params.corner_quality_level,
+            min_distance_cells: params.corner_min_distance_m / classified.resolution_m,
+            block_size: params.corner_block_size,
+            max_corners: 0,
+        },
+    );
+    lap("corners", &mut timings_ms);
+    let segments = segments::split(classified, &boundary, &corners, 1, 2);
+    lap("segments", &mut timings_ms);
+    let taps = taps::place(
+        classified,
+        &segments,
+        taps::TapParams {
+            gamma_m: params.gamma_m,
+            standoff_m: params.standoff_m,
+            robot_radius_m: DEFAULT_ROBOT_RADIUS_M,
+        },
+        robot_field,
+        tapped,
+    );
+    lap("taps", &mut timings_ms);
+    TapPlanning {
+        boundary_cells: boundary.cell_count(),
+        components: boundary.components.len(),
+        dropped_components: boundary.dropped_components,
+        corners,
+        segments,
+        taps,
+        timings_ms,
+    }
+}
+
+/// A whole plan: the taps, the order to visit them, and where to explore next.
+#[derive(Debug, Clone)]
+pub struct Plan {
+    pub planning: TapPlanning,
+    /// Indices into `planning.taps` (only taps with an approach pose), in visiting order.
+    pub tour: Vec<usize>,
+    /// Path length from the robot through the tour's approach poses, metres.
+    pub tour_length_m: f64,
+    /// The path distances the tour was solved on, metres: node 0 is the robot, node k the k-th
+    /// tap with an approach pose (in `planning.taps` order). For comparing with other solvers.
+    pub tour_distances_m: Vec<Vec<f64>>,
+    pub exploration: frontiers::Exploration,
+}
+
+/// Algorithm 1's planning for a robot at `robot`: tap points (only what `tapped` does not cover),
+/// the tour through them, and the next frontier (skipping `blacklist`ed goals).
+pub fn plan(
+    grid: &OccupancyGrid,
+    params: &PlanParams,
+    thresholds: Thresholds,
+    robot: Pose2D,
+    tapped: &[tapmap_schemas::Point2],
+    blacklist: &[tapmap_schemas::Point2],
+) -> Plan {
+    let clock = Instant::now();
+    let classified = ClassifiedGrid::new(grid, thresholds);
+    let classify_ms = clock.elapsed().as_secs_f64() * 1e3;
+    // One search from the robot serves the approach poses and the frontiers.
+    let clock = Instant::now();
+    let robot_field = classified
+        .cell_of(robot.position())
+        .map(|start| DistanceField::from_start(&classified, start));
+    let reach_ms = clock.elapsed().as_secs_f64() * 1e3;
+    let mut planning = taps_on(
+        &classified,
+        classify_ms,
+        params,
+        robot_field.as_ref(),
+        tapped,
+    );
+    planning.timings_ms.insert(1, ("reach", reach_ms));
+    let clock = Instant::now();
+    let visitable: Vec<usize> = (0..planning.taps.len())
+        .filter(|i| planning.taps[*i].approach.is_some())
+        .collect();
+    let mut stops = vec![robot.position()];
+    stops.extend(
+        visitable
+            .iter()
+            .filter_map(|i| planning.taps[*i].approach.map(|a| a.position())),
+    );
+    let distances = tour::path_distances(&classified, &stops);
+    let order = tour::solve(&distances);
+    let tour_length_m = tour::length(&distances, &order);
+    let tour: Vec<usize> = order
+        .iter()
+        .skip(1)
+        .map(|node| visitable[node - 1])
+        .collect();
+    planning
+        .timings_ms
+        .push(("tour", clock.elapsed().as_secs_f64() * 1e3));
+    let clock = Instant::now();
+    let exploration = frontiers::explore_from(
+        &classified,
+        robot_field.as_ref(),
+        frontiers::FrontierParams::default(),
+        blacklist,
+    );
+    planning
+        .timings_ms
+        .push(("frontiers", clock.elapsed().as_secs_f64() * 1e3));
+    Plan {
+        planning,
+        tour,
+        tour_length_m,
+        tour_distances_m: distances,
+        exploration,
+    }
+}
+
+impl Plan {
+    /// The plan as the wire message the planner service answers with.
+    pub fn to_message(&self, map_stamp_ns: u64, params: PlanParams) -> tapmap_schemas::TapPlan {
+        let segments = &self.planning.segments;
+        let taps: Vec<tapmap_schemas::PlannedTap> = self
+            .tour
+            .iter()
+            .filter_map(|i| {
+                let tap = &self.planning.taps[*i];
+                let approach = tap.approach?;
+                let segment = &segments[tap.segment as usize];
+                Some(tapmap_schemas::PlannedTap {
+                    tap_point: tap.tap_point,
+                    tap_yaw_rad: tap.tap_yaw_rad,
+                    approach,
+                    segment: tapmap_schemas::SegmentRef {
+                        segment_id: segment.id,
+                        start: segment.start,
+                        end: segment.end,
+                    },
+                })
+            })
+            .collect();
+        tapmap_schemas::TapPlan {
+            map_stamp_ns,
+            params,
+            tour: (0..taps.len() as u32).collect(),
+            taps,
+            tour_length_m: self.tour_length_m,
+            frontier_goal: self.exploration.goal.map(|(_, pose)| pose),
+            exploration_complete: self.exploration.goal.is_none(),
+        }
+    }
+}

@@ -1,0 +1,538 @@
+//! The simulated robot: its true pose in the world, what its SLAM believes, the map it builds,
+//! driving to goals, and what the solenoid meets. Time is simulated: driving, turning and
+//! tapping advance the clock by what they would take on the robot.
+
+use std::collections::HashMap;
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, Normal};
+use tapmap_schemas::{
+    wrap_angle_rad, ContactHit, LaserScan, NavGoal, NavState, OccupancyGrid, Point2, Pose2D,
+    RobotPose, SimState, TapContact, TapId,
+};
+
+use crate::{
+    lidar::{self, LidarParams},
+    nav::{NavMap, PathParams},
+    slam::OccupancyMapper,
+    world::{Cell, World},
+};
+
+/// The robot's body and how it moves and taps.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RobotParams {
+    pub radius_m: f64,
+    pub speed_mps: f64,
+    pub turn_rate_radps: f64,
+    /// Distance from base_link to the solenoid's tip at rest, along x.
+    pub tip_rest_m: f64,
+    /// How far the tip travels when it fires (the paper's solenoid: about 15 mm).
+    pub stroke_m: f64,
+    /// Simulated time one tap takes (fire, record 1.02 s, settle).
+    pub tap_duration_s: f64,
+}
+
+impl Default for RobotParams {
+    fn default() -> Self {
+        Self {
+            radius_m: 0.2,
+            speed_mps: 0.5,
+            turn_rate_radps: 1.0,
+            tip_rest_m: 0.25,
+            stroke_m: 0.015,
+            tap_duration_s: 1.5,
+        }
+    }
+}
+
+/// How wrong the robot's senses are.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NoiseParams {
+    /// Standard deviation of the localisation error in x and in y, redrawn after each
+    /// longer drive (metres).
+    pub pose_m: f64,
+    /// Standard deviation of the heading error (radians).
+    pub yaw_rad: f64,
+    /// Standard deviation of each LiDAR range (metres).
+    pub lidar_m: f64,
+}
+
+impl NoiseParams {
+    /// The default noise times `scale` (0: a perfect robot).
+    pub fn scaled(scale: f64) -> Self {
+        Self {
+            pose_m: 0.01 * scale,
+            yaw_rad: 0.5f64.to_radians() * scale,
+            lidar_m: 0.004 * scale,
+        }
+    }
+}
+
+/// One thing that happened on the way to a goal, for the service to publish in order.
+#[derive(Debug, Clone)]
+pub enum SimEvent {
+    Pose(RobotPose),
+    Scan(LaserScan),
+    Grid(OccupancyGrid),
+}
+
+/// How a goal ended.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NavOutcome {
+    pub state: NavState,
+    pub detail: String,
+}
+
+/// Drives this far between scans.
+const SCAN_EVERY_M: f64 = 0.25;
+const SCAN_EVERY_RAD: f64 = 0.6;
+/// Motion is simulated in steps of at most this.
+const STEP_M: f64 = 0.05;
+const STEP_RAD: f64 = 0.2;
+/// A drive longer than this ends with a fresh localisation error.
+const RELOCALISE_AFTER_M: f64 = 0.5;
+/// Drive this far on one plan before planning again on the grown map.
+pub const REPLAN_EVERY_M: f64 = 0.5;
+
+pub struct Simulation {
+    pub world: World,
+    pub robot: RobotParams,
+    pub noise: NoiseParams,
+    pub lidar: LidarParams,
+    pub path: PathParams,
+    mapper: OccupancyMapper,
+    /// Where the SLAM believes the robot is; the controller drives this exactly to goals.
+    estimate: Pose2D,
+    /// true = estimate + error (x, y, yaw), in the map frame.
+    error: Pose2D,
+    clock_ns: u64,
+    distance_m: f64,
+    rotation_rad: f64,
+    goals: u64,
+    contacts: HashMap<TapId, TapContact>,
+    world_clearance_m: Vec<f64>,
+    rng: ChaCha8Rng,
+    since_scan_m: f64,
+    since_scan_rad: f64,
+}
+
+impl Simulation {
+    pub fn new(world: World, robot: RobotParams, noise: NoiseParams, seed: u64) -> Self {
+        let lidar = LidarParams {
+            noise_m: noise.lidar_m,
+            ..LidarParams::default()
+        };
+        let mapper =
+            OccupancyMapper::new(world.resolution_m, world.origin, world.width, world.height);
+        let world_clearance_m = world.clearance_m();
+        let mut sim = Self {
+            estimate: world.start,
+            error: Pose2D::default(),
+            world,
+            robot,
+            noise,
+            lidar,
+            path: PathParams {
+                robot_radius_m: robot.radius_m,
+                ..PathParams::default()
+            },
+            mapper,
+            clock_ns: 0,
+            distance_m: 0.0,
+            rotation_rad: 0.0,
+            goals: 0,
+            contacts: HashMap::new(),
+            world_clearance_m,
+            rng: ChaCha8Rng::seed_from_u64(seed),
+            since_scan_m: 0.0,
+            since_scan_rad: 0.0,
+        };
+        // The robot's first look around (a 360° LiDAR sees the whole circle at once).
+        let _ = sim.sense();
+        sim
+    }
+
+    pub fn clock_ns(&self) -> u64 {
+        self.clock_ns
+    }
+
+    pub fn estimate(&self) -> RobotPose {
+        RobotPose {
+            stamp_ns: self.clock_ns,
+            map_from_base_link: self.estimate,
+        }
+    }
+
+    pub fn true_pose(&self) -> Pose2D {
+        Pose2D::new(
+            self.estimate.x_m + self.error.x_m,
+            self.estimate.y_m + self.error.y_m,
+            wrap_angle_rad(self.estimate.yaw_rad + self.error.yaw_rad),
+        )
+    }
+
+    pub fn grid(&self) -> OccupancyGrid {
+        self.mapper.to_grid(self.clock_ns)
+    }
+
+    pub fn state(&self) -> SimState {
+        SimState {
+            sim_time_ns: self.clock_ns,
+            distance_m: self.distance_m,
+            rotation_rad: self.rotation_rad,
+            goals: self.goals,
+            taps: self.contacts.len() as u64,
+            true_map_from_base_link: self.true_pose(),
+        }
+    }
+
+    /// Takes a scan from the true pose and maps it at the estimate.
+    fn sense(&mut self) -> LaserScan {
+        let scan = lidar::scan(
+            &self.world,
+            self.true_pose(),
+            self.lidar,
+            self.clock_ns,
+            &mut self.rng,
+        );
+        self.mapper.insert(&scan, self.estimate);
+        self.since_scan_m = 0.0;
+        self.since_scan_rad = 0.0;
+        scan
+    }
+
+    fn advance(&mut self, seconds: f64) {
+        self.clock_ns += (seconds.max(0.0) * 1e9) as u64;
+    }
+
+    /// True when the robot's real body would overlap an obstacle at estimated pose `at` (its
+    /// bumper, or the LiDAR's last look, stops it first).
+    fn would_collide(&self, at: Pose2D) -> bool {
+        let truth = Point2::new(at.x_m + self.error.x_m, at.y_m + self.error.y_m);
+        let (x, y) = self.world.cell_coords(truth);
+        if x < 0 || y < 0 || x >= self.world.width as i64 || y >= self.world.height as i64 {
+            return true;
+        }
+        let clearance = self.world_clearance_m[(y * self.world.width as i64 + x) as usize];
+        clearance < self.robot.radius_m * 0.5
+    }
+
+    /// One motion step; `events` gets a pose and, every so often, a scan.
+    fn step(&mut self, to: Pose2D, events: &mut Vec<SimEvent>) {
+        let moved = self.estimate.position().distance_to(&to.position());
+        let turned = wrap_angle_rad(to.yaw_rad - self.estimate.yaw_rad).abs();
+        self.estimate = to;
+        self.distance_m += moved;
+        self.rotation_rad += turned;
+        self.since_scan_m += moved;
+        self.since_scan_rad += turned;
+        self.advance(moved / self.robot.speed_mps + turned / self.robot.turn_rate_radps);
+        if self.since_scan_m >= SCAN_EVERY_M || self.since_scan_rad >= SCAN_EVERY_RAD {
+            let scan = self.sense();
+            events.push(SimEvent::Scan(scan));
+        }
+        events.push(SimEvent::Pose(self.estimate()));
+    }
+
+    fn turn_to(&mut self, yaw: f64, events: &mut Vec<SimEvent>) {
+        loop {
+            let left = wrap_angle_rad(yaw - self.estimate.yaw_rad);
+            if left.abs() < 1e-9 {
+                return;
+            }
+            let step = left.clamp(-STEP_RAD, STEP_RAD);
+            let next = Pose2D::new(
+                self.estimate.x_m,
+                self.estimate.y_m,
+                wrap_angle_rad(self.estimate.yaw_rad + step),
+            );
+            self.step(next, events);
+        }
+    }
+
+    fn drive_to(&mut self, to: Point2, events: &mut Vec<SimEvent>) -> Result<(), String> {
+        let from = self.estimate.position();
+        let length = from.distance_to(&to);
+        if length < 1e-6 {
+            return Ok(());
+        }
+        let heading = (to.y_m - from.y_m).atan2(to.x_m - from.x_m);
+        // Close moves nearly ahead or behind (docking at a wall, backing off) are driven
+        // straight, as a local controller would; others turn to face the way first.
+        let off = wrap_angle_rad(heading - self.estimate.yaw_rad).abs();
+        let straight = length < 0.3 && !(0.3..=std::f64::consts::PI - 0.3).contains(&off);
+        if !straight {
+            self.turn_to(heading, events);
+        }
+        let steps = (length / STEP_M).ceil().max(1.0) as usize;
+        for k in 1..=steps {
+            let f = k as f64 / steps as f64;
+            let next = Pose2D::new(
+                from.x_m + (to.x_m - from.x_m) * f,
+                from.y_m + (to.y_m - from.y_m) * f,
+                self.estimate.yaw_rad,
+            );
+            if self.would_collide(next) {
+                return Err(format!(
+                    "stopped before an obstacle at ({:.2}, {:.2})",
+                    next.x_m, next.y_m
+                ));
+            }
+            self.step(next, events);
+        }
+        Ok(())
+    }
+
+    /// Drives to `goal` on the map built so far, replanning every [`REPLAN_EVERY_M`] as the map
+    /// grows. After each leg, `between(events, clock_ns)` may take the events so far (to
+    /// publish them, pace the clock); it returns true to cancel.
+    pub fn navigate(
+        &mut self,
+        goal: &NavGoal,
+        events: &mut Vec<SimEvent>,
+        mut between: impl FnMut(&mut Vec<SimEvent>, u64) -> bool,
+    ) -> NavOutcome {
+        self.goals += 1;
+        let start_distance = self.distance_m;
+        let mut outcome = NavOutcome {
+            state: NavState::Succeeded,
+            detail: String::new(),
+        };
+        // Enough legs to cross any world several times over.
+        let max_legs =
+            20 + (4.0 * (self.world.width_m() + self.world.height_m()) / REPLAN_EVERY_M) as usize;
+        let mut arrived = false;
+        for _ in 0..max_legs {
+            let map = NavMap::new(&self.mapper.to_grid(self.clock_ns));
+            let waypoints = match map.plan(
+                self.estimate.position(),
+                goal.target.position(),
+                goal.position_tolerance_m as f64,
+                &self.path,
+            ) {
+                Ok(waypoints) => waypoints,
+                Err(reason) => {
+                    outcome = NavOutcome {
+                        state: NavState::Aborted,
+                        detail: reason,
+                    };
+                    break;
+                }
+            };
+            match self.drive_along(&waypoints, REPLAN_EVERY_M, events) {
+                Ok(done) => arrived = done,
+                Err(reason) => {
+                    outcome = NavOutcome {
+                        state: NavState::Aborted,
+                        detail: reason,
+                    };
+                    break;
+                }
+            }
+            if between(events, self.clock_ns) {
+                outcome = NavOutcome {
+                    state: NavState::Preempted,
+                    detail: "cancelled".into(),
+                };
+                break;
+            }
+            if arrived {
+                break;
+            }
+        }
+        if outcome.state == NavState::Succeeded && !arrived {
+            outcome = NavOutcome {
+                state: NavState::Aborted,
+                detail: format!("still not there after {max_legs} replans"),
+            };
+        }
+        if outcome.state == NavState::Succeeded {
+            self.turn_to(goal.target.yaw_rad, events);
+        }
+        if self.distance_m - start_distance > RELOCALISE_AFTER_M {
+            self.relocalise();
+        }
+        // A last look from where it stopped, and the map with it.
+        let scan = self.sense();
+        events.push(SimEvent::Scan(scan));
+        events.push(SimEvent::Pose(self.estimate()));
+        events.push(SimEvent::Grid(self.grid()));
+        outcome
+    }
+
+    /// Drives along `waypoints` for at most `budget_m`; true when the last one was reached.
+    fn drive_along(
+        &mut self,
+        waypoints: &[Point2],
+        budget_m: f64,
+        events: &mut Vec<SimEvent>,
+    ) -> Result<bool, String> {
+        let mut left = budget_m;
+        for (i, waypoint) in waypoints.iter().enumerate() {
+            let from = self.estimate.position();
+            let length = from.distance_to(waypoint);
+            if length > left && i + 1 < waypoints.len() || length > left + 0.3 {
+                // Stop part-way (a leg shorter than 0.3 m beyond the budget is finished).
+                let f = left / length;
+                let stop = Point2::new(
+                    from.x_m + (waypoint.x_m - from.x_m) * f,
+                    from.y_m + (waypoint.y_m - from.y_m) * f,
+                );
+                self.drive_to(stop, events)?;
+                return Ok(false);
+            }
+            self.drive_to(*waypoint, events)?;
+            left -= length;
+        }
+        Ok(true)
+    }
+
+    /// A fresh localisation error: the robot is not quite where SLAM says.
+    fn relocalise(&mut self) {
+        let truth = self.true_pose();
+        let draw = |sigma: f64, rng: &mut ChaCha8Rng| {
+            Normal::new(0.0, sigma.max(0.0))
+                .map(|n| n.sample(rng))
+                .unwrap_or(0.0)
+        };
+        self.error = Pose2D::new(
+            draw(self.noise.pose_m, &mut self.rng),
+            draw(self.noise.pose_m, &mut self.rng),
+            draw(self.noise.yaw_rad, &mut self.rng),
+        );
+        // The robot stays where it is; its belief moves.
+        self.estimate = Pose2D::new(
+            truth.x_m - self.error.x_m,
+            truth.y_m - self.error.y_m,
+            wrap_angle_rad(truth.yaw_rad - self.error.yaw_rad),
+        );
+    }
+
+    /// Fires the solenoid (once per tap id: a resent request gets the same answer).
+    pub fn contact(&mut self, tap_id: &TapId) -> TapContact {
+        if let Some(known) = self.contacts.get(tap_id) {
+            return known.clone();
+        }
+        self.advance(self.robot.tap_duration_s);
+        let truth = self.true_pose();
+        let reach = self.robot.tip_rest_m + self.robot.stroke_m;
+        let hit = self
+            .world
+            .cast(truth.position(), truth.yaw_rad, reach + 0.05)
+            .filter(|(range, _)| *range >= self.robot.tip_rest_m - 0.003 && *range <= reach)
+            .and_then(|(range, (x, y))| {
+                let Some(Cell::Solid(material)) = self.world.cell(x, y) else {
+                    return None;
+                };
+                let point = Point2::new(
+                    truth.x_m + truth.yaw_rad.cos() * range,
+                    truth.y_m + truth.yaw_rad.sin() * range,
+                );
+                let (object, size, position) = match self.world.object_at(point) {
+                    Some(object) => (object.name.clone(), object.size, object.position_of(point)),
+                    None => {
+                        // A plain wall: where along it does not matter much; vary it anyway.
+                        let along = (point.x_m * 0.77 + point.y_m * 0.53).rem_euclid(1.0);
+                        (String::new(), 1.0, along as f32)
+                    }
+                };
+                Some(ContactHit {
+                    material,
+                    object,
+                    size,
+                    position,
+                    depth_m: (range - self.robot.tip_rest_m) as f32,
+                })
+            });
+        let contact = TapContact {
+            stamp_ns: self.clock_ns,
+            tap_id: tap_id.clone(),
+            hit,
+            true_map_from_base_link: truth,
+        };
+        self.contacts.insert(tap_id.clone(), contact.clone());
+        contact
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use tapmap_schemas::Material;
+
+    /// An 8 m x 4 m room of hardboard with a metal cabinet against the far wall.
+    fn room() -> World {
+        let mut world =
+            World::walled_room(0.05, 160, 80, Material::Wall, Pose2D::new(1.0, 2.0, 0.0));
+        for y in 30..50 {
+            for x in 150..159 {
+                world.set(x, y, Cell::Solid(Material::Metal));
+            }
+        }
+        world
+    }
+
+    fn goal(x: f64, y: f64, yaw: f64, tolerance: f32) -> NavGoal {
+        NavGoal {
+            goal_id: 1,
+            stamp_ns: 0,
+            target: Pose2D::new(x, y, yaw),
+            position_tolerance_m: tolerance,
+            yaw_tolerance_rad: 0.05,
+        }
+    }
+
+    #[test]
+    fn driving_to_a_goal_maps_on_the_way_and_takes_simulated_time() {
+        let mut sim = Simulation::new(room(), RobotParams::default(), NoiseParams::scaled(0.0), 1);
+        let mut events = Vec::new();
+        let outcome = sim.navigate(&goal(6.0, 2.0, 0.0, 0.05), &mut events, |_, _| false);
+        assert_eq!(outcome.state, NavState::Succeeded, "{}", outcome.detail);
+        let pose = sim.estimate().map_from_base_link;
+        assert!((pose.x_m - 6.0).abs() < 1e-6 && (pose.y_m - 2.0).abs() < 1e-6);
+        // 5 m at 0.5 m/s: 10 s.
+        let seconds = sim.clock_ns() as f64 / 1e9;
+        assert!((seconds - 10.0).abs() < 0.5, "{seconds}");
+        assert!(events.iter().any(|e| matches!(e, SimEvent::Scan(_))));
+        assert!(matches!(events.last(), Some(SimEvent::Grid(_))));
+        // The cabinet's face is mapped occupied.
+        let grid = sim.grid();
+        assert_eq!(grid.cell(150, 40), Some(100));
+    }
+
+    #[test]
+    fn the_tip_hits_what_lies_within_its_stroke_and_misses_beyond() {
+        let robot = RobotParams::default();
+        let mut sim = Simulation::new(room(), robot, NoiseParams::scaled(0.0), 1);
+        let mut events = Vec::new();
+        // The cabinet's face is at x = 7.5; stand so the tip at rest is 5 mm short of it.
+        let stand = 7.5 - robot.tip_rest_m - 0.005;
+        let outcome = sim.navigate(&goal(stand, 2.0, 0.0, 0.01), &mut events, |_, _| false);
+        assert_eq!(outcome.state, NavState::Succeeded, "{}", outcome.detail);
+        let tap = TapId::new("t1").unwrap();
+        let contact = sim.contact(&tap);
+        let hit = contact.hit.as_ref().expect("a hit");
+        assert_eq!(hit.material, Material::Metal);
+        assert!((hit.depth_m - 0.005).abs() < 1e-3);
+        // Resent: the same answer, no extra time.
+        let clock = sim.clock_ns();
+        assert_eq!(sim.contact(&tap), contact);
+        assert_eq!(sim.clock_ns(), clock);
+        // Back off 5 cm: beyond the 15 mm stroke, an empty tap.
+        let outcome = sim.navigate(&goal(stand - 0.05, 2.0, 0.0, 0.01), &mut events, |_, _| {
+            false
+        });
+        assert_eq!(outcome.state, NavState::Succeeded, "{}", outcome.detail);
+        assert!(sim.contact(&TapId::new("t2").unwrap()).hit.is_none());
+    }
+
+    #[test]
+    fn goals_in_walls_or_unseen_space_are_aborted() {
+        let mut sim = Simulation::new(room(), RobotParams::default(), NoiseParams::scaled(0.0), 1);
+        let mut events = Vec::new();
+        let outcome = sim.navigate(&goal(0.0, 2.0, 0.0, 0.05), &mut events, |_, _| false);
+        assert_eq!(outcome.state, NavState::Aborted);
+        assert!(!outcome.detail.is_empty());
+    }
+}

@@ -1,0 +1,174 @@
+//! A folder of labelled recordings: `DIR/<class>/*.wav`, any class names (the class list is the
+//! sorted folder names), split 70:30 per class by seed; or `DIR/train/<class>/` and
+//! `DIR/test/<class>/` when both are present.
+
+use std::path::{Path, PathBuf};
+
+use rand::{seq::SliceRandom, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use tapmap_audio::read_wav;
+use tapmap_model::{input::FeatureExtractor, Features};
+
+use crate::TrainError;
+
+/// Share of each class that goes to training when the folder is split by seed.
+pub const TRAIN_SHARE: f64 = 0.7;
+
+/// One labelled recording.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Example {
+    pub path: PathBuf,
+    /// Index into the data set's class list.
+    pub class: usize,
+}
+
+/// The recordings of a data set, split into training and test examples.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct DataSet {
+    pub root: PathBuf,
+    pub classes: Vec<String>,
+    pub train: Vec<Example>,
+    pub test: Vec<Example>,
+}
+
+/// Features of a list of examples, in the same order.
+#[derive(Debug, Clone)]
+pub struct FeatureSet {
+    pub features: Vec<Features>,
+    pub labels: Vec<usize>,
+}
+
+impl DataSet {
+    /// Reads `root`'s layout. With `train/` and `test/` folders the split is theirs (and both
+    /// must hold the same classes); otherwise each class is shuffled by `seed` and split 70:30.
+    pub fn open(root: &Path, seed: u64) -> Result<Self, TrainError> {
+        let train_dir = root.join("train");
+        let test_dir = root.join("test");
+        if train_dir.is_dir() && test_dir.is_dir() {
+            let (classes, train) = scan(&train_dir)?;
+            let (test_classes, test) = scan(&test_dir)?;
+            if classes != test_classes {
+                return Err(TrainError::Data(format!(
+                    "{}: train/ has classes {classes:?} but test/ has {test_classes:?}",
+                    root.display()
+                )));
+            }
+            return Ok(Self {
+                root: root.to_owned(),
+                classes,
+                train,
+                test,
+            });
+        }
+        let (classes, examples) = scan(root)?;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut train = Vec::new();
+        let mut test = Vec::new();
+        for class in 0..classes.len() {
+            let mut of_class: Vec<Example> = examples
+                .iter()
+                .filter(|e| e.class == class)
+                .cloned()
+                .collect();
+            of_class.shuffle(&mut rng);
+            let n_train = ((of_class.len() as f64 * TRAIN_SHARE).round() as usize)
+                .clamp(1, of_class.len().saturating_sub(1).max(1));
+            let rest = of_class.split_off(n_train.min(of_class.len()));
+            train.extend(of_class);
+            test.extend(rest);
+        }
+        Ok(Self {
+            root: root.to_owned(),
+            classes,
+            train,
+            test,
+        })
+    }
+
+    /// Reads every recording of `root` as test data (for `tapmap eval`): `root/test/` when the
+    /// folder has a train/test layout, else every file.
+    pub fn open_for_eval(root: &Path) -> Result<(Vec<String>, Vec<Example>), TrainError> {
+        let test_dir = root.join("test");
+        if root.join("train").is_dir() && test_dir.is_dir() {
+            return scan(&test_dir);
+        }
+        scan(root)
+    }
+
+    /// Clips per class of a split.
+    pub fn counts(&self, examples: &[Example]) -> Vec<usize> {
+        let mut counts = vec![0; self.classes.len()];
+        for example in examples {
+            counts[example.class] += 1;
+        }
+        counts
+    }
+}
+
+/// The class folders of `dir` (sorted by name) and their `.wav` files (sorted by name).
+fn scan(dir: &Path) -> Result<(Vec<String>, Vec<Example>), TrainError> {
+    let read_dir = |dir: &Path| {
+        std::fs::read_dir(dir).map_err(|e| TrainError::Data(format!("{}: {e}", dir.display())))
+    };
+    let mut class_dirs: Vec<(String, PathBuf)> = Vec::new();
+    for entry in read_dir(dir)? {
+        let entry = entry.map_err(|e| TrainError::Data(format!("{}: {e}", dir.display())))?;
+        let path = entry.path();
+        if path.is_dir() {
+            let name = entry.file_name().to_string_lossy().into_owned();
+            if !name.starts_with('.') {
+                class_dirs.push((name, path));
+            }
+        }
+    }
+    class_dirs.sort();
+    if class_dirs.len() < 2 {
+        return Err(TrainError::Data(format!(
+            "{}: found {} class folder(s); a data set is DIR/<class>/*.wav with at least two classes",
+            dir.display(),
+            class_dirs.len()
+        )));
+    }
+    let mut classes = Vec::new();
+    let mut examples = Vec::new();
+    for (class, (name, path)) in class_dirs.into_iter().enumerate() {
+        let mut files: Vec<PathBuf> = read_dir(&path)?
+            .filter_map(Result::ok)
+            .map(|entry| entry.path())
+            .filter(|p| {
+                p.is_file()
+                    && p.extension()
+                        .is_some_and(|ext| ext.eq_ignore_ascii_case("wav"))
+            })
+            .collect();
+        files.sort();
+        if files.is_empty() {
+            return Err(TrainError::Data(format!(
+                "{}: class folder holds no .wav files",
+                path.display()
+            )));
+        }
+        examples.extend(files.into_iter().map(|path| Example { path, class }));
+        classes.push(name);
+    }
+    Ok((classes, examples))
+}
+
+/// Computes the features of `examples`; `progress` is called after each one. The first file
+/// that cannot be used stops the whole run with its path in the error: a data set with a
+/// silently skipped file would be a different data set.
+pub fn features_of(
+    extractor: &FeatureExtractor,
+    examples: &[Example],
+    mut progress: impl FnMut(),
+) -> Result<FeatureSet, TrainError> {
+    let mut features = Vec::with_capacity(examples.len());
+    let mut labels = Vec::with_capacity(examples.len());
+    for example in examples {
+        let clip = read_wav(&example.path)?;
+        features.push(extractor.from_clip(&example.path, &clip)?);
+        labels.push(example.class);
+        progress();
+    }
+    Ok(FeatureSet { features, labels })
+}

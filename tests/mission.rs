@@ -1,0 +1,253 @@
+//! The whole mission through real processes: `tapmap mission` starts the router, the sim, the
+//! mapper, the planner, the tap pipeline and the executor as child processes, explores a small
+//! world until no frontier is left, and writes its run folder. The report is checked against
+//! the world's ground truth; a second mission has its executor and then its classifier
+//! `kill -9`ed half-way and must still finish with every tap stored exactly once.
+
+use std::{
+    collections::BTreeSet,
+    path::{Path, PathBuf},
+    process::Command,
+    time::{Duration, Instant},
+};
+
+use nix::sys::signal::{kill, Signal};
+use nix::unistd::Pid;
+use tapmap_runtime::{testing, typed};
+use tapmap_schemas::{Keys, MissionProgress, ServiceStatus};
+
+const ROBOT: &str = "robot1";
+const MISSION_TIMEOUT: Duration = Duration::from_secs(600);
+
+fn tapmap() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_tapmap"))
+}
+
+fn world(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../worlds")
+        .join(format!("{name}.yaml"))
+}
+
+mod common;
+use common::Stopped as MissionProcess;
+
+fn start_mission(out: &Path, endpoint: &str, extra: &[&str]) -> MissionProcess {
+    let log = std::fs::File::create(out.with_extension("log")).unwrap();
+    let mut command = tapmap();
+    command
+        .args(["--listen", endpoint, "mission", "--world"])
+        .arg(world("small"))
+        .arg("--out")
+        .arg(out)
+        .args(["--timeout-s", "600"])
+        .args(extra)
+        .stdout(log.try_clone().unwrap())
+        .stderr(log);
+    MissionProcess(command.spawn().expect("cannot start tapmap mission"))
+}
+
+fn read_json(path: &Path) -> serde_json::Value {
+    let text = std::fs::read_to_string(path)
+        .unwrap_or_else(|err| panic!("cannot read {}: {err}", path.display()));
+    serde_json::from_str(&text).unwrap()
+}
+
+fn strings(value: &serde_json::Value) -> BTreeSet<String> {
+    value
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|v| v.as_str().unwrap().to_string())
+        .collect()
+}
+
+/// Checks what every finished run folder must hold; returns the report.
+fn check_run_folder(out: &Path) -> serde_json::Value {
+    let report = read_json(&out.join("report.json"));
+    assert_eq!(report["exploration_complete"], true, "{report:#}");
+    for file in [
+        "report.md",
+        "map/occupancy.yaml",
+        "map/occupancy.pgm",
+        "map/materials.yaml",
+        "map/materials.png",
+        "map/overlay.png",
+        "map/material_map.json",
+        "taps/taps.csv",
+    ] {
+        assert!(out.join(file).exists(), "{file} missing");
+    }
+    // Every tap once: in the CSV, as a clip, and fired once by the solenoid.
+    let csv = std::fs::read_to_string(out.join("taps/taps.csv")).unwrap();
+    let ids: Vec<String> = csv
+        .lines()
+        .skip(1)
+        .map(|line| line.split(',').nth(1).unwrap().to_string())
+        .collect();
+    let unique: BTreeSet<&String> = ids.iter().collect();
+    assert_eq!(unique.len(), ids.len(), "a tap id twice in taps.csv");
+    let taps_total = report["taps_total"].as_u64().unwrap();
+    assert_eq!(ids.len() as u64, taps_total);
+    assert!(taps_total >= 8, "only {taps_total} taps");
+    assert_eq!(
+        report["taps_fired"].as_u64().unwrap(),
+        taps_total,
+        "taps fired by the solenoid and taps stored differ: one was lost or done twice"
+    );
+    for id in &ids {
+        assert!(
+            out.join("taps").join(format!("{id}.wav")).exists(),
+            "no clip for {id}"
+        );
+    }
+    // Every tap the executor asked for is stored.
+    let journal = std::fs::read_to_string(out.join("executor.json.journal")).unwrap();
+    for line in journal.lines() {
+        if let Some(id) = line.strip_prefix("requested ") {
+            assert!(
+                unique.contains(&id.to_string()),
+                "tap {id} was asked for but not stored"
+            );
+        }
+    }
+    report
+}
+
+#[test]
+fn a_small_world_is_mapped_end_to_end_and_matches_its_ground_truth() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let endpoint = format!("tcp/127.0.0.1:{}", testing::free_loopback_port());
+    let mut mission = start_mission(&out, &endpoint, &["--gamma", "1.0"]);
+    let ok = mission.wait_success(MISSION_TIMEOUT);
+    let log = std::fs::read_to_string(out.with_extension("log")).unwrap_or_default();
+    assert!(ok, "the mission failed:\n{log}");
+    let report = check_run_folder(&out);
+    // The world's truth: hardboard walls, a metal cabinet, a wooden door, all reachable.
+    assert_eq!(
+        strings(&report["materials_present"]),
+        ["metal", "wall", "wood"].map(String::from).into()
+    );
+    let reachable = strings(&report["materials_reachable"]);
+    let found = strings(&report["materials_found"]);
+    assert!(
+        found.is_superset(&reachable),
+        "found {found:?} of {reachable:?}"
+    );
+    let accuracy = report["accuracy"].as_f64().unwrap();
+    assert!(accuracy >= 0.8, "accuracy {accuracy}\n{report:#}");
+    assert!(report["sim_time_s"].as_f64().unwrap() > 0.0);
+    assert!(report["distance_m"].as_f64().unwrap() > 1.0);
+    let per_material = &report["per_material"];
+    let correct: u64 = per_material
+        .as_object()
+        .unwrap()
+        .values()
+        .map(|s| s["correct"].as_u64().unwrap())
+        .sum();
+    assert_eq!(correct, report["taps_correct"].as_u64().unwrap());
+}
+
+async fn progress(session: &zenoh::Session, keys: &Keys) -> Option<MissionProgress> {
+    typed::get(session, &keys.mission_progress(), Duration::from_secs(2))
+        .await
+        .ok()
+}
+
+async fn pid_of(session: &zenoh::Session, keys: &Keys, service: &str) -> Option<u32> {
+    typed::get::<ServiceStatus>(
+        session,
+        &keys.status(service).unwrap(),
+        Duration::from_secs(2),
+    )
+    .await
+    .ok()
+    .map(|status| status.pid)
+}
+
+/// Waits until the mission has stored at least `taps` taps; returns the count.
+async fn wait_for_taps(session: &zenoh::Session, keys: &Keys, taps: u32) -> u32 {
+    let deadline = Instant::now() + MISSION_TIMEOUT;
+    loop {
+        if let Some(progress) = progress(session, keys).await {
+            assert!(
+                !progress.phase.is_final(),
+                "the mission ended before {taps} taps: {progress:?}"
+            );
+            if progress.taps_done >= taps {
+                return progress.taps_done;
+            }
+        }
+        assert!(Instant::now() < deadline, "never reached {taps} taps");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_mission_survives_kill_9_of_its_executor_and_its_classifier() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let endpoint = format!("tcp/127.0.0.1:{}", testing::free_loopback_port());
+    // Paced at 20x real time, with taps every half metre: long enough to kill things mid-way.
+    let mut mission = start_mission(
+        &out,
+        &endpoint,
+        &["--gamma", "0.5", "--real-time-factor", "20"],
+    );
+    let keys = Keys::new(ROBOT).unwrap();
+    let session = {
+        let deadline = Instant::now() + Duration::from_secs(120);
+        loop {
+            match testing::loopback_client(&endpoint).await {
+                Ok(session) => break session,
+                Err(err) => {
+                    assert!(Instant::now() < deadline, "no router at {endpoint}: {err}");
+                    tokio::time::sleep(Duration::from_millis(100)).await;
+                }
+            }
+        }
+    };
+
+    let done = wait_for_taps(&session, &keys, 3).await;
+    let executor = pid_of(&session, &keys, "executor")
+        .await
+        .expect("executor pid");
+    kill(Pid::from_raw(executor as i32), Signal::SIGKILL).unwrap();
+    // The launcher restarts it; it resumes from the mapper and its state file.
+    let deadline = Instant::now() + MISSION_TIMEOUT;
+    loop {
+        if pid_of(&session, &keys, "executor")
+            .await
+            .is_some_and(|pid| pid != executor)
+        {
+            break;
+        }
+        assert!(Instant::now() < deadline, "the executor was not restarted");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+    let done = wait_for_taps(&session, &keys, done + 3).await;
+    let classifier = pid_of(&session, &keys, "classifier")
+        .await
+        .expect("classifier pid");
+    kill(Pid::from_raw(classifier as i32), Signal::SIGKILL).unwrap();
+    wait_for_taps(&session, &keys, done + 3).await;
+    session.close().await.ok();
+
+    let ok = tokio::task::spawn_blocking(move || {
+        let ok = mission.wait_success(MISSION_TIMEOUT);
+        drop(mission);
+        ok
+    })
+    .await
+    .unwrap();
+    let log = std::fs::read_to_string(out.with_extension("log")).unwrap_or_default();
+    assert!(ok, "the mission failed:\n{log}");
+    let report = check_run_folder(&out);
+    let executor_log = std::fs::read_to_string(out.join("logs/executor.log")).unwrap();
+    assert!(
+        executor_log.matches("under way").count() >= 2,
+        "the executor log shows no restart:\n{executor_log}"
+    );
+    assert!(report["accuracy"].as_f64().unwrap() >= 0.7, "{report:#}");
+}

@@ -1,0 +1,140 @@
+//! `deploy/robot-ros1.toml` as shipped (but for the tap head, which replays WAV files instead
+//! of recording a sound card) against real ROS 1 processes: Debian's rosmaster and the rospy
+//! stand-in for GMapping and move_base, serving a real GMapping map from ../shared/maps. The
+//! planner plans from the ROS map, the executor drives through move_base's actionlib topics and
+//! taps. Needs Debian's ROS 1 packages (`.ci/run` installs them).
+
+mod common;
+
+use std::{path::PathBuf, process::Command, time::Duration};
+
+use common::{copy_zenoh_files, login, profile, up_with_env, wait_for};
+use tapmap_runtime::{testing::free_loopback_port, typed};
+use tapmap_schemas::{Keys, MissionProgress, OccupancyGrid, ServiceStatus};
+
+fn counter(status: &ServiceStatus, name: &str) -> u64 {
+    status
+        .counters
+        .iter()
+        .find(|c| c.name == name)
+        .map_or(0, |c| c.value)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_ros1_profile_plans_drives_and_taps_from_the_ros_map() {
+    let dir = tempfile::tempdir().unwrap();
+    let dir = dir.path();
+    copy_zenoh_files(dir);
+    let ros_logs = dir.join("ros");
+    std::fs::create_dir_all(&ros_logs).unwrap();
+
+    // Tapping sounds to replay: one clip per class, as a tap head would record them.
+    let wavs = dir.join("wavs");
+    let synth = Command::new(env!("CARGO_BIN_EXE_tapmap"))
+        .args(["synth", "--per-class", "1", "--out"])
+        .arg(&wavs)
+        .output()
+        .expect("tapmap synth runs");
+    assert!(
+        synth.status.success(),
+        "{}",
+        String::from_utf8_lossy(&synth.stderr)
+    );
+
+    let map_yaml =
+        PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/maps/tb3_world_gmapping.yaml");
+    let ros = tapmap_ros_bridge::testing::start_ros(
+        &[
+            "--map-yaml",
+            map_yaml.to_str().unwrap(),
+            "--start",
+            "-2.0",
+            "-0.5",
+            "0.0",
+            "--speed",
+            "2.0",
+        ],
+        &ros_logs,
+        Duration::from_secs(90),
+    )
+    .unwrap_or_else(|err| panic!("{err}"));
+
+    let robot_profile = profile(
+        dir,
+        "robot-ros1.toml",
+        &[(
+            "\"--backend\", \"alsa\", \"--solenoid\", \"gpio\", \"--gpio-chip\", \
+             \"/dev/gpiochip0\", \"--gpio-line\", \"17\"",
+            format!(
+                "\"--backend\", \"replay\", \"--replay-dir\", {:?}",
+                wavs.display().to_string()
+            ),
+        )],
+    );
+    let endpoint = format!("tcp/127.0.0.1:{}", free_loopback_port());
+    let ros_logs = ros_logs.to_str().unwrap();
+    let _robot = up_with_env(
+        dir,
+        &robot_profile,
+        &["--listen".to_string(), endpoint.clone()],
+        "robot.log",
+        &[
+            ("ROS_MASTER_URI", ros.master_uri.as_str()),
+            ("ROS_IP", "127.0.0.1"),
+            ("ROS_HOME", ros_logs),
+            ("ROS_LOG_DIR", ros_logs),
+        ],
+    );
+    let on_robot = login(dir, "robot-services.json5", &endpoint).await;
+    let keys = Keys::new("robot1").unwrap();
+
+    // The grid every service sees is GMapping's map (the stand-in serves the 384 × 384 map).
+    let grid = wait_for(
+        "the ROS map at the mapper",
+        Duration::from_secs(120),
+        async || {
+            typed::get::<OccupancyGrid>(&on_robot, &keys.occupancy(), Duration::from_secs(2))
+                .await
+                .ok()
+        },
+    )
+    .await;
+    assert_eq!((grid.width, grid.height), (384, 384));
+
+    // The planner plans from it and the executor tours it through move_base, tapping.
+    let progress = wait_for(
+        "taps on the ROS robot",
+        Duration::from_secs(240),
+        async || {
+            typed::get::<MissionProgress>(
+                &on_robot,
+                &keys.mission_progress(),
+                Duration::from_secs(2),
+            )
+            .await
+            .ok()
+            .filter(|p| p.taps_done >= 2)
+        },
+    )
+    .await;
+    let bridge = typed::get::<ServiceStatus>(
+        &on_robot,
+        &keys.status("ros-bridge").unwrap(),
+        Duration::from_secs(5),
+    )
+    .await
+    .expect("the ros-bridge reports");
+    assert!(
+        counter(&bridge, "goals_succeeded") >= 2,
+        "move_base reached too few goals: {bridge:?}"
+    );
+    assert!(counter(&bridge, "maps") >= 1, "{bridge:?}");
+    eprintln!(
+        "{} taps done, {} goals sent to move_base ({} re-sent), {} reached",
+        progress.taps_done,
+        counter(&bridge, "goals_sent"),
+        counter(&bridge, "goals_resent"),
+        counter(&bridge, "goals_succeeded"),
+    );
+    drop(ros);
+}
