@@ -41,6 +41,14 @@ pub async fn start(
 }
 
 /// Nanoseconds since the UNIX epoch, for stamps of wall-clock events.
+/// A timer for a service's periodic work: the first tick at once, then every `period`; a tick
+/// missed while the loop was busy is delayed, not made up in a burst.
+pub fn ticker(period: std::time::Duration) -> tokio::time::Interval {
+    let mut interval = tokio::time::interval(period);
+    interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    interval
+}
+
 /// A TCP port on 127.0.0.1 that was free a moment ago.
 pub fn free_loopback_port() -> std::io::Result<u16> {
     let listener = std::net::TcpListener::bind("127.0.0.1:0")?;

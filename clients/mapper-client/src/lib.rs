@@ -120,22 +120,23 @@ impl MapFollower {
 
     /// Also fetches the whole map every `period` (at least 100 ms).
     pub fn resync_every(mut self, period: Duration) -> Self {
-        let mut interval = tokio::time::interval_at(
-            tokio::time::Instant::now() + period,
-            period.max(Duration::from_millis(100)),
-        );
+        let period = period.max(Duration::from_millis(100));
+        let mut interval = tokio::time::interval_at(tokio::time::Instant::now() + period, period);
         interval.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
         self.resync = Some(interval);
         self
     }
 
     /// Also fetches the whole map whenever the liveliness token `alive_key` (the mapper's, say)
-    /// appears.
+    /// appears, and once now if it is there already.
     pub async fn resync_when_alive(mut self, alive_key: &str) -> Result<Self, RuntimeError> {
         let subscriber = self
             .session
             .liveliness()
             .declare_subscriber(alive_key.to_string())
+            // A token already there counts as coming back: nothing falls between the first
+            // fetch and this subscription.
+            .history(true)
             .await?;
         self.alive = Some(subscriber);
         Ok(self)
@@ -219,9 +220,10 @@ impl MapFollower {
     pub async fn handle(&mut self, event: MapEvent) -> Option<MapChange> {
         match event.0 {
             Event::Update(update) => {
+                let held = self.map.seq;
                 if self.map.apply(&update) {
-                    // Applied, or a copy of one already held (sent before the fetch answered).
-                    return (update.seq == self.map.seq).then_some(MapChange::Update(update));
+                    // Applied, or one already held (sent before the first fetch answered).
+                    return (self.map.seq != held).then_some(MapChange::Update(update));
                 }
                 tracing::debug!(
                     "gap: map at seq {}, update {}; re-querying",

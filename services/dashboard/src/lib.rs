@@ -259,10 +259,8 @@ async fn follow(
     let mut pending_pose: Option<RobotPose> = None;
     let mut last_grid = Instant::now() - Duration::from_secs(3600);
     let mut last_pose = Instant::now() - Duration::from_secs(3600);
-    let mut tick = tokio::time::interval(Duration::from_millis(50));
-    tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-    let mut report = tokio::time::interval(Duration::from_millis(args.resync_ms.max(100)));
-    report.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let mut tick = tapmap_runtime::ticker(Duration::from_millis(50));
+    let mut report = tapmap_runtime::ticker(Duration::from_millis(args.resync_ms.max(100)));
     loop {
         tokio::select! {
             _ = shutdown.cancelled() => break,

@@ -161,8 +161,8 @@ pub async fn run(
     mapper.report(&status);
     status.publish().await;
 
-    let mut flush = tokio::time::interval(Duration::from_millis(mapper.args.grid_flush_ms.max(10)));
-    flush.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let mut flush =
+        tapmap_runtime::ticker(Duration::from_millis(mapper.args.grid_flush_ms.max(10)));
     loop {
         tokio::select! {
             _ = shutdown.cancelled() => break,

@@ -110,8 +110,7 @@ pub(crate) async fn run(
     replica.report(&status);
     status.set_state(ServiceState::Ready, "replicating").await;
 
-    let mut housekeeping = tokio::time::interval(resync_every);
-    housekeeping.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    let mut housekeeping = tapmap_runtime::ticker(resync_every);
     loop {
         tokio::select! {
             _ = shutdown.cancelled() => break,

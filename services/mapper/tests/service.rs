@@ -3,7 +3,7 @@
 use std::time::Duration;
 
 use tapmap_mapper::MapperArgs;
-use tapmap_mapper_client::{fetch_map, send_observation, MapFollower};
+use tapmap_mapper_client::{fetch_map, send_observation, MapChange, MapFollower};
 use tapmap_runtime::{
     testing::{loopback_client, loopback_router},
     typed::{self, TypedPublisher},
@@ -307,5 +307,64 @@ async fn a_follower_that_sees_a_gap_re_queries() {
         .clone();
     assert_eq!(map.seq, 4);
     assert_eq!(map, fetch_map(&client, &keys, WAIT).await.unwrap());
+    mapper.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_follower_catches_up_when_the_mapper_comes_back_and_gets_each_update_as_a_delta() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("m.sqlite");
+    let (router, endpoint) = loopback_router().await.unwrap();
+    let client = loopback_client(&endpoint).await.unwrap();
+    let keys = Keys::new("m4").unwrap();
+    let shutdown = CancellationToken::new();
+    let policy = RetryPolicy::default();
+
+    // Two observations stored while nobody followed, then the mapper goes away.
+    let mapper = start_mapper(&router, &keys, db.clone()).await;
+    for n in 1..=2 {
+        let observation = observation(n, n as f64, Material::Wood);
+        send_observation(&client, &keys, &observation, policy, &shutdown)
+            .await
+            .unwrap();
+    }
+    mapper.stop().await;
+
+    // A follower that starts with no mapper holds nothing; no update will ever tell it of the
+    // two, only the mapper's token coming back.
+    let alive = keys.alive("mapper").unwrap();
+    let mut follower = MapFollower::start(&client, &keys, Duration::from_secs(2))
+        .await
+        .unwrap()
+        .resync_when_alive(&alive)
+        .await
+        .unwrap();
+    assert_eq!(follower.map().seq, 0);
+    let mapper = start_mapper(&router, &keys, db).await;
+    let change = tokio::time::timeout(WAIT, follower.next_change())
+        .await
+        .unwrap()
+        .unwrap();
+    assert_eq!(change, MapChange::Whole);
+    assert_eq!(follower.map().seq, 2);
+
+    // From then on each stored observation comes as its own update.
+    let third = observation(3, 3.0, Material::Metal);
+    send_observation(&client, &keys, &third, policy, &shutdown)
+        .await
+        .unwrap();
+    let change = tokio::time::timeout(WAIT, follower.next_change())
+        .await
+        .unwrap()
+        .unwrap();
+    let MapChange::Update(update) = change else {
+        panic!("expected the update, got {change:?}")
+    };
+    assert_eq!(update.seq, 3);
+    assert_eq!(update.observation, third);
+    assert_eq!(
+        follower.map(),
+        &fetch_map(&client, &keys, WAIT).await.unwrap()
+    );
     mapper.stop().await;
 }
