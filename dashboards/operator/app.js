@@ -138,8 +138,8 @@ function showProgress() {
   $("phase").textContent = p.phase;
   $("taps-done").textContent = p.taps_done;
   $("taps-left").textContent = p.taps_left;
-  $("taps-skipped").textContent = p.counters.taps_skipped + " / " + p.counters.taps_retried;
-  $("round").textContent = p.counters.rounds;
+  $("taps-skipped").textContent = p.taps_skipped + " / " + p.taps_retried;
+  $("round").textContent = p.round;
   $("detail-line").textContent = p.detail;
 }
 

@@ -43,8 +43,10 @@ pub struct MissionCounters {
 }
 
 /// The executor's progress, published on `mission/progress` at every change and answered on
-/// query (a late joiner gets the latest).
+/// query (a late joiner gets the latest). On the wire and in JSON its counters are written out
+/// beside the other fields, in the order the wire has always had ([`ProgressFields`]).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(into = "ProgressFields", from = "ProgressFields")]
 pub struct MissionProgress {
     /// Mission clock (the sim's simulated time, or wall time on a robot).
     pub stamp_ns: u64,
@@ -65,4 +67,71 @@ pub struct MissionProgress {
 
 impl Message for MissionProgress {
     const KIND: MessageKind = MessageKind::MissionProgress;
+}
+
+/// [`MissionProgress`] as it is serialised: flat, `round` first as it always was.
+#[derive(Serialize, Deserialize)]
+struct ProgressFields {
+    stamp_ns: u64,
+    phase: MissionPhase,
+    round: u32,
+    taps_done: u32,
+    taps_left: u32,
+    taps_skipped: u32,
+    taps_retried: u32,
+    taps_bisected: u32,
+    nav_failures: u32,
+    frontiers_visited: u32,
+    frontiers_blacklisted: u32,
+    exploration_complete: bool,
+    detail: String,
+    tour_left: Vec<Point2>,
+    frontier_goal: Option<Point2>,
+}
+
+impl From<MissionProgress> for ProgressFields {
+    fn from(progress: MissionProgress) -> Self {
+        let counters = progress.counters;
+        Self {
+            stamp_ns: progress.stamp_ns,
+            phase: progress.phase,
+            round: counters.rounds,
+            taps_done: progress.taps_done,
+            taps_left: progress.taps_left,
+            taps_skipped: counters.taps_skipped,
+            taps_retried: counters.taps_retried,
+            taps_bisected: counters.taps_bisected,
+            nav_failures: counters.nav_failures,
+            frontiers_visited: counters.frontiers_visited,
+            frontiers_blacklisted: counters.frontiers_blacklisted,
+            exploration_complete: progress.exploration_complete,
+            detail: progress.detail,
+            tour_left: progress.tour_left,
+            frontier_goal: progress.frontier_goal,
+        }
+    }
+}
+
+impl From<ProgressFields> for MissionProgress {
+    fn from(fields: ProgressFields) -> Self {
+        Self {
+            stamp_ns: fields.stamp_ns,
+            phase: fields.phase,
+            counters: MissionCounters {
+                rounds: fields.round,
+                nav_failures: fields.nav_failures,
+                taps_skipped: fields.taps_skipped,
+                taps_retried: fields.taps_retried,
+                taps_bisected: fields.taps_bisected,
+                frontiers_visited: fields.frontiers_visited,
+                frontiers_blacklisted: fields.frontiers_blacklisted,
+            },
+            taps_done: fields.taps_done,
+            taps_left: fields.taps_left,
+            exploration_complete: fields.exploration_complete,
+            detail: fields.detail,
+            tour_left: fields.tour_left,
+            frontier_goal: fields.frontier_goal,
+        }
+    }
 }

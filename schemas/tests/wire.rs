@@ -401,3 +401,38 @@ fn sim_and_mission_messages_round_trip_and_are_checked() {
         Err(DecodeError::WrongKind { .. })
     ));
 }
+
+/// MissionProgress holds its counters as one `MissionCounters`, but goes on the wire (and to
+/// JSON, for the operator page) flat, byte for byte as it did before.
+#[test]
+fn mission_progress_keeps_its_flat_layout() {
+    let progress = MissionProgress {
+        stamp_ns: 5,
+        phase: MissionPhase::Exploring,
+        counters: MissionCounters {
+            rounds: 1,
+            taps_skipped: 4,
+            taps_retried: 5,
+            taps_bisected: 6,
+            nav_failures: 7,
+            frontiers_visited: 8,
+            frontiers_blacklisted: 9,
+        },
+        taps_done: 2,
+        taps_left: 3,
+        exploration_complete: false,
+        detail: "d".into(),
+        tour_left: vec![Point2::new(1.0, 2.0)],
+        frontier_goal: Some(Point2::new(3.0, 4.0)),
+    };
+    assert_eq!(
+        hex(&encode(&progress)),
+        "0113050201020304050607080900016401000000000000f03f000000000000004001000000000000084000\
+         00000000001040"
+    );
+    let json = serde_json::to_value(&progress).unwrap();
+    assert_eq!(json["round"], 1);
+    assert_eq!(json["taps_skipped"], 4);
+    assert_eq!(json["frontiers_blacklisted"], 9);
+    assert!(json.get("counters").is_none());
+}
