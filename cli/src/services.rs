@@ -81,7 +81,9 @@ impl ServiceCommand {
     pub fn parse(name: &str, args: &[String]) -> Result<Self, clap::Error> {
         // The launcher puts the shared options after the name too.
         let command = CommonArgs::augment_args(Self::augment_subcommands(
-            clap::Command::new("service").no_binary_name(true),
+            clap::Command::new("service")
+                .bin_name("tapmap service")
+                .no_binary_name(true),
         ));
         let words = std::iter::once(name).chain(args.iter().map(String::as_str));
         let matches = command.try_get_matches_from(words)?;
