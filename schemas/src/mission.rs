@@ -44,7 +44,7 @@ pub struct MissionCounters {
 
 /// The executor's progress, published on `mission/progress` at every change and answered on
 /// query (a late joiner gets the latest). On the wire and in JSON its counters are written out
-/// beside the other fields, in the order the wire has always had ([`ProgressFields`]).
+/// beside the other fields, in the order the wire has always had (`ProgressFields`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(into = "ProgressFields", from = "ProgressFields")]
 pub struct MissionProgress {

@@ -3,8 +3,8 @@
 //! * Every material observation is committed to SQLite ([`store`]) before it is acknowledged;
 //!   writes are idempotent by tap id. Senders deliver observations as queries on
 //!   `material/observation/<tap_id>` and retry until the acknowledgement comes
-//!   ([`tapmap_mapper_client::send_observation`]), so an observation sent while the mapper is down is stored
-//!   once it is back.
+//!   ([`tapmap_mapper_client::send_observation`]), so an observation sent while the mapper is
+//!   down is stored once it is back.
 //! * The whole map is served on the `material/map` queryable (late joiners get everything) and
 //!   each change is published there as a [`MaterialMapUpdate`] with a gap-free sequence number;
 //!   [`tapmap_mapper_client::MapFollower`] re-queries when it sees a gap.

@@ -8,15 +8,13 @@
 //! again (its liveliness token) and every few seconds, it fetches the whole map to catch up, so
 //! nothing missed while the link was down stays missing.
 
-use std::time::Duration;
+use std::{collections::HashSet, time::Duration};
 
-use std::collections::HashSet;
+use tapmap_mapper_client::{MapChange, MapFollower};
 use tapmap_runtime::{
     typed::{self, TypedPublisher, TypedQueryable, TypedSubscriber},
     wall_clock_ns, CancellationToken, RuntimeError, Session, StatusReporter,
 };
-
-use tapmap_mapper_client::{MapChange, MapFollower};
 use tapmap_schemas::{
     CleanClip, Keys, MaterialMap, MaterialMapUpdate, OccupancyGrid, ServiceState,
     StoredObservation, TapId,
@@ -132,10 +130,8 @@ pub(crate) async fn run(
             }
             _ = housekeeping.tick() => {
                 // What could not be stored before (a database error) is taken again from the
-                // copy the follower holds.
-                if replica.held.len() < follower.map().observations.len() {
-                    replica.absorb(follower.map()).await;
-                }
+                // copy the follower holds; what is held already is passed over.
+                replica.absorb(follower.map()).await;
                 replica.fetch_missing_clips().await;
                 replica.flush_grid().await;
                 replica.report(&status);
