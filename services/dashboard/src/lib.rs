@@ -24,7 +24,7 @@ use tapmap_runtime::{
     typed::{self, TypedSubscriber},
     CancellationToken, RuntimeError, Session, StatusReporter,
 };
-use tapmap_schemas::{Keys, MissionProgress, OccupancyGrid, RobotPose, ServiceState};
+use tapmap_schemas::{Keys, MaterialMap, MissionProgress, OccupancyGrid, RobotPose, ServiceState};
 use tokio::sync::broadcast;
 use zenoh::sample::SampleKind;
 
@@ -112,6 +112,15 @@ impl Hub {
 
     pub(crate) fn tap(&self, tap_id: &str) -> Option<TapDetail> {
         self.lock().tap(tap_id)
+    }
+
+    /// Takes in what changed in the followed map (`map`, as it is now): one marker for an
+    /// update, the markers that differ after a whole new map.
+    fn take_map_change(&self, change: &MapChange, map: &MaterialMap) {
+        match change {
+            MapChange::Update(update) => self.change(|state| state.apply_update(update)),
+            MapChange::Whole => self.change(|state| state.apply_map(map)),
+        }
     }
 
     fn set_grid(&self, grid: OccupancyGrid) {
@@ -266,12 +275,10 @@ async fn follow(
             _ = shutdown.cancelled() => break,
             event = follower.event() => {
                 let Some(event) = event else { break };
-                match follower.handle(event).await {
-                    Some(MapChange::Update(update)) => hub.change(|state| state.apply_update(&update)),
-                    Some(MapChange::Whole) => hub.change(|state| state.apply_map(follower.map())),
-                    None => {}
+                if let Some(change) = follower.handle(event).await {
+                    hub.take_map_change(&change, follower.map());
+                    status.set_counter("markers", hub.lock().marker_count() as u64);
                 }
-                status.set_counter("markers", hub.lock().marker_count() as u64);
             }
             Some(received) = grids.recv() => pending_grid = Some(received.message),
             Some(received) = poses.recv() => pending_pose = Some(received.message),

@@ -114,19 +114,10 @@ pub(crate) async fn run(
             _ = shutdown.cancelled() => break,
             event = follower.event() => {
                 let Some(event) = event else { break };
-                match follower.handle(event).await {
-                    Some(MapChange::Update(update)) => {
-                        let update = *update;
-                        replica.absorb_one(StoredObservation {
-                            seq: update.seq,
-                            observation: update.observation,
-                        })
-                        .await;
-                    }
-                    Some(MapChange::Whole) => replica.absorb(follower.map()).await,
-                    None => {}
+                if let Some(change) = follower.handle(event).await {
+                    replica.take_map_change(change, follower.map()).await;
+                    replica.report(&status);
                 }
-                replica.report(&status);
             }
             _ = housekeeping.tick() => {
                 // What could not be stored before (a database error) is taken again from the
@@ -174,6 +165,22 @@ impl Replica {
         status.set_counter("seq", self.map.seq);
         status.set_counter("clean_clips", self.clips);
         status.set_counter("clips_missing", self.clips_missing.len() as u64);
+    }
+
+    /// Takes in what changed in the robot's map (`robot_map`, as it is now): the one new
+    /// observation of an update, or whatever it does not hold of a whole new map.
+    async fn take_map_change(&mut self, change: MapChange, robot_map: &MaterialMap) {
+        match change {
+            MapChange::Update(update) => {
+                let update = *update;
+                let stored = StoredObservation {
+                    seq: update.seq,
+                    observation: update.observation,
+                };
+                self.absorb_one(stored).await;
+            }
+            MapChange::Whole => self.absorb(robot_map).await,
+        }
     }
 
     /// Stores and publishes every observation of `source` this replica does not hold yet.
