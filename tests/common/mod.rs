@@ -17,20 +17,17 @@ impl Stopped {
     /// Waits for the process to exit; true when it succeeded. Panics after `timeout`.
     #[allow(dead_code)] // not every test binary that includes this module waits
     pub fn wait_success(&mut self, timeout: Duration) -> bool {
-        let deadline = Instant::now() + timeout;
-        while Instant::now() < deadline {
-            if let Ok(Some(status)) = self.0.try_wait() {
-                return status.success();
-            }
-            std::thread::sleep(Duration::from_millis(100));
-        }
-        panic!("the process did not end within {timeout:?}");
+        self.wait(timeout).success()
     }
 
     /// SIGTERM (what Ctrl-C does) and wait for the exit. Panics after `timeout`.
     #[allow(dead_code)]
     pub fn stop(mut self, timeout: Duration) -> std::process::ExitStatus {
         let _ = kill(Pid::from_raw(self.0.id() as i32), Signal::SIGTERM);
+        self.wait(timeout)
+    }
+
+    fn wait(&mut self, timeout: Duration) -> std::process::ExitStatus {
         let deadline = Instant::now() + timeout;
         loop {
             if let Ok(Some(status)) = self.0.try_wait() {
@@ -38,7 +35,7 @@ impl Stopped {
             }
             assert!(
                 Instant::now() < deadline,
-                "the process did not stop on SIGTERM"
+                "the process did not end within {timeout:?}"
             );
             std::thread::sleep(Duration::from_millis(50));
         }

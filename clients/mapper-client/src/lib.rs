@@ -142,12 +142,6 @@ impl MapFollower {
         Ok(self)
     }
 
-    /// Fetches the whole map again (after a link came back, say, when no update may follow to
-    /// show the gap). Returns whether the mapper answered.
-    pub async fn resync(&mut self) -> bool {
-        self.requery().await
-    }
-
     async fn requery(&mut self) -> bool {
         match fetch_map_at(&self.session, &self.map_key, self.timeout).await {
             Ok(map) if map.seq >= self.map.seq => {

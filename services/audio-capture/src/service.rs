@@ -201,7 +201,7 @@ pub fn record(
 }
 
 /// The tap head as a pipeline stage: a tap request in, the tap's two-channel clip out.
-struct Capture {
+struct CaptureStage {
     session: Session,
     keys: Keys,
     head: Box<dyn TapHead>,
@@ -209,7 +209,7 @@ struct Capture {
     flagged: u64,
 }
 
-impl Stage for Capture {
+impl Stage for CaptureStage {
     type In = TapRequest;
     type Out = RawClip;
     const COUNTER: &'static str = "taps";
@@ -286,7 +286,7 @@ pub async fn run(
     status
         .set_state(ServiceState::Ready, format!("{} backend", head.name()))
         .await;
-    let mut stage = Capture {
+    let mut stage = CaptureStage {
         session: session.clone(),
         keys,
         head,
