@@ -4,7 +4,7 @@
 //! its class probabilities and its clean audio; a page loaded later gets the whole map at once.
 //! The last screenshot is kept in the test's output (`target/tmp/dashboard*.png`).
 
-mod common;
+use crate::common;
 
 use std::{
     path::{Path, PathBuf},

@@ -22,7 +22,7 @@ fn tapmap() -> Command {
     Command::new(env!("CARGO_BIN_EXE_tapmap"))
 }
 
-mod common;
+use crate::common;
 use common::Stopped as Launcher;
 
 /// `tapmap up --profile PROFILE`; stopped (SIGTERM, then SIGKILL) even when the test fails.

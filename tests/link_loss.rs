@@ -3,7 +3,7 @@
 //! mission goes on, and once the base station is back its replica of the map equals the robot's
 //! within seconds (and its operator page shows it).
 
-mod common;
+use crate::common;
 
 use std::time::{Duration, Instant};
 

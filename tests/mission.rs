@@ -29,7 +29,7 @@ fn world(name: &str) -> PathBuf {
         .join(format!("{name}.yaml"))
 }
 
-mod common;
+use crate::common;
 use common::Stopped as MissionProcess;
 
 fn start_mission(out: &Path, endpoint: &str, extra: &[&str]) -> MissionProcess {

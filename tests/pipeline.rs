@@ -23,7 +23,7 @@ fn tapmap() -> Command {
     Command::new(env!("CARGO_BIN_EXE_tapmap"))
 }
 
-mod common;
+use crate::common;
 use common::Stopped as Launcher;
 
 fn write_profile(dir: &Path, endpoint: &str) -> PathBuf {

@@ -2,7 +2,7 @@
 
 use std::process::Command;
 
-mod common;
+use crate::common;
 
 #[test]
 fn plan_prints_the_documented_json_and_draws_a_png() {

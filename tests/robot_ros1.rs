@@ -4,7 +4,7 @@
 //! planner plans from the ROS map, the executor drives through move_base's actionlib topics and
 //! taps. Needs Debian's ROS 1 packages (`.ci/run` installs them).
 
-mod common;
+use crate::common;
 
 use std::{path::PathBuf, process::Command, time::Duration};
 

@@ -1,16 +1,16 @@
 //! One tap's computing, stage by stage and whole, on a simulated recording:
 //! cut (resample check, clipping and silence), NLMS, MFCC, CNN (the shipped model on the engine
-//! `TAPMAP_ONNXRUNTIME` selects: tract by default), and the whole tap from capture to
+//! `TAPMAP_ENGINE` or `TAPMAP_ONNXRUNTIME` selects: the native one by default), and the whole tap from capture to
 //! observation. The baseline, in the same run, is a copy of the stereo clip.
 //!
-//! `cargo bench -p tapmap --bench tap`; with ONNX Runtime:
+//! `cargo bench -p tapmap --bench tap`; `TAPMAP_ENGINE=tract cargo bench …` for tract; with ONNX Runtime:
 //! `TAPMAP_ONNXRUNTIME=…/libonnxruntime.so.1.x cargo bench -p tapmap --bench tap`.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use std::hint::black_box;
 use tapmap_audio::{synthesise, Material, Nlms, NlmsParams, SynthParams, TapScene};
 use tapmap_audio_capture::{clip::to_clip, Capture};
-use tapmap_classifier::{material_order, observe, ClassifierArgs};
+use tapmap_classifier::{material_order, observe, ClassifierArgs, Engine};
 use tapmap_model::{input::FeatureExtractor, Backend};
 use tapmap_schemas::{CleanClip, Point2, Pose2D, Samples, TapContext, TapId};
 
@@ -27,12 +27,15 @@ fn bench_tap(c: &mut Criterion) {
         rear: recording.clip.channels[1].clone(),
         ground_truth: Some(Material::Wood),
     };
+    let (engine, onnxruntime) = match Backend::from_env() {
+        Backend::OnnxRuntime { library } => (Engine::Native, Some(library)),
+        Backend::Tract => (Engine::Tract, None),
+        Backend::Native => (Engine::Native, None),
+    };
     let args = ClassifierArgs {
         model: None,
-        onnxruntime: match Backend::from_env() {
-            Backend::OnnxRuntime { library } => Some(library),
-            Backend::Tract => None,
-        },
+        engine,
+        onnxruntime,
     };
     let backend = args.backend().name();
     let mut model = args.load_model().expect("the shipped model loads");

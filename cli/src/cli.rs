@@ -39,10 +39,18 @@ pub enum Command {
     /// Write a synthetic data set of tap recordings: DIR/<class>/*.wav (stereo: front, rear).
     Synth(crate::synth_cmd::SynthArgs),
     /// Train the paper's CNN on DIR/<class>/*.wav and write it as ONNX (CPU, reproducible).
+    #[cfg(feature = "train")]
     Train(crate::train_cmd::TrainArgs),
+    /// Train the paper's CNN (needs a build with `--features train`).
+    #[cfg(not(feature = "train"))]
+    Train(crate::unbuilt::NotBuiltArgs),
     /// Score a model (and the SVM baseline) on labelled recordings: accuracy, precision,
     /// recall, confusion matrix.
+    #[cfg(feature = "train")]
     Eval(crate::eval_cmd::EvalArgs),
+    /// Score a model and the SVM baseline (needs a build with `--features train`).
+    #[cfg(not(feature = "train"))]
+    Eval(crate::unbuilt::NotBuiltArgs),
     /// Classify recordings with a model (default: the shipped one).
     Classify(crate::classify_cmd::ClassifyArgs),
     /// Read, export or import the material map held by the mapper.

@@ -2,6 +2,7 @@
 
 pub mod classify_cmd;
 pub mod cli;
+#[cfg(feature = "train")]
 pub mod eval_cmd;
 pub mod features_cmd;
 pub mod launcher;
@@ -13,4 +14,6 @@ pub mod report;
 pub mod services;
 pub mod status;
 pub mod synth_cmd;
+#[cfg(feature = "train")]
 pub mod train_cmd;
+pub mod unbuilt;

@@ -25,6 +25,9 @@ fn main() -> std::process::ExitCode {
     }
 }
 
+#[cfg(not(feature = "train"))]
+const TRAIN: &str = "burn and linfa";
+
 async fn dispatch(cli: Cli) -> anyhow::Result<()> {
     let common = cli.common;
     match cli.command {
@@ -33,8 +36,14 @@ async fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Plan(args) => tapmap::plan_cmd::run(&args),
         Command::Features(args) => tapmap::features_cmd::run(&args),
         Command::Synth(args) => tapmap::synth_cmd::run(&args),
+        #[cfg(feature = "train")]
         Command::Train(args) => tapmap::train_cmd::run(&args),
+        #[cfg(feature = "train")]
         Command::Eval(args) => tapmap::eval_cmd::run(&args),
+        #[cfg(not(feature = "train"))]
+        Command::Train(args) => tapmap::unbuilt::refuse("train", "train", TRAIN, &args.args),
+        #[cfg(not(feature = "train"))]
+        Command::Eval(args) => tapmap::unbuilt::refuse("eval", "train", TRAIN, &args.args),
         Command::Classify(args) => tapmap::classify_cmd::run(&args),
         Command::Mission(args) => tapmap::mission_cmd::run(&args, &common).await,
         Command::Report { runs } => tapmap::report::print_table(&runs),

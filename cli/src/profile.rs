@@ -132,6 +132,16 @@ impl Profile {
         }
         let mut seen = std::collections::HashSet::new();
         for service in &self.services {
+            if service.name == tapmap_schemas::services::ROS_BRIDGE
+                && !ServiceCommand::NAMES.contains(&service.name.as_str())
+            {
+                bail!(
+                    "service {:?} is not in this build: it needs the `ros` feature \
+                     (roslibrust), left out of the default build to keep it quick; run \
+                     `cargo run --release --features ros -- up --profile …`",
+                    service.name
+                );
+            }
             if !ServiceCommand::NAMES.contains(&service.name.as_str()) {
                 bail!(
                     "unknown service {:?} (known: {})",
@@ -204,6 +214,21 @@ mod tests {
         let operator = Profile::load(&deploy.join("operator.toml")).unwrap();
         assert!(base.services.iter().any(|s| s.name == "dashboard"));
         assert!(!operator.router.client_of.is_empty());
+        // The ROS 1 robot's profile needs the ros-bridge (the `ros` feature) and the tap
+        // head's ALSA backend (`hardware`).
+        let ros1 = Profile::load(&deploy.join("robot-ros1.toml"));
+        if cfg!(all(feature = "ros", feature = "hardware")) {
+            let ros1 = ros1.unwrap();
+            assert!(ros1.services.iter().any(|s| s.name == "ros-bridge"));
+        } else {
+            let error = format!("{:#}", ros1.unwrap_err());
+            let expected = if cfg!(feature = "ros") {
+                "alsa"
+            } else {
+                "--features ros"
+            };
+            assert!(error.contains(expected), "{error}");
+        }
         // Every Zenoh file they name parses as a Zenoh configuration.
         for profile in [&robot, &base, &operator] {
             let files = [

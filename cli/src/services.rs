@@ -12,12 +12,13 @@ use tapmap_runtime::{CancellationToken, CommonArgs, Session};
 use tapmap_schemas::Keys;
 
 macro_rules! registry {
-    ($($(#[doc = $doc:literal])* $variant:ident => $krate:ident :: $args:ident;)*) => {
+    ($($(#[doc = $doc:literal])* $(#[cfg($cfg:meta)])? $variant:ident => $krate:ident :: $args:ident;)*) => {
         /// Run one service in this process (what `tapmap up` starts as child processes).
         #[derive(Debug, Subcommand)]
         pub enum ServiceCommand {
             $(
                 $(#[doc = $doc])*
+                $(#[cfg($cfg)])?
                 #[command(name = $krate::SERVICE)]
                 $variant($krate::$args),
             )*
@@ -25,12 +26,12 @@ macro_rules! registry {
 
         impl ServiceCommand {
             /// Every service's name, as `tapmap service` and profiles spell it.
-            pub const NAMES: &'static [&'static str] = &[$($krate::SERVICE),*];
+            pub const NAMES: &'static [&'static str] = &[$($(#[cfg($cfg)])? $krate::SERVICE),*];
 
             /// The service this command runs.
             pub fn name(&self) -> &'static str {
                 match self {
-                    $(Self::$variant(_) => $krate::SERVICE,)*
+                    $($(#[cfg($cfg)])? Self::$variant(_) => $krate::SERVICE,)*
                 }
             }
 
@@ -44,6 +45,7 @@ macro_rules! registry {
                 let name = self.name();
                 match self {
                     $(
+                        $(#[cfg($cfg)])?
                         Self::$variant(args) => $krate::run(session, keys, args, shutdown)
                             .await
                             .with_context(|| format!("{name} failed")),
@@ -72,6 +74,7 @@ registry! {
     /// The operator's live page of the material map (HTTP, server-sent events).
     Dashboard => tapmap_dashboard::DashboardArgs;
     /// A ROS 1 robot in place of the sim: GMapping's map and tf, move_base, the LiDAR.
+    #[cfg(feature = "ros")]
     RosBridge => tapmap_ros_bridge::RosBridgeArgs;
 }
 
@@ -101,7 +104,7 @@ mod tests {
         names.sort_unstable();
         names.dedup();
         assert_eq!(names.len(), ServiceCommand::NAMES.len());
-        assert_eq!(names.len(), 9);
+        assert_eq!(names.len(), if cfg!(feature = "ros") { 9 } else { 8 });
         let command = ServiceCommand::augment_subcommands(clap::Command::new("service"));
         let subcommands: Vec<&str> = command.get_subcommands().map(|c| c.get_name()).collect();
         assert_eq!(subcommands, ServiceCommand::NAMES);

@@ -15,13 +15,11 @@ pub struct Stopped(pub Child);
 
 impl Stopped {
     /// Waits for the process to exit; true when it succeeded. Panics after `timeout`.
-    #[allow(dead_code)] // not every test binary that includes this module waits
     pub fn wait_success(&mut self, timeout: Duration) -> bool {
         self.wait(timeout).success()
     }
 
     /// SIGTERM (what Ctrl-C does) and wait for the exit. Panics after `timeout`.
-    #[allow(dead_code)]
     pub fn stop(mut self, timeout: Duration) -> std::process::ExitStatus {
         let _ = kill(Pid::from_raw(self.0.id() as i32), Signal::SIGTERM);
         self.wait(timeout)
@@ -59,12 +57,10 @@ impl Drop for Stopped {
     }
 }
 
-#[allow(dead_code)]
 pub fn repo() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
-#[allow(dead_code)]
 /// The shipped profile `name`, with `edits` (text replacements) applied, written into `dir`.
 pub fn profile(dir: &Path, name: &str, edits: &[(&str, String)]) -> PathBuf {
     let mut text = std::fs::read_to_string(repo().join("deploy").join(name)).unwrap();
@@ -78,13 +74,11 @@ pub fn profile(dir: &Path, name: &str, edits: &[(&str, String)]) -> PathBuf {
 }
 
 /// `tapmap up --profile PROFILE FLAGS` in `dir`, its output in `dir/log`.
-#[allow(dead_code)]
 pub fn up(dir: &Path, profile: &Path, flags: &[String], log: &str) -> Stopped {
     up_with_env(dir, profile, flags, log, &[])
 }
 
 /// As [`up`], with extra environment variables.
-#[allow(dead_code)]
 pub fn up_with_env(
     dir: &Path,
     profile: &Path,
@@ -109,7 +103,6 @@ pub fn up_with_env(
     Stopped(child)
 }
 
-#[allow(dead_code)]
 /// A client session with one of the shipped logins.
 pub async fn login(dir: &Path, file: &str, endpoint: &str) -> zenoh::Session {
     let mut config = zenoh::Config::from_file(dir.join("deploy/zenoh").join(file)).unwrap();
@@ -126,7 +119,6 @@ pub async fn login(dir: &Path, file: &str, endpoint: &str) -> zenoh::Session {
     }
 }
 
-#[allow(dead_code)]
 /// Polls `probe` every 200 ms until it gives a value; panics after `timeout`.
 pub async fn wait_for<T>(
     what: &str,
@@ -145,7 +137,6 @@ pub async fn wait_for<T>(
 
 /// The shipped Zenoh router and login files, copied to `dir/deploy/zenoh` (where the profiles
 /// name them, relative to the launcher's working directory).
-#[allow(dead_code)]
 pub fn copy_zenoh_files(dir: &Path) {
     std::fs::create_dir_all(dir.join("deploy/zenoh")).unwrap();
     for entry in std::fs::read_dir(repo().join("deploy/zenoh")).unwrap() {
@@ -160,7 +151,6 @@ pub fn copy_zenoh_files(dir: &Path) {
 
 /// The pid `service` reports on its status key, once it is alive and answering (and, with
 /// `not`, once it is another process than that one). Panics after `timeout`.
-#[allow(dead_code)]
 pub async fn service_pid(
     session: &zenoh::Session,
     keys: &tapmap_schemas::Keys,
@@ -187,7 +177,6 @@ pub async fn service_pid(
 }
 
 /// A client of the router at `endpoint`, once it answers. Panics after `timeout`.
-#[allow(dead_code)]
 pub async fn connect(endpoint: &str, timeout: Duration) -> zenoh::Session {
     let deadline = Instant::now() + timeout;
     loop {
@@ -202,7 +191,6 @@ pub async fn connect(endpoint: &str, timeout: Duration) -> zenoh::Session {
 }
 
 /// The JSON a `tapmap … --json` command printed; panics with its stderr when it failed.
-#[allow(dead_code)]
 pub fn json_output(output: &std::process::Output) -> serde_json::Value {
     assert!(
         output.status.success(),

@@ -5,6 +5,7 @@
 //! III-B ([`nlms`]) and the features of Section IV-2, MFCC exactly as librosa computes them
 //! ([`mfcc`]).
 
+pub mod kernels;
 pub mod mfcc;
 pub mod nlms;
 pub mod synth;

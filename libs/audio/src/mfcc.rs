@@ -5,11 +5,22 @@
 //! first 40 coefficients. Checked against vectors from librosa in `tests/parity.rs`.
 //!
 //! The FFT plan, the window, the mel filterbank (stored sparsely: each band is a short run of
-//! bins) and the DCT matrix are built once in [`Mfcc::new`].
+//! bins) and the DCT matrix are built once in [`Mfcc::new`] (in f64, then kept in f32).
+//!
+//! The arithmetic is f32, as librosa's is for float32 audio (its STFT is complex64). Samples
+//! smaller than [`FLUSH_BELOW`] are taken as zero: the decaying tail of a tap reaches
+//! subnormal floats, which cost a hundred times a normal one in every FFT butterfly, while what
+//! they could add to any band is some 40 orders of magnitude under `power_to_db`'s floor, so
+//! the result does not change.
 
 use std::sync::Arc;
 
 use realfft::{num_complex::Complex, RealFftPlanner, RealToComplex};
+
+use crate::kernels::dot;
+
+/// Samples of smaller magnitude are taken as zero (see the module's note on subnormals).
+pub const FLUSH_BELOW: f32 = 1e-20;
 
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct MfccSettings {
@@ -65,16 +76,16 @@ impl Features {
 #[derive(Debug, Clone)]
 struct Band {
     first: usize,
-    weights: Vec<f64>,
+    weights: Vec<f32>,
 }
 
 pub struct Mfcc {
     settings: MfccSettings,
-    fft: Arc<dyn RealToComplex<f64>>,
-    window: Vec<f64>,
+    fft: Arc<dyn RealToComplex<f32>>,
+    window: Vec<f32>,
     bands: Vec<Band>,
     /// n_mfcc × n_mels, orthonormal DCT-II rows.
-    dct: Vec<f64>,
+    dct: Vec<f32>,
 }
 
 impl std::fmt::Debug for Mfcc {
@@ -139,7 +150,7 @@ fn mel_bands(sample_rate_hz: f64, n_fft: usize, n_mels: usize) -> Vec<Band> {
                 (Some(&(first, _)), Some(&(last, _))) => {
                     let mut dense = vec![0.0; last - first + 1];
                     for (bin, weight) in &weights {
-                        dense[bin - first] = *weight;
+                        dense[bin - first] = *weight as f32;
                     }
                     Band {
                         first,
@@ -174,10 +185,12 @@ impl Mfcc {
                 "n_mfcc {n_mfcc} must be 1..={n_mels}, top_db {top_db} non-negative"
             )));
         }
-        let fft = RealFftPlanner::<f64>::new().plan_fft_forward(n_fft);
+        let fft = RealFftPlanner::<f32>::new().plan_fft_forward(n_fft);
         // Periodic Hann (scipy.signal.get_window('hann', n_fft, fftbins=True)).
         let window = (0..n_fft)
-            .map(|n| 0.5 - 0.5 * (2.0 * std::f64::consts::PI * n as f64 / n_fft as f64).cos())
+            .map(|n| {
+                (0.5 - 0.5 * (2.0 * std::f64::consts::PI * n as f64 / n_fft as f64).cos()) as f32
+            })
             .collect();
         let mut dct = vec![0.0; n_mfcc * n_mels];
         for k in 0..n_mfcc {
@@ -187,9 +200,9 @@ impl Mfcc {
                 (2.0 / n_mels as f64).sqrt()
             };
             for n in 0..n_mels {
-                dct[k * n_mels + n] = scale
+                dct[k * n_mels + n] = (scale
                     * (std::f64::consts::PI * k as f64 * (2 * n + 1) as f64 / (2 * n_mels) as f64)
-                        .cos();
+                        .cos()) as f32;
             }
         }
         Ok(Self {
@@ -229,20 +242,25 @@ impl Mfcc {
         let frames = self.frames_for(samples.len());
         let pad = n_fft / 2;
         // Zero padding on both sides (librosa ≥ 0.10's pad_mode='constant').
-        let mut padded = vec![0.0f64; samples.len() + 2 * pad];
-        for (p, s) in padded[pad..].iter_mut().zip(samples) {
-            *p = *s as f64;
+        let mut padded = vec![0.0f32; samples.len() + 2 * pad];
+        for (p, &s) in padded[pad..].iter_mut().zip(samples) {
+            *p = if s.abs() < FLUSH_BELOW { 0.0 } else { s };
         }
         let mut input = self.fft.make_input_vec();
-        let mut spectrum: Vec<Complex<f64>> = self.fft.make_output_vec();
+        let mut spectrum: Vec<Complex<f32>> = self.fft.make_output_vec();
         let mut scratch = self.fft.make_scratch_vec();
-        let mut power = vec![0.0f64; spectrum.len()];
-        let mut log_mel = vec![0.0f64; n_mels * frames];
-        for frame in 0..frames {
+        let mut power = vec![0.0f32; spectrum.len()];
+        // Frame-major, so that each frame's DCT is a dot product over contiguous bands.
+        let mut log_mel = vec![0.0f32; frames * n_mels];
+        for (frame, frame_log_mel) in log_mel.chunks_exact_mut(n_mels).enumerate() {
             let start = frame * hop;
-            let source = padded.get(start..start + n_fft);
-            for (i, x) in input.iter_mut().enumerate() {
-                *x = source.map_or(0.0, |s| s[i]) * self.window[i];
+            match padded.get(start..start + n_fft) {
+                Some(source) => {
+                    for ((x, s), w) in input.iter_mut().zip(source).zip(&self.window) {
+                        *x = s * w;
+                    }
+                }
+                None => input.fill(0.0),
             }
             // The plan's lengths are its own; a failure here would be a bug in this function.
             if self
@@ -255,30 +273,19 @@ impl Mfcc {
             for (p, c) in power.iter_mut().zip(&spectrum) {
                 *p = c.norm_sqr();
             }
-            for (band, mel) in self.bands.iter().enumerate() {
-                let energy: f64 = mel
-                    .weights
-                    .iter()
-                    .zip(&power[mel.first..])
-                    .map(|(w, p)| w * p)
-                    .sum();
-                log_mel[band * frames + frame] = 10.0 * energy.max(1e-10).log10();
+            for (value, mel) in frame_log_mel.iter_mut().zip(&self.bands) {
+                let energy = dot(&mel.weights, &power[mel.first..]);
+                *value = 10.0 * energy.max(1e-10).log10();
             }
         }
-        let ceiling = log_mel.iter().copied().fold(f64::NEG_INFINITY, f64::max) - top_db;
+        let ceiling = log_mel.iter().copied().fold(f32::NEG_INFINITY, f32::max) - top_db as f32;
         for value in &mut log_mel {
             *value = value.max(ceiling);
         }
         let mut values = vec![0.0f32; n_mfcc * frames];
-        for k in 0..n_mfcc {
-            let row = &self.dct[k * n_mels..(k + 1) * n_mels];
-            for frame in 0..frames {
-                let sum: f64 = row
-                    .iter()
-                    .enumerate()
-                    .map(|(band, c)| c * log_mel[band * frames + frame])
-                    .sum();
-                values[k * frames + frame] = sum as f32;
+        for (k, row) in self.dct.chunks_exact(n_mels).enumerate() {
+            for (frame, frame_log_mel) in log_mel.chunks_exact(n_mels).enumerate() {
+                values[k * frames + frame] = dot(row, frame_log_mel);
             }
         }
         Ok(Features {
@@ -309,9 +316,9 @@ mod tests {
         for a in 0..5 {
             for b in 0..5 {
                 let dot: f64 = (0..n)
-                    .map(|i| mfcc.dct[a * n + i] * mfcc.dct[b * n + i])
+                    .map(|i| mfcc.dct[a * n + i] as f64 * mfcc.dct[b * n + i] as f64)
                     .sum();
-                assert!((dot - if a == b { 1.0 } else { 0.0 }).abs() < 1e-12);
+                assert!((dot - if a == b { 1.0 } else { 0.0 }).abs() < 1e-6);
             }
         }
     }

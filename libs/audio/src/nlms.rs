@@ -129,45 +129,31 @@ impl Nlms {
             double_talk_ratio,
             power_window,
         } = self.params;
-        let mut output = Vec::with_capacity(front.len());
-        // u · u over the filter's reach, and short-term powers, kept as running sums (in f64,
-        // so a long clip's adds and subtracts do not drift).
-        let mut reference_power = 0.0f64;
-        let (mut front_power, mut rear_power) = (0.0f64, 0.0f64);
-        let (mut quiet_in, mut quiet_out) = (0.0f64, 0.0f64);
-        let mut double_talk_samples = 0;
-        for n in 0..front.len() {
-            reference_power += (rear[n] as f64).powi(2);
-            if n >= filter_len {
-                reference_power -= (rear[n - filter_len] as f64).powi(2);
-            }
-            front_power += (front[n] as f64).powi(2);
-            rear_power += (rear[n] as f64).powi(2);
-            if n >= power_window {
-                front_power -= (front[n - power_window] as f64).powi(2);
-                rear_power -= (rear[n - power_window] as f64).powi(2);
-            }
-            // y = w · u, with u[k] = rear[n − k] (zero before the clip).
-            let reach = filter_len.min(n + 1);
-            let mut estimate = 0.0f32;
-            for k in 0..reach {
-                estimate += self.weights[k] * rear[n - k];
-            }
-            let error = front[n] - estimate;
-            output.push(error);
-            let double_talk = double_talk_ratio > 0.0
-                && front_power > double_talk_ratio as f64 * rear_power.max(f64::MIN_POSITIVE);
-            if double_talk {
-                double_talk_samples += 1;
-                continue;
-            }
-            quiet_in += (front[n] as f64).powi(2);
-            quiet_out += (error as f64).powi(2);
-            let gain = step_size * error / (regularisation + reference_power.max(0.0) as f32);
-            for k in 0..reach {
-                self.weights[k] += gain * rear[n - k];
-            }
-        }
+        // The reference with `filter_len − 1` zeros in front: the window `padded[n..n + L]` is
+        // rear[n − L + 1 ..= n] (zero before the clip), and the weights are held reversed for
+        // the clip (`reversed[j] = w[L − 1 − j]`), so the filter and its update are dot
+        // products and axpys over contiguous slices, which vectorise.
+        let mut padded = vec![0.0f32; filter_len - 1 + rear.len()];
+        padded[filter_len - 1..].copy_from_slice(rear);
+        self.weights.reverse();
+        let totals = adapt(
+            &mut self.weights,
+            front,
+            &padded,
+            Adaptation {
+                step_size,
+                regularisation,
+                double_talk_ratio,
+                power_window,
+            },
+        );
+        self.weights.reverse();
+        let Totals {
+            output,
+            quiet_in,
+            quiet_out,
+            double_talk_samples,
+        } = totals;
         let noise_reduction_db = if quiet_in > 0.0 && quiet_out > 0.0 {
             (10.0 * (quiet_in / quiet_out).log10()) as f32
         } else {
@@ -178,5 +164,78 @@ impl Nlms {
             noise_reduction_db,
             double_talk_samples,
         })
+    }
+}
+
+#[derive(Debug, Clone, Copy)]
+struct Adaptation {
+    step_size: f32,
+    regularisation: f32,
+    double_talk_ratio: f32,
+    power_window: usize,
+}
+
+struct Totals {
+    output: Vec<f32>,
+    quiet_in: f64,
+    quiet_out: f64,
+    double_talk_samples: usize,
+}
+
+/// The NLMS loop over one clip, `reversed` the weights in reversed order and `padded` the
+/// reference with `reversed.len() − 1` leading zeros. Compiled for the CPU's widest vectors
+/// (chosen once at run time) as well as for the baseline target.
+#[multiversion::multiversion(targets(
+    "x86_64+avx512f+avx512vl+avx2+fma",
+    "x86_64+avx2+fma",
+    "aarch64+neon"
+))]
+fn adapt(reversed: &mut [f32], front: &[f32], padded: &[f32], settings: Adaptation) -> Totals {
+    let Adaptation {
+        step_size,
+        regularisation,
+        double_talk_ratio,
+        power_window,
+    } = settings;
+    let filter_len = reversed.len();
+    let rear = &padded[filter_len - 1..];
+    let mut output = Vec::with_capacity(front.len());
+    // u · u over the filter's reach, and short-term powers, kept as running sums (in f64, so a
+    // long clip's adds and subtracts do not drift).
+    let mut reference_power = 0.0f64;
+    let (mut front_power, mut rear_power) = (0.0f64, 0.0f64);
+    let (mut quiet_in, mut quiet_out) = (0.0f64, 0.0f64);
+    let mut double_talk_samples = 0;
+    for n in 0..front.len() {
+        reference_power += (rear[n] as f64).powi(2);
+        if n >= filter_len {
+            reference_power -= (rear[n - filter_len] as f64).powi(2);
+        }
+        front_power += (front[n] as f64).powi(2);
+        rear_power += (rear[n] as f64).powi(2);
+        if n >= power_window {
+            front_power -= (front[n - power_window] as f64).powi(2);
+            rear_power -= (rear[n - power_window] as f64).powi(2);
+        }
+        // y = w · u, with u[k] = rear[n − k] (zero before the clip).
+        let window = &padded[n..n + filter_len];
+        let error = front[n] - crate::kernels::dot(reversed, window);
+        output.push(error);
+        let double_talk = double_talk_ratio > 0.0
+            && front_power > double_talk_ratio as f64 * rear_power.max(f64::MIN_POSITIVE);
+        if double_talk {
+            double_talk_samples += 1;
+            continue;
+        }
+        quiet_in += (front[n] as f64).powi(2);
+        quiet_out += (error as f64).powi(2);
+        let gain = step_size * error / (regularisation + reference_power.max(0.0) as f32);
+        crate::kernels::axpy(reversed, gain, window);
+    }
+    Totals {
+        output,
+        quiet_in,
+        quiet_out,
+        double_talk_samples,
     }
 }

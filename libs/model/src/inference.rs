@@ -1,13 +1,16 @@
-//! The CNN run from its ONNX file through `ort`, on one of two backends chosen once per process:
+//! The CNN run from its ONNX file on one of three engines:
 //!
-//! * [`Backend::Tract`] (the default): `ort-tract`, a pure-Rust ONNX engine behind ort's API.
-//!   It builds from crates.io alone, with nothing to download or install.
+//! * [`Backend::Native`] (the default): tapmap's own engine ([`crate::native`]), written for
+//!   small feed-forward CNNs such as the paper's; a fraction of a millisecond per tap.
+//! * [`Backend::Tract`]: `ort-tract`, a pure-Rust general ONNX engine behind ort's API, for
+//!   graphs with operators the native engine does not have (the `tract` feature).
 //! * [`Backend::OnnxRuntime`]: Microsoft's ONNX Runtime, loaded at run time from a shared
 //!   library, e.g. the `libonnxruntime.so.*` that the PyPI `onnxruntime` wheel ships under
-//!   `site-packages/onnxruntime/capi/`. About 4× faster per inference here; see the README.
+//!   `site-packages/onnxruntime/capi/`.
 //!
-//! Both go through the same `ort::Session` code: the backend only decides which `OrtApi` table
-//! ort calls into.
+//! Nothing is downloaded or installed for the first two. Tract and ONNX Runtime go through the
+//! same `ort::Session` code: the backend only decides which `OrtApi` table ort calls into
+//! (one per process).
 
 use std::{
     path::{Path, PathBuf},
@@ -18,29 +21,34 @@ use ort::{session::Session, value::TensorRef};
 
 use crate::{
     metadata::{model_id, read_metadata, ModelError, ModelInfo},
+    native::Network,
     Features,
 };
 
 /// Which engine runs the ONNX graph.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Backend {
+    Native,
     Tract,
     OnnxRuntime { library: PathBuf },
 }
 
 impl Backend {
-    /// `TAPMAP_ONNXRUNTIME=/path/to/libonnxruntime.so.X` selects ONNX Runtime; otherwise tract.
+    /// `TAPMAP_ONNXRUNTIME=/path/to/libonnxruntime.so.X` selects ONNX Runtime,
+    /// `TAPMAP_ENGINE=tract` tract; otherwise the native engine.
     pub fn from_env() -> Self {
         match std::env::var_os("TAPMAP_ONNXRUNTIME") {
             Some(path) if !path.is_empty() => Self::OnnxRuntime {
                 library: PathBuf::from(path),
             },
-            _ => Self::Tract,
+            _ if std::env::var("TAPMAP_ENGINE").is_ok_and(|e| e == "tract") => Self::Tract,
+            _ => Self::Native,
         }
     }
 
     pub fn name(&self) -> &'static str {
         match self {
+            Self::Native => "native",
             Self::Tract => "tract",
             Self::OnnxRuntime { .. } => "onnxruntime",
         }
@@ -73,7 +81,18 @@ fn engine(backend: &Backend) -> Result<&'static Engine, ModelError> {
 
 fn start_engine(backend: &Backend) -> Result<Engine, String> {
     let api = match backend {
+        Backend::Native => return Err("the native engine does not run through ort".into()),
+        #[cfg(feature = "tract")]
         Backend::Tract => ort_tract::api(),
+        #[cfg(not(feature = "tract"))]
+        Backend::Tract => {
+            return Err(
+                "this build has no tract engine: it needs the `tract` feature \
+                        (cargo run --release --features tract -- …); the native engine or \
+                        ONNX Runtime (--onnxruntime) need none"
+                    .into(),
+            )
+        }
         Backend::OnnxRuntime { library } => onnxruntime_api(library)?,
     };
     if !ort::set_api(api) {
@@ -140,8 +159,13 @@ pub struct Prediction {
 pub struct CnnModel {
     info: ModelInfo,
     model_id: String,
-    session: Session,
+    runner: Runner,
     shape: [usize; 4],
+}
+
+enum Runner {
+    Native(Network),
+    Ort(Box<Session>),
 }
 
 impl std::fmt::Debug for CnnModel {
@@ -149,6 +173,13 @@ impl std::fmt::Debug for CnnModel {
         f.debug_struct("CnnModel")
             .field("model_id", &self.model_id)
             .field("classes", &self.info.classes)
+            .field(
+                "engine",
+                &match self.runner {
+                    Runner::Native(_) => "native",
+                    Runner::Ort(_) => "ort",
+                },
+            )
             .finish_non_exhaustive()
     }
 }
@@ -174,31 +205,37 @@ impl CnnModel {
         backend: &Backend,
     ) -> Result<Self, ModelError> {
         let info = read_metadata(bytes, path)?;
-        let engine = engine(backend)?;
         let unsupported = |reason: String| ModelError::Unsupported {
             path: path.to_string(),
             reason,
         };
-        let mut builder = Session::builder(&engine.environment)
-            .map_err(|e| unsupported(e.to_string()))?
-            .with_intra_threads(1)
-            .map_err(|e| unsupported(e.to_string()))?;
-        let session = builder
-            .commit_from_memory(bytes)
-            .map_err(|e| unsupported(format!("{} cannot load it: {e}", backend.name())))?;
-        if session.inputs().len() != 1 || session.outputs().len() != 1 {
-            return Err(unsupported(format!(
-                "{} inputs and {} outputs; a tapmap model has one of each",
-                session.inputs().len(),
-                session.outputs().len()
-            )));
-        }
         let features = info.features;
+        let shape = [1, 1, features.mfcc.n_mfcc, features.frames];
+        let runner = match backend {
+            Backend::Native => Runner::Native(Network::from_onnx(bytes, &shape).map_err(|e| {
+                unsupported(format!(
+                    "the native engine cannot run it: {e} (TAPMAP_ENGINE=tract runs any ONNX \
+                     graph)"
+                ))
+            })?),
+            Backend::Tract | Backend::OnnxRuntime { .. } => {
+                Runner::Ort(Box::new(ort_session(bytes, backend).map_err(unsupported)?))
+            }
+        };
+        if let Runner::Native(network) = &runner {
+            if network.output_shape().iter().product::<usize>() != info.classes.len() {
+                return Err(unsupported(format!(
+                    "it outputs {:?} for {} classes",
+                    network.output_shape(),
+                    info.classes.len()
+                )));
+            }
+        }
         Ok(Self {
             model_id: model_id(name, bytes),
-            shape: [1, 1, features.mfcc.n_mfcc, features.frames],
+            shape,
             info,
-            session,
+            runner,
         })
     }
 
@@ -223,22 +260,24 @@ impl CnnModel {
                 features.n_mfcc, features.frames, expected.mfcc.n_mfcc, expected.frames
             )));
         }
-        let input = TensorRef::from_array_view((self.shape, features.values.as_slice()))
-            .map_err(|e| self.inference_error(e.to_string()))?;
-        let outputs = self
-            .session
-            .run(ort::inputs![input])
-            .map_err(|e| ModelError::Inference {
-                model_id: self.model_id.clone(),
-                reason: e.to_string(),
-            })?;
-        let (_, logits) =
-            outputs[0]
-                .try_extract_tensor::<f32>()
-                .map_err(|e| ModelError::Inference {
-                    model_id: self.model_id.clone(),
-                    reason: e.to_string(),
-                })?;
+        let logits = match &mut self.runner {
+            Runner::Native(network) => {
+                network
+                    .run(&features.values)
+                    .map_err(|reason| ModelError::Inference {
+                        model_id: self.model_id.clone(),
+                        reason,
+                    })?
+            }
+            Runner::Ort(session) => {
+                ort_run(session, self.shape, &features.values).map_err(|reason| {
+                    ModelError::Inference {
+                        model_id: self.model_id.clone(),
+                        reason,
+                    }
+                })?
+            }
+        };
         if logits.len() != self.info.classes.len() {
             let reason = format!(
                 "{} outputs for {} classes",
@@ -250,7 +289,7 @@ impl CnnModel {
                 reason,
             });
         }
-        let probabilities = softmax(logits);
+        let probabilities = softmax(&logits);
         let top = argmax(&probabilities);
         Ok(Prediction { probabilities, top })
     }
@@ -261,6 +300,54 @@ impl CnnModel {
             reason,
         }
     }
+}
+
+/// A session of ort's, on tract or ONNX Runtime.
+fn ort_session(bytes: &[u8], backend: &Backend) -> Result<Session, String> {
+    let engine = engine(backend).map_err(|e| e.to_string())?;
+    let mut builder = Session::builder(&engine.environment)
+        .map_err(|e| e.to_string())?
+        .with_intra_threads(1)
+        .map_err(|e| e.to_string())?;
+    let session = builder
+        .commit_from_memory(bytes)
+        .map_err(|e| format!("{} cannot load it: {e}", backend.name()))?;
+    if session.inputs().len() != 1 || session.outputs().len() != 1 {
+        return Err(format!(
+            "{} inputs and {} outputs; a tapmap model has one of each",
+            session.inputs().len(),
+            session.outputs().len()
+        ));
+    }
+    Ok(session)
+}
+
+fn ort_run(session: &mut Session, shape: [usize; 4], values: &[f32]) -> Result<Vec<f32>, String> {
+    let input = TensorRef::from_array_view((shape, values)).map_err(|e| e.to_string())?;
+    let outputs = session
+        .run(ort::inputs![input])
+        .map_err(|e| e.to_string())?;
+    let (_, logits) = outputs[0]
+        .try_extract_tensor::<f32>()
+        .map_err(|e| e.to_string())?;
+    Ok(logits.to_vec())
+}
+
+#[cfg(all(test, feature = "tract"))]
+pub(crate) fn ort_session_for_tests(bytes: &[u8], backend: &Backend) -> Result<Session, String> {
+    ort_session(bytes, backend)
+}
+
+#[cfg(all(test, feature = "tract"))]
+pub(crate) fn ort_run_for_tests(
+    session: &mut Session,
+    shape: &[usize],
+    values: &[f32],
+) -> Vec<f32> {
+    let input = TensorRef::from_array_view((shape.to_vec(), values)).expect("input");
+    let outputs = session.run(ort::inputs![input]).expect("run");
+    let (_, output) = outputs[0].try_extract_tensor::<f32>().expect("output");
+    output.to_vec()
 }
 
 /// Numerically stable softmax (the model exports logits; see the training crate).

@@ -6,6 +6,7 @@
 pub mod inference;
 pub mod input;
 pub mod metadata;
+pub mod native;
 
 pub use inference::{Backend, CnnModel, Prediction};
 pub use metadata::{FeatureSettings, ModelError, ModelInfo};

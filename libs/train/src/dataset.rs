@@ -162,13 +162,41 @@ pub fn features_of(
     examples: &[Example],
     mut progress: impl FnMut(),
 ) -> Result<FeatureSet, TrainError> {
+    // Every core reads and featurises its share of the files; the results come back in the
+    // examples' order, and the first unusable file (in that order) is the error.
+    let workers = std::thread::available_parallelism()
+        .map_or(1, |n| n.get())
+        .min(examples.len().max(1));
+    let mut results: Vec<Option<Result<Features, TrainError>>> =
+        (0..examples.len()).map(|_| None).collect();
+    std::thread::scope(|scope| {
+        let (sender, receiver) = std::sync::mpsc::channel();
+        for worker in 0..workers {
+            let sender = sender.clone();
+            scope.spawn(move || {
+                for (index, example) in examples.iter().enumerate().skip(worker).step_by(workers) {
+                    let result = read_wav(&example.path)
+                        .map_err(TrainError::from)
+                        .and_then(|clip| Ok(extractor.from_clip(&example.path, &clip)?));
+                    if sender.send((index, result)).is_err() {
+                        return;
+                    }
+                }
+            });
+        }
+        drop(sender);
+        for (index, result) in receiver {
+            results[index] = Some(result);
+            progress();
+        }
+    });
     let mut features = Vec::with_capacity(examples.len());
-    let mut labels = Vec::with_capacity(examples.len());
-    for example in examples {
-        let clip = read_wav(&example.path)?;
-        features.push(extractor.from_clip(&example.path, &clip)?);
-        labels.push(example.class);
-        progress();
+    for result in results {
+        match result {
+            Some(result) => features.push(result?),
+            None => unreachable!("every example is featurised by one worker"),
+        }
     }
+    let labels = examples.iter().map(|example| example.class).collect();
     Ok(FeatureSet { features, labels })
 }

@@ -39,19 +39,33 @@ pub struct ClassifierArgs {
     /// The ONNX model (from `tapmap train`); default: the shipped tapmap-default model.
     #[arg(long)]
     pub model: Option<PathBuf>,
-    /// Run the model on ONNX Runtime loaded from this shared library instead of the built-in
-    /// tract engine (e.g. site-packages/onnxruntime/capi/libonnxruntime.so.1.*).
+    /// The built-in engine that runs the model: `native` (tapmap's own, for small CNNs such as
+    /// the paper's; the fastest) or `tract` (a general ONNX engine, for graphs with operators
+    /// the native one lacks; in builds with the `tract` feature).
+    #[arg(long, env = "TAPMAP_ENGINE", value_enum, default_value_t = Engine::Native)]
+    pub engine: Engine,
+    /// Run the model on ONNX Runtime loaded from this shared library instead of a built-in
+    /// engine (e.g. site-packages/onnxruntime/capi/libonnxruntime.so.1.*).
     #[arg(long, env = "TAPMAP_ONNXRUNTIME")]
     pub onnxruntime: Option<PathBuf>,
 }
 
+/// The built-in inference engines.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, clap::ValueEnum)]
+pub enum Engine {
+    #[default]
+    Native,
+    Tract,
+}
+
 impl ClassifierArgs {
     pub fn backend(&self) -> Backend {
-        match &self.onnxruntime {
-            Some(library) => Backend::OnnxRuntime {
+        match (&self.onnxruntime, self.engine) {
+            (Some(library), _) => Backend::OnnxRuntime {
                 library: library.clone(),
             },
-            None => Backend::Tract,
+            (None, Engine::Native) => Backend::Native,
+            (None, Engine::Tract) => Backend::Tract,
         }
     }
 
