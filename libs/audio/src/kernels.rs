@@ -1,38 +1,45 @@
-//! The inner loops the per-tap work spends its time in, written so that the compiler
-//! vectorises them: a dot product with independent partial sums (a float sum in order would
-//! be one long dependency chain that cannot use the vector lanes) and an axpy. They are
-//! `#[inline(always)]` so that a caller compiled for wider vectors (see `multiversion` in
-//! [`crate::nlms`]) gets them at its own width.
+//! The inner loops the per-tap work spends its time in: a dot product and an axpy.
+//!
+//! [`dot`] and [`axpy`] are portable, written so that the compiler vectorises them (partial
+//! sums kept apart: a float sum in order is one dependency chain that cannot use the vector
+//! lanes) and `#[inline(always)]`, so that a caller compiled for wider vectors gets them at its
+//! own width. The compiler splits a reduction's partial sums into pairs, though, so on x86-64
+//! [`avx2`] has the same two written with AVX2 + FMA intrinsics; [`Kernels`] lets one loop be
+//! compiled with either ([`Portable`] or [`Avx2`]), chosen at run time.
 
-/// Partial sums kept apart: two 256-bit registers' worth, enough to hide an add's latency.
-const LANES: usize = 16;
+/// Partial sums kept apart: one 256-bit register's worth (the compiler keeps an array of
+/// eight as one vector; wider arrays it splits into pairs).
+const LANES: usize = 8;
 
 /// `a · b` over the shorter of the two.
 #[inline(always)]
 pub fn dot(a: &[f32], b: &[f32]) -> f32 {
     let len = a.len().min(b.len());
     let (a, b) = (&a[..len], &b[..len]);
-    let mut partial = [0.0f32; LANES];
-    let mut a_chunks = a.chunks_exact(LANES);
-    let mut b_chunks = b.chunks_exact(LANES);
+    let mut front = [0.0f32; LANES];
+    let mut back = [0.0f32; LANES];
+    let mut a_chunks = a.chunks_exact(2 * LANES);
+    let mut b_chunks = b.chunks_exact(2 * LANES);
     for (x, y) in a_chunks.by_ref().zip(b_chunks.by_ref()) {
+        let (x0, x1) = x.split_at(LANES);
+        let (y0, y1) = y.split_at(LANES);
         for lane in 0..LANES {
-            partial[lane] += x[lane] * y[lane];
+            front[lane] += x0[lane] * y0[lane];
+        }
+        for lane in 0..LANES {
+            back[lane] += x1[lane] * y1[lane];
         }
     }
     let mut sum = 0.0f32;
     for (x, y) in a_chunks.remainder().iter().zip(b_chunks.remainder()) {
         sum += x * y;
     }
-    // Pairwise, as a vector reduction would.
-    let mut width = LANES;
-    while width > 1 {
-        width /= 2;
-        for lane in 0..width {
-            partial[lane] += partial[lane + width];
-        }
+    for lane in 0..LANES {
+        front[lane] += back[lane];
     }
-    partial[0] + sum
+    // Pairwise, as a vector reduction would.
+    let [p0, p1, p2, p3, p4, p5, p6, p7] = front;
+    ((p0 + p4) + (p2 + p6)) + ((p1 + p5) + (p3 + p7)) + sum
 }
 
 /// `y ← y + a x` over the shorter of the two.
@@ -40,6 +47,194 @@ pub fn dot(a: &[f32], b: &[f32]) -> f32 {
 pub fn axpy(y: &mut [f32], a: f32, x: &[f32]) {
     for (y, x) in y.iter_mut().zip(x) {
         *y += a * x;
+    }
+}
+
+/// The inner loops as a type, so that a hot loop generic over it is compiled once per
+/// instruction set.
+pub trait Kernels {
+    fn dot(a: &[f32], b: &[f32]) -> f32;
+    fn axpy(y: &mut [f32], a: f32, x: &[f32]);
+    /// `w ← w + a x`, then `w · y`, in one pass over `w` (all four the same length).
+    fn axpy_dot(w: &mut [f32], a: f32, x: &[f32], y: &[f32]) -> f32;
+}
+
+/// The portable kernels.
+pub struct Portable;
+
+impl Kernels for Portable {
+    #[inline(always)]
+    fn dot(a: &[f32], b: &[f32]) -> f32 {
+        dot(a, b)
+    }
+
+    #[inline(always)]
+    fn axpy(y: &mut [f32], a: f32, x: &[f32]) {
+        axpy(y, a, x)
+    }
+
+    #[inline(always)]
+    fn axpy_dot(w: &mut [f32], a: f32, x: &[f32], y: &[f32]) -> f32 {
+        axpy(w, a, x);
+        dot(w, y)
+    }
+}
+
+/// AVX2 + FMA kernels. Only for code that runs after [`Avx2::available`] said yes: the loop
+/// that uses them must itself be compiled with `#[target_feature(enable = "avx2,fma")]`.
+#[cfg(target_arch = "x86_64")]
+pub struct Avx2;
+
+#[cfg(target_arch = "x86_64")]
+impl Avx2 {
+    pub fn available() -> bool {
+        std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+impl Kernels for Avx2 {
+    #[inline(always)]
+    fn dot(a: &[f32], b: &[f32]) -> f32 {
+        // SAFETY: `Avx2` is used only where `Avx2::available()` holds (see the type's doc).
+        unsafe { avx2::dot(a, b) }
+    }
+
+    #[inline(always)]
+    fn axpy(y: &mut [f32], a: f32, x: &[f32]) {
+        // SAFETY: as above.
+        unsafe { avx2::axpy(y, a, x) }
+    }
+
+    #[inline(always)]
+    fn axpy_dot(w: &mut [f32], a: f32, x: &[f32], y: &[f32]) -> f32 {
+        // SAFETY: as above.
+        unsafe { avx2::axpy_dot(w, a, x, y) }
+    }
+}
+
+/// [`dot`] and [`axpy`] in AVX2 + FMA intrinsics.
+#[cfg(target_arch = "x86_64")]
+pub mod avx2 {
+    use std::arch::x86_64::*;
+
+    /// `a · b` over the shorter of the two, with two 8-lane accumulators.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 and FMA.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    pub unsafe fn dot(a: &[f32], b: &[f32]) -> f32 {
+        let len = a.len().min(b.len());
+        let (pa, pb) = (a.as_ptr(), b.as_ptr());
+        let (mut acc0, mut acc1) = (_mm256_setzero_ps(), _mm256_setzero_ps());
+        let mut i = 0;
+        // SAFETY (all loads): `i + 8 <= len` or `i + 16 <= len`, within both slices.
+        while i + 16 <= len {
+            acc0 = _mm256_fmadd_ps(_mm256_loadu_ps(pa.add(i)), _mm256_loadu_ps(pb.add(i)), acc0);
+            acc1 = _mm256_fmadd_ps(
+                _mm256_loadu_ps(pa.add(i + 8)),
+                _mm256_loadu_ps(pb.add(i + 8)),
+                acc1,
+            );
+            i += 16;
+        }
+        if i + 8 <= len {
+            acc0 = _mm256_fmadd_ps(_mm256_loadu_ps(pa.add(i)), _mm256_loadu_ps(pb.add(i)), acc0);
+            i += 8;
+        }
+        let mut sum = horizontal_sum(_mm256_add_ps(acc0, acc1));
+        while i < len {
+            sum += a[i] * b[i];
+            i += 1;
+        }
+        sum
+    }
+
+    /// `w ← w + a x`, then `w · y`, over the shortest of the three, in one pass.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 and FMA.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    pub unsafe fn axpy_dot(w: &mut [f32], a: f32, x: &[f32], y: &[f32]) -> f32 {
+        let len = w.len().min(x.len()).min(y.len());
+        let (pw, px, py) = (w.as_mut_ptr(), x.as_ptr(), y.as_ptr());
+        let scale = _mm256_set1_ps(a);
+        let (mut acc0, mut acc1) = (_mm256_setzero_ps(), _mm256_setzero_ps());
+        let mut i = 0;
+        // SAFETY (all loads and stores): `i + 16 <= len` or `i + 8 <= len`, within all three.
+        while i + 16 <= len {
+            let w0 = _mm256_fmadd_ps(
+                scale,
+                _mm256_loadu_ps(px.add(i)),
+                _mm256_loadu_ps(pw.add(i)),
+            );
+            let w1 = _mm256_fmadd_ps(
+                scale,
+                _mm256_loadu_ps(px.add(i + 8)),
+                _mm256_loadu_ps(pw.add(i + 8)),
+            );
+            _mm256_storeu_ps(pw.add(i), w0);
+            _mm256_storeu_ps(pw.add(i + 8), w1);
+            acc0 = _mm256_fmadd_ps(w0, _mm256_loadu_ps(py.add(i)), acc0);
+            acc1 = _mm256_fmadd_ps(w1, _mm256_loadu_ps(py.add(i + 8)), acc1);
+            i += 16;
+        }
+        if i + 8 <= len {
+            let w0 = _mm256_fmadd_ps(
+                scale,
+                _mm256_loadu_ps(px.add(i)),
+                _mm256_loadu_ps(pw.add(i)),
+            );
+            _mm256_storeu_ps(pw.add(i), w0);
+            acc0 = _mm256_fmadd_ps(w0, _mm256_loadu_ps(py.add(i)), acc0);
+            i += 8;
+        }
+        let mut sum = horizontal_sum(_mm256_add_ps(acc0, acc1));
+        while i < len {
+            w[i] += a * x[i];
+            sum += w[i] * y[i];
+            i += 1;
+        }
+        sum
+    }
+
+    /// The sum of a vector's eight lanes.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    fn horizontal_sum(acc: __m256) -> f32 {
+        let quad = _mm_add_ps(_mm256_castps256_ps128(acc), _mm256_extractf128_ps::<1>(acc));
+        let pair = _mm_add_ps(quad, _mm_movehl_ps(quad, quad));
+        let single = _mm_add_ss(pair, _mm_shuffle_ps::<0x55>(pair, pair));
+        _mm_cvtss_f32(single)
+    }
+
+    /// `y ← y + a x` over the shorter of the two.
+    ///
+    /// # Safety
+    /// The CPU must have AVX2 and FMA.
+    #[inline]
+    #[target_feature(enable = "avx2,fma")]
+    pub unsafe fn axpy(y: &mut [f32], a: f32, x: &[f32]) {
+        let len = y.len().min(x.len());
+        let (py, px) = (y.as_mut_ptr(), x.as_ptr());
+        let scale = _mm256_set1_ps(a);
+        let mut i = 0;
+        // SAFETY (all loads and stores): `i + 8 <= len`, within both slices.
+        while i + 8 <= len {
+            let sum = _mm256_fmadd_ps(
+                scale,
+                _mm256_loadu_ps(px.add(i)),
+                _mm256_loadu_ps(py.add(i)),
+            );
+            _mm256_storeu_ps(py.add(i), sum);
+            i += 8;
+        }
+        while i < len {
+            y[i] += a * x[i];
+            i += 1;
+        }
     }
 }
 
@@ -58,6 +253,33 @@ mod tests {
             axpy(&mut y, 0.5, &a);
             for i in 0..len {
                 assert_eq!(y[i], b[i] + 0.5 * a[i]);
+            }
+            #[cfg(target_arch = "x86_64")]
+            if Avx2::available() {
+                assert!(
+                    (<Avx2 as Kernels>::dot(&a, &b) - plain).abs() < 1e-5,
+                    "length {len}"
+                );
+                let mut y = b.clone();
+                <Avx2 as Kernels>::axpy(&mut y, 0.5, &a);
+                for i in 0..len {
+                    assert!((y[i] - (b[i] + 0.5 * a[i])).abs() < 1e-6);
+                }
+            }
+            let other: Vec<f32> = (0..len).map(|i| (i as f32 * 0.7).sin()).collect();
+            let updated: Vec<f32> = b.iter().zip(&a).map(|(w, x)| w + 0.25 * x).collect();
+            let expected: f32 = updated.iter().zip(&other).map(|(w, y)| w * y).sum();
+            let mut w = b.clone();
+            assert!((Portable::axpy_dot(&mut w, 0.25, &a, &other) - expected).abs() < 1e-5);
+            assert_eq!(w, updated);
+            #[cfg(target_arch = "x86_64")]
+            if Avx2::available() {
+                let mut w = b.clone();
+                let fused = <Avx2 as Kernels>::axpy_dot(&mut w, 0.25, &a, &other);
+                assert!((fused - expected).abs() < 1e-5, "length {len}");
+                for i in 0..len {
+                    assert!((w[i] - updated[i]).abs() < 1e-6);
+                }
             }
         }
     }

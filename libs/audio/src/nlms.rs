@@ -129,24 +129,21 @@ impl Nlms {
             double_talk_ratio,
             power_window,
         } = self.params;
-        // The reference with `filter_len − 1` zeros in front: the window `padded[n..n + L]` is
-        // rear[n − L + 1 ..= n] (zero before the clip), and the weights are held reversed for
-        // the clip (`reversed[j] = w[L − 1 − j]`), so the filter and its update are dot
-        // products and axpys over contiguous slices, which vectorise.
-        let mut padded = vec![0.0f32; filter_len - 1 + rear.len()];
-        padded[filter_len - 1..].copy_from_slice(rear);
+        // The reference with `filter_len − 1` zeros in front (and one behind, for the look-ahead
+        // below): the window `padded[n..n + L]` is rear[n − L + 1 ..= n] (zero before the
+        // clip), and the weights are held reversed for the clip (`reversed[j] = w[L − 1 − j]`),
+        // so the filter and its update are dot products and axpys over contiguous slices,
+        // which vectorise.
+        let mut padded = vec![0.0f32; filter_len + rear.len()];
+        padded[filter_len - 1..filter_len - 1 + rear.len()].copy_from_slice(rear);
         self.weights.reverse();
-        let totals = adapt(
-            &mut self.weights,
-            front,
-            &padded,
-            Adaptation {
-                step_size,
-                regularisation,
-                double_talk_ratio,
-                power_window,
-            },
-        );
+        let settings = Adaptation {
+            step_size,
+            regularisation,
+            double_talk_ratio,
+            power_window,
+        };
+        let totals = adapt(&mut self.weights, front, &padded, settings);
         self.weights.reverse();
         let Totals {
             output,
@@ -167,6 +164,10 @@ impl Nlms {
     }
 }
 
+#[cfg(target_arch = "x86_64")]
+use crate::kernels::Avx2;
+use crate::kernels::{Kernels, Portable};
+
 #[derive(Debug, Clone, Copy)]
 struct Adaptation {
     step_size: f32,
@@ -182,15 +183,45 @@ struct Totals {
     double_talk_samples: usize,
 }
 
-/// The NLMS loop over one clip, `reversed` the weights in reversed order and `padded` the
-/// reference with `reversed.len() − 1` leading zeros. Compiled for the CPU's widest vectors
-/// (chosen once at run time) as well as for the baseline target.
-#[multiversion::multiversion(targets(
-    "x86_64+avx512f+avx512vl+avx2+fma",
-    "x86_64+avx2+fma",
-    "aarch64+neon"
-))]
+/// The NLMS loop with the best kernels this CPU has.
 fn adapt(reversed: &mut [f32], front: &[f32], padded: &[f32], settings: Adaptation) -> Totals {
+    #[cfg(target_arch = "x86_64")]
+    if Avx2::available() {
+        // SAFETY: the CPU has AVX2 and FMA (checked just above).
+        return unsafe { adapt_avx2(reversed, front, padded, settings) };
+    }
+    adapt_with::<Portable>(reversed, front, padded, settings)
+}
+
+/// # Safety
+/// The CPU must have AVX2 and FMA.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn adapt_avx2(
+    reversed: &mut [f32],
+    front: &[f32],
+    padded: &[f32],
+    settings: Adaptation,
+) -> Totals {
+    adapt_with::<Avx2>(reversed, front, padded, settings)
+}
+
+/// The NLMS loop over one clip, `reversed` the weights in reversed order and `padded` the
+/// reference with `reversed.len() − 1` leading zeros and one trailing zero.
+///
+/// The textbook loop is one long dependency chain: the update of sample n needs its error,
+/// which needs the filter output, which needs the update of sample n − 1. It is broken with
+/// `w[n+1] · u[n+1] = w[n] · u[n+1] + g[n] (u[n] · u[n+1])`, `g[n]` being sample n's gain:
+/// both dot products on the right are computed while sample n's gain is, so the vector work
+/// (the update and the next dot products) runs alongside the scalar chain (error, gain). The
+/// result is the textbook update's up to float rounding (`tests/nlms.rs` checks 1e-4).
+#[inline(always)]
+fn adapt_with<K: Kernels>(
+    reversed: &mut [f32],
+    front: &[f32],
+    padded: &[f32],
+    settings: Adaptation,
+) -> Totals {
     let Adaptation {
         step_size,
         regularisation,
@@ -199,6 +230,7 @@ fn adapt(reversed: &mut [f32], front: &[f32], padded: &[f32], settings: Adaptati
     } = settings;
     let filter_len = reversed.len();
     let rear = &padded[filter_len - 1..];
+    let window = |n: usize| &padded[n..n + filter_len];
     let mut output = Vec::with_capacity(front.len());
     // u · u over the filter's reach, and short-term powers, kept as running sums (in f64, so a
     // long clip's adds and subtracts do not drift).
@@ -206,6 +238,13 @@ fn adapt(reversed: &mut [f32], front: &[f32], padded: &[f32], settings: Adaptati
     let (mut front_power, mut rear_power) = (0.0f64, 0.0f64);
     let (mut quiet_in, mut quiet_out) = (0.0f64, 0.0f64);
     let mut double_talk_samples = 0;
+    // Entering sample n: `reversed` holds w[n − 1] without sample n − 1's update, whose gain
+    // is `pending_gain` (0 when it did not adapt); `ahead` = w[n − 1] · u[n] and `overlap` =
+    // u[n − 1] · u[n].
+    let mut pending_gain = 0.0f32;
+    let mut ahead = K::dot(reversed, window(0));
+    let mut overlap = 0.0f32;
+    let mut overlap_sum = 0.0f64;
     for n in 0..front.len() {
         reference_power += (rear[n] as f64).powi(2);
         if n >= filter_len {
@@ -217,20 +256,38 @@ fn adapt(reversed: &mut [f32], front: &[f32], padded: &[f32], settings: Adaptati
             front_power -= (front[n - power_window] as f64).powi(2);
             rear_power -= (rear[n - power_window] as f64).powi(2);
         }
-        // y = w · u, with u[k] = rear[n − k] (zero before the clip).
-        let window = &padded[n..n + filter_len];
-        let error = front[n] - crate::kernels::dot(reversed, window);
+        // y = w[n] · u[n], with u[k] = rear[n − k] (zero before the clip).
+        let estimate = ahead + pending_gain * overlap;
+        // Sample n − 1's update, then the dot products sample n + 1 needs (neither waits for
+        // sample n's gain).
+        ahead = if n > 0 {
+            K::axpy_dot(reversed, pending_gain, window(n - 1), window(n + 1))
+        } else {
+            K::dot(reversed, window(n + 1))
+        };
+        // u[n] · u[n + 1], a running sum of lag-one products (padded[i + L − 1] = rear[i]).
+        let lagged = |i: usize| padded[i] as f64 * padded[i + 1] as f64;
+        overlap_sum += lagged(n + filter_len - 1);
+        if n >= 1 {
+            overlap_sum -= lagged(n - 1);
+        }
+        overlap = overlap_sum as f32;
+        let error = front[n] - estimate;
         output.push(error);
         let double_talk = double_talk_ratio > 0.0
             && front_power > double_talk_ratio as f64 * rear_power.max(f64::MIN_POSITIVE);
         if double_talk {
             double_talk_samples += 1;
+            pending_gain = 0.0;
             continue;
         }
         quiet_in += (front[n] as f64).powi(2);
         quiet_out += (error as f64).powi(2);
-        let gain = step_size * error / (regularisation + reference_power.max(0.0) as f32);
-        crate::kernels::axpy(reversed, gain, window);
+        let scale = step_size / (regularisation + reference_power.max(0.0) as f32);
+        pending_gain = scale * error;
+    }
+    if let Some(last) = front.len().checked_sub(1) {
+        K::axpy(reversed, pending_gain, window(last));
     }
     Totals {
         output,

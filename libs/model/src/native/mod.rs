@@ -74,8 +74,9 @@ struct Conv {
     pads: [usize; 4],
     out_h: usize,
     out_w: usize,
-    /// `[kh][kw][c_in][c_out]`.
+    /// `[kh][kw][c_in][c_out]`, c_out rounded up to whole channel blocks (zeros).
     weights: Vec<f32>,
+    /// c_out biases, then zeros to the whole channel blocks.
     bias: Vec<f32>,
 }
 
@@ -575,17 +576,21 @@ impl Compiler {
         let extent = |k: usize, d: usize| d * (k - 1) + 1;
         let out_h = windows(in_h, pads[0] + pads[2], extent(kh, dilation[0]), stride[0])?;
         let out_w = windows(in_w, pads[1] + pads[3], extent(kw, dilation[1]), stride[1])?;
-        let mut packed = vec![0.0f32; kh * kw * c_in * c_out];
+        // `[kh][kw][c_in][c_out]`, c_out rounded up to whole channel blocks with zeros.
+        let c_out_padded = c_out.div_ceil(CHANNEL_BLOCK) * CHANNEL_BLOCK;
+        let mut packed = vec![0.0f32; kh * kw * c_in * c_out_padded];
         for co in 0..c_out {
             for ci in 0..c_in {
                 for ky in 0..kh {
                     for kx in 0..kw {
-                        packed[((ky * kw + kx) * c_in + ci) * c_out + co] =
+                        packed[((ky * kw + kx) * c_in + ci) * c_out_padded + co] =
                             weight.data[((co * c_in + ci) * kh + ky) * kw + kx];
                     }
                 }
             }
         }
+        let mut bias = bias;
+        bias.resize(c_out_padded, 0.0);
         let conv = Conv {
             c_in,
             c_out,
@@ -964,7 +969,14 @@ fn run_step(step: &Step, constants: &[Tensor], slots: &[Option<Tensor>]) -> Resu
     })
 }
 
-/// A convolution, NCHW in and out, computed channels-last.
+/// Output channels computed together (one 512-bit or two 256-bit registers).
+const CHANNEL_BLOCK: usize = 16;
+/// Output pixels computed together: independent accumulators, which hide the adds' latency
+/// and share each weight load.
+const PIXEL_BLOCK: usize = 4;
+
+/// A convolution, NCHW in and out, computed channels-last: for a block of output pixels and
+/// output channels, the accumulators stay in registers over the whole kernel.
 #[multiversion::multiversion(targets(
     "x86_64+avx512f+avx512vl+avx2+fma",
     "x86_64+avx2+fma",
@@ -985,6 +997,8 @@ fn convolve(conv: &Conv, input: &[f32]) -> Vec<f32> {
         ref weights,
         ref bias,
     } = *conv;
+    let blocks = c_out.div_ceil(CHANNEL_BLOCK);
+    let c_out_padded = blocks * CHANNEL_BLOCK;
     // The input channels-last, with its zero padding.
     let (padded_h, padded_w) = (in_h + top + bottom, in_w + left + right);
     let mut padded = vec![0.0f32; padded_h * padded_w * c_in];
@@ -996,28 +1010,52 @@ fn convolve(conv: &Conv, input: &[f32]) -> Vec<f32> {
             }
         }
     }
-    let mut out_hwc = vec![0.0f32; out_h * out_w * c_out];
+    let plane = out_h * out_w;
+    let mut out = vec![0.0f32; c_out * plane];
     for oy in 0..out_h {
-        for ox in 0..out_w {
-            let acc = &mut out_hwc[(oy * out_w + ox) * c_out..][..c_out];
-            acc.copy_from_slice(bias);
-            for ky in 0..kh {
-                let y = oy * sy + ky * dy;
-                for kx in 0..kw {
-                    let x = ox * sx + kx * dx;
-                    let pixel = &padded[(y * padded_w + x) * c_in..][..c_in];
-                    let taps = &weights[(ky * kw + kx) * c_in * c_out..][..c_in * c_out];
-                    for (&v, w) in pixel.iter().zip(taps.chunks_exact(c_out)) {
-                        axpy(acc, v, w);
+        for ox0 in (0..out_w).step_by(PIXEL_BLOCK) {
+            let pixels = (out_w - ox0).min(PIXEL_BLOCK);
+            // The block's pixels (the last valid one repeated past the row's end).
+            let columns: [usize; PIXEL_BLOCK] =
+                std::array::from_fn(|p| (ox0 + p.min(pixels - 1)) * sx);
+            for block in 0..blocks {
+                let co0 = block * CHANNEL_BLOCK;
+                let mut acc = [[0.0f32; CHANNEL_BLOCK]; PIXEL_BLOCK];
+                for row in &mut acc {
+                    row.copy_from_slice(&bias[co0..co0 + CHANNEL_BLOCK]);
+                }
+                for ky in 0..kh {
+                    let y = oy * sy + ky * dy;
+                    for kx in 0..kw {
+                        let taps =
+                            &weights[(ky * kw + kx) * c_in * c_out_padded..][..c_in * c_out_padded];
+                        // Each pixel's input channels, as slices of exactly c_in (so the
+                        // loop below needs no bounds checks).
+                        let inputs: [&[f32]; PIXEL_BLOCK] = std::array::from_fn(|p| {
+                            let start = (y * padded_w + columns[p] + kx * dx) * c_in;
+                            &padded[start..start + c_in]
+                        });
+                        for (ci, channel_taps) in taps.chunks_exact(c_out_padded).enumerate() {
+                            let w: &[f32; CHANNEL_BLOCK] =
+                                match channel_taps[co0..co0 + CHANNEL_BLOCK].try_into() {
+                                    Ok(w) => w,
+                                    Err(_) => unreachable!("a block is CHANNEL_BLOCK wide"),
+                                };
+                            for p in 0..PIXEL_BLOCK {
+                                let v = inputs[p][ci];
+                                for l in 0..CHANNEL_BLOCK {
+                                    acc[p][l] += v * w[l];
+                                }
+                            }
+                        }
+                    }
+                }
+                for (p, row) in acc.iter().enumerate().take(pixels) {
+                    for (l, &v) in row.iter().enumerate().take(c_out - co0) {
+                        out[(co0 + l) * plane + oy * out_w + ox0 + p] = v;
                     }
                 }
             }
-        }
-    }
-    let mut out = vec![0.0f32; c_out * out_h * out_w];
-    for (pixel, channels) in out_hwc.chunks_exact(c_out).enumerate() {
-        for (c, &v) in channels.iter().enumerate() {
-            out[c * out_h * out_w + pixel] = v;
         }
     }
     out
@@ -1031,15 +1069,31 @@ fn pool_2d(pool: &Pool, input: &[f32]) -> Vec<f32> {
         in_w,
         kernel: [kh, kw],
         stride: [sy, sx],
-        pads: [top, left, _, _],
+        pads,
         out_h,
         out_w,
     } = *pool;
+    let [top, left, _, _] = pads;
     let mut out = Vec::with_capacity(channels * out_h * out_w);
+    let unpadded = pads == [0; 4];
     for c in 0..channels {
         let plane = &input[c * in_h * in_w..][..in_h * in_w];
         for oy in 0..out_h {
             for ox in 0..out_w {
+                if unpadded && kind == PoolKind::Max {
+                    // Every window lies inside the input. A plain comparison: one
+                    // instruction, where `f32::max`'s NaN rule costs several (the engine's
+                    // inputs are finite: features are checked before they are run).
+                    let mut best = f32::NEG_INFINITY;
+                    for ky in 0..kh {
+                        let row = &plane[(oy * sy + ky) * in_w + ox * sx..][..kw];
+                        for &v in row {
+                            best = if v > best { v } else { best };
+                        }
+                    }
+                    out.push(best);
+                    continue;
+                }
                 let (mut best, mut sum, mut count) = (f32::NEG_INFINITY, 0.0f32, 0usize);
                 for ky in 0..kh {
                     let Some(y) = (oy * sy + ky).checked_sub(top).filter(|&y| y < in_h) else {
