@@ -17,7 +17,9 @@ use std::sync::Arc;
 
 use realfft::{num_complex::Complex, RealFftPlanner, RealToComplex};
 
-use crate::kernels::dot;
+#[cfg(target_arch = "x86_64")]
+use crate::kernels::Avx2;
+use crate::kernels::{Kernels, Portable};
 
 /// Samples of smaller magnitude are taken as zero (see the module's note on subnormals).
 pub const FLUSH_BELOW: f32 = 1e-20;
@@ -231,6 +233,26 @@ impl Mfcc {
         if samples.iter().any(|s| !s.is_finite()) {
             return Err(MfccError::NotFinite);
         }
+        #[cfg(target_arch = "x86_64")]
+        if Avx2::available() {
+            // SAFETY: the CPU has AVX2 and FMA (checked just above).
+            return Ok(unsafe { self.compute_avx2(samples) });
+        }
+        Ok(self.compute_with::<Portable>(samples))
+    }
+
+    /// # Safety
+    /// The CPU must have AVX2 and FMA.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    unsafe fn compute_avx2(&self, samples: &[f32]) -> Features {
+        self.compute_with::<Avx2>(samples)
+    }
+
+    /// The MFCC of finite, non-empty samples, with the mel bands' and the DCT's dot products
+    /// on kernels `K`.
+    #[inline(always)]
+    fn compute_with<K: Kernels>(&self, samples: &[f32]) -> Features {
         let MfccSettings {
             n_fft,
             hop,
@@ -274,7 +296,7 @@ impl Mfcc {
                 *p = c.norm_sqr();
             }
             for (value, mel) in frame_log_mel.iter_mut().zip(&self.bands) {
-                let energy = dot(&mel.weights, &power[mel.first..]);
+                let energy = K::dot(&mel.weights, &power[mel.first..]);
                 *value = 10.0 * energy.max(1e-10).log10();
             }
         }
@@ -285,14 +307,14 @@ impl Mfcc {
         let mut values = vec![0.0f32; n_mfcc * frames];
         for (k, row) in self.dct.chunks_exact(n_mels).enumerate() {
             for (frame, frame_log_mel) in log_mel.chunks_exact(n_mels).enumerate() {
-                values[k * frames + frame] = dot(row, frame_log_mel);
+                values[k * frames + frame] = K::dot(row, frame_log_mel);
             }
         }
-        Ok(Features {
+        Features {
             n_mfcc,
             frames,
             values,
-        })
+        }
     }
 }
 

@@ -71,6 +71,36 @@ fn corrupt(path: &Path, error: hound::Error) -> WavError {
     }
 }
 
+/// The data chunk's bytes, `width` per sample, as the header counts them; a chunk cut short is
+/// an error. What is read is bounded by the file, not by what its header claims.
+fn read_data<R: std::io::Read>(
+    path: &Path,
+    reader: hound::WavReader<R>,
+    width: usize,
+) -> Result<Vec<u8>, WavError> {
+    use std::io::Read;
+    let expected = reader.len() as u64 * width as u64;
+    let mut data = Vec::new();
+    reader
+        .into_inner()
+        .take(expected)
+        .read_to_end(&mut data)
+        .map_err(|e| WavError::Corrupt {
+            path: path.to_owned(),
+            reason: format!("cannot read its samples: {e}"),
+        })?;
+    if (data.len() as u64) < expected {
+        return Err(WavError::Corrupt {
+            path: path.to_owned(),
+            reason: format!(
+                "its data ends after {} of the {expected} bytes its header gives",
+                data.len()
+            ),
+        });
+    }
+    Ok(data)
+}
+
 /// Reads a WAV file into f32 channels. Empty files and files whose data is cut short are
 /// errors, not silence.
 pub fn read_wav(path: &Path) -> Result<Clip, WavError> {
@@ -92,11 +122,21 @@ pub fn read_wav(path: &Path) -> Result<Clip, WavError> {
         });
     }
     let interleaved: Vec<f32> = match (spec.sample_format, spec.bits_per_sample) {
-        (hound::SampleFormat::Float, 32) => reader
-            .into_samples::<f32>()
-            .collect::<Result<_, _>>()
-            .map_err(|e| corrupt(path, e))?,
-        (hound::SampleFormat::Int, bits @ (8 | 16 | 24 | 32)) => {
+        // The two formats recordings come in, converted in bulk (hound's sample iterator costs
+        // about as much as the whole MFCC of a clip).
+        (hound::SampleFormat::Float, 32) => {
+            let data = read_data(path, reader, 4)?;
+            data.chunks_exact(4)
+                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                .collect()
+        }
+        (hound::SampleFormat::Int, 16) => {
+            let data = read_data(path, reader, 2)?;
+            data.chunks_exact(2)
+                .map(|b| i16::from_le_bytes([b[0], b[1]]) as f32 / 32768.0)
+                .collect()
+        }
+        (hound::SampleFormat::Int, bits @ (8 | 24 | 32)) => {
             let scale = 1.0 / (1u64 << (bits - 1)) as f32;
             reader
                 .into_samples::<i32>()

@@ -78,6 +78,26 @@ fn corrupt_empty_short_wrong_rate_and_mono_files_say_what_is_wrong() {
     std::fs::write(&cut, &bytes[..bytes.len() - 1001]).unwrap();
     let error = read_wav(&cut).unwrap_err();
     assert!(matches!(error, WavError::Corrupt { .. }), "{error}");
+    // A header that claims 4 GB of 16-bit data over 8 bytes: an error, read within the file.
+    let liar = dir.path().join("liar.wav");
+    let mut header = Vec::new();
+    header.extend_from_slice(b"RIFF");
+    header.extend_from_slice(&(36u32 + 8).to_le_bytes());
+    header.extend_from_slice(b"WAVEfmt ");
+    header.extend_from_slice(&16u32.to_le_bytes());
+    header.extend_from_slice(&1u16.to_le_bytes()); // PCM
+    header.extend_from_slice(&2u16.to_le_bytes()); // stereo
+    header.extend_from_slice(&22_050u32.to_le_bytes());
+    header.extend_from_slice(&(22_050u32 * 4).to_le_bytes());
+    header.extend_from_slice(&4u16.to_le_bytes());
+    header.extend_from_slice(&16u16.to_le_bytes());
+    header.extend_from_slice(b"data");
+    header.extend_from_slice(&0xFFFF_FFF0u32.to_le_bytes());
+    header.extend_from_slice(&[0u8; 8]);
+    std::fs::write(&liar, &header).unwrap();
+    let error = read_wav(&liar).unwrap_err();
+    assert!(matches!(error, WavError::Corrupt { .. }), "{error}");
+    assert!(error.to_string().contains("liar.wav"), "{error}");
     // Missing.
     let error = read_wav(&dir.path().join("missing.wav")).unwrap_err();
     assert!(matches!(error, WavError::Open { .. }), "{error}");
