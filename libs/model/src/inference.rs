@@ -88,8 +88,8 @@ fn start_engine(backend: &Backend) -> Result<Engine, String> {
         Backend::Tract => {
             return Err(
                 "this build has no tract engine: it needs the `tract` feature \
-                        (cargo run --release --features tract -- …); the native engine or \
-                        ONNX Runtime (--onnxruntime) need none"
+                 (cargo run --release --features tract -- …); the native engine and ONNX \
+                 Runtime (--onnxruntime) need none"
                     .into(),
             )
         }
@@ -214,8 +214,8 @@ impl CnnModel {
         let runner = match backend {
             Backend::Native => Runner::Native(Network::from_onnx(bytes, &shape).map_err(|e| {
                 unsupported(format!(
-                    "the native engine cannot run it: {e} (TAPMAP_ENGINE=tract runs any ONNX \
-                     graph)"
+                    "the native engine cannot run it: {e} (`--engine tract` in a build with \
+                     the `tract` feature, or `--onnxruntime`, runs any ONNX graph)"
                 ))
             })?),
             Backend::Tract | Backend::OnnxRuntime { .. } => {

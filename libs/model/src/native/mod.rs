@@ -529,7 +529,11 @@ impl Compiler {
                 if axis != -1 && axis != last {
                     return Err(format!("Softmax over axis {axis} (only the last)"));
                 }
-                let width = *x.shape.last().ok_or("Softmax of a scalar")?;
+                let width = *x
+                    .shape
+                    .last()
+                    .filter(|&&w| w > 0)
+                    .ok_or("Softmax of nothing")?;
                 self.push(node, Op::Softmax { width }, x.value, x.shape)
             }
             other => Err(format!("operator {other} is not in tapmap's own engine")),
@@ -547,6 +551,12 @@ impl Compiler {
         }
         let weight = self.constant(self.input_of(node, 1)?)?.clone();
         let [c_out, w_in, kh, kw] = four(&weight.shape)?;
+        if [c_in, c_out, kh, kw].contains(&0) {
+            return Err(format!(
+                "weights {:?} for an input {:?}",
+                weight.shape, x.shape
+            ));
+        }
         if w_in != c_in {
             return Err(format!(
                 "weights for {w_in} input channels, input has {c_in}"
@@ -684,6 +694,9 @@ impl Compiler {
             (b_rows, b_cols)
         };
         let m = x.shape[0];
+        if k == 0 || n == 0 {
+            return Err(format!("weights of shape {:?}", b.shape));
+        }
         if x.shape[1] != k {
             return Err(format!("{:?} × {:?}", x.shape, b.shape));
         }

@@ -372,6 +372,12 @@ fn graphs_the_engine_cannot_run_are_refused_naming_the_operator() {
     let bytes = b.model("input", &[1, 1, 8, 8], &x);
     let error = Network::from_onnx(&bytes, &[1, 1, 8, 8]).unwrap_err();
     assert!(error.contains("input channels"), "{error}");
+    // Empty weights (a crafted file) are refused, not a panic.
+    let mut b = Builder::new(8);
+    let w = b.weights(&[0, 1, 3, 3], 1.0);
+    let x = b.node("Conv", &["input", &w], vec![]);
+    let bytes = b.model("input", &[1, 1, 8, 8], &x);
+    assert!(Network::from_onnx(&bytes, &[1, 1, 8, 8]).is_err());
     assert!(Network::from_onnx(b"not a model", &[1]).is_err());
     assert!(Network::from_onnx(&[], &[1]).is_err());
     let (bytes, shape) = paper_network(7);
