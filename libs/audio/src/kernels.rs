@@ -163,32 +163,25 @@ pub mod avx2 {
         let scale = _mm256_set1_ps(a);
         let (mut acc0, mut acc1) = (_mm256_setzero_ps(), _mm256_setzero_ps());
         let mut i = 0;
-        // SAFETY (all loads and stores): `i + 16 <= len` or `i + 8 <= len`, within all three.
-        while i + 16 <= len {
-            let w0 = _mm256_fmadd_ps(
+        // Eight weights updated and stored, returned for the dot product.
+        // SAFETY (callers): `i + 8 <= len`, within `w` and `x`.
+        let update = |i: usize| {
+            let updated = _mm256_fmadd_ps(
                 scale,
                 _mm256_loadu_ps(px.add(i)),
                 _mm256_loadu_ps(pw.add(i)),
             );
-            let w1 = _mm256_fmadd_ps(
-                scale,
-                _mm256_loadu_ps(px.add(i + 8)),
-                _mm256_loadu_ps(pw.add(i + 8)),
-            );
-            _mm256_storeu_ps(pw.add(i), w0);
-            _mm256_storeu_ps(pw.add(i + 8), w1);
-            acc0 = _mm256_fmadd_ps(w0, _mm256_loadu_ps(py.add(i)), acc0);
-            acc1 = _mm256_fmadd_ps(w1, _mm256_loadu_ps(py.add(i + 8)), acc1);
+            _mm256_storeu_ps(pw.add(i), updated);
+            updated
+        };
+        // SAFETY (all loads and stores): `i + 16 <= len` or `i + 8 <= len`, within all three.
+        while i + 16 <= len {
+            acc0 = _mm256_fmadd_ps(update(i), _mm256_loadu_ps(py.add(i)), acc0);
+            acc1 = _mm256_fmadd_ps(update(i + 8), _mm256_loadu_ps(py.add(i + 8)), acc1);
             i += 16;
         }
         if i + 8 <= len {
-            let w0 = _mm256_fmadd_ps(
-                scale,
-                _mm256_loadu_ps(px.add(i)),
-                _mm256_loadu_ps(pw.add(i)),
-            );
-            _mm256_storeu_ps(pw.add(i), w0);
-            acc0 = _mm256_fmadd_ps(w0, _mm256_loadu_ps(py.add(i)), acc0);
+            acc0 = _mm256_fmadd_ps(update(i), _mm256_loadu_ps(py.add(i)), acc0);
             i += 8;
         }
         let mut sum = horizontal_sum(_mm256_add_ps(acc0, acc1));

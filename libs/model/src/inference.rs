@@ -270,7 +270,7 @@ impl CnnModel {
                     })?
             }
             Runner::Ort(session) => {
-                ort_run(session, self.shape, &features.values).map_err(|reason| {
+                ort_run(session, &self.shape, &features.values).map_err(|reason| {
                     ModelError::Inference {
                         model_id: self.model_id.clone(),
                         reason,
@@ -303,7 +303,7 @@ impl CnnModel {
 }
 
 /// A session of ort's, on tract or ONNX Runtime.
-fn ort_session(bytes: &[u8], backend: &Backend) -> Result<Session, String> {
+pub(crate) fn ort_session(bytes: &[u8], backend: &Backend) -> Result<Session, String> {
     let engine = engine(backend).map_err(|e| e.to_string())?;
     let mut builder = Session::builder(&engine.environment)
         .map_err(|e| e.to_string())?
@@ -322,8 +322,12 @@ fn ort_session(bytes: &[u8], backend: &Backend) -> Result<Session, String> {
     Ok(session)
 }
 
-fn ort_run(session: &mut Session, shape: [usize; 4], values: &[f32]) -> Result<Vec<f32>, String> {
-    let input = TensorRef::from_array_view((shape, values)).map_err(|e| e.to_string())?;
+pub(crate) fn ort_run(
+    session: &mut Session,
+    shape: &[usize],
+    values: &[f32],
+) -> Result<Vec<f32>, String> {
+    let input = TensorRef::from_array_view((shape.to_vec(), values)).map_err(|e| e.to_string())?;
     let outputs = session
         .run(ort::inputs![input])
         .map_err(|e| e.to_string())?;
@@ -331,23 +335,6 @@ fn ort_run(session: &mut Session, shape: [usize; 4], values: &[f32]) -> Result<V
         .try_extract_tensor::<f32>()
         .map_err(|e| e.to_string())?;
     Ok(logits.to_vec())
-}
-
-#[cfg(all(test, feature = "tract"))]
-pub(crate) fn ort_session_for_tests(bytes: &[u8], backend: &Backend) -> Result<Session, String> {
-    ort_session(bytes, backend)
-}
-
-#[cfg(all(test, feature = "tract"))]
-pub(crate) fn ort_run_for_tests(
-    session: &mut Session,
-    shape: &[usize],
-    values: &[f32],
-) -> Vec<f32> {
-    let input = TensorRef::from_array_view((shape.to_vec(), values)).expect("input");
-    let outputs = session.run(ort::inputs![input]).expect("run");
-    let (_, output) = outputs[0].try_extract_tensor::<f32>().expect("output");
-    output.to_vec()
 }
 
 /// Numerically stable softmax (the model exports logits; see the training crate).

@@ -149,11 +149,13 @@ struct Step {
     shape: Vec<usize>,
 }
 
+/// The slot the network's input is in (the compiler starts numbering after it).
+const INPUT_SLOT: usize = 0;
+
 /// A compiled network: one input of a fixed shape, one output.
 #[derive(Debug)]
 pub struct Network {
     input_shape: Vec<usize>,
-    input_slot: usize,
     output: Value,
     output_shape: Vec<usize>,
     constants: Vec<Tensor>,
@@ -417,21 +419,19 @@ impl Compiler {
                 let a = self.known(self.input_of(node, 0)?)?;
                 let b = self.known(self.input_of(node, 1)?)?;
                 let shape = broadcast_shape(&a.shape, &b.shape)?;
-                let (input, other, a_shape, b_shape, swap) = match (a.value, b.value) {
-                    // The step's input is the non-constant side.
-                    (Value::Constant(_), Value::Slot(_)) => {
-                        (b.value, a.value, &b.shape, &a.shape, true)
-                    }
-                    _ => (a.value, b.value, &a.shape, &b.shape, false),
+                // The step's input is a non-constant side (when there is one), so that a
+                // step on two constants is folded.
+                let input = match (a.value, b.value) {
+                    (Value::Constant(_), Value::Slot(_)) => b.value,
+                    _ => a.value,
                 };
-                let same_shape = a_shape == &shape && b_shape == &shape;
                 let op = Op::Binary {
                     kind,
-                    a: if swap { other } else { input },
-                    b: if swap { input } else { other },
+                    a: a.value,
+                    b: b.value,
                     a_index: broadcast_index(&a.shape, &shape),
                     b_index: broadcast_index(&b.shape, &shape),
-                    same_shape,
+                    same_shape: a.shape == shape && b.shape == shape,
                 };
                 self.push(node, op, input, shape)
             }
@@ -816,7 +816,7 @@ impl Network {
         compiler.names.insert(
             input_name.to_string(),
             Known {
-                value: Value::Slot(0),
+                value: Value::Slot(INPUT_SLOT),
                 shape: input_shape.to_vec(),
             },
         );
@@ -834,7 +834,6 @@ impl Network {
         let output = compiler.known(&output.name)?;
         Ok(Self {
             input_shape: input_shape.to_vec(),
-            input_slot: 0,
             output: output.value,
             output_shape: output.shape,
             constants: compiler.constants,
@@ -862,7 +861,7 @@ impl Network {
             ));
         }
         let mut slots: Vec<Option<Tensor>> = vec![None; self.slots];
-        slots[self.input_slot] = Some(Tensor::new(self.input_shape.clone(), input.to_vec()));
+        slots[INPUT_SLOT] = Some(Tensor::new(self.input_shape.clone(), input.to_vec()));
         for step in &self.steps {
             let tensor = run_step(step, &self.constants, &slots)?;
             slots[step.output] = Some(tensor);

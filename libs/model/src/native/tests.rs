@@ -7,7 +7,10 @@ use rand_chacha::ChaCha8Rng;
 
 use super::onnx::{AttributeProto, NodeProto, TensorProto, FLOAT, INT64};
 use super::Network;
-use crate::{inference::ort_session_for_tests, Backend};
+use crate::{
+    inference::{ort_run, ort_session},
+    Backend,
+};
 
 /// A model with an opset import (which the engine ignores but tract needs).
 #[derive(Clone, PartialEq, prost::Message)]
@@ -344,7 +347,7 @@ fn the_native_engine_matches_tract() {
     ];
     for (what, (bytes, shape)) in networks {
         let network = Network::from_onnx(&bytes, &shape).unwrap_or_else(|e| panic!("{what}: {e}"));
-        let mut session = ort_session_for_tests(&bytes, &Backend::Tract).unwrap();
+        let mut session = ort_session(&bytes, &Backend::Tract).unwrap();
         let len: usize = shape.iter().product();
         for trial in 0..4 {
             // MFCC-like magnitudes: hundreds in the first coefficient, tens elsewhere.
@@ -352,8 +355,7 @@ fn the_native_engine_matches_tract() {
                 .map(|i| rng.gen_range(-30.0f32..30.0) * if i < 45 { 10.0 } else { 1.0 })
                 .collect();
             let ours = network.run(&input).unwrap();
-            let reference =
-                super::super::inference::ort_run_for_tests(&mut session, &shape, &input);
+            let reference = ort_run(&mut session, &shape, &input).unwrap();
             assert_close(&ours, &reference, &format!("{what}, input {trial}"));
         }
     }
