@@ -46,11 +46,13 @@ fn plan_prints_the_documented_json_and_draws_a_png() {
         "corners",
         "segments",
         "taps",
+        "distances",
         "tour",
         "frontiers",
     ] {
         assert!(plan["timings_ms"][stage].is_f64(), "timing of {stage}");
     }
+    assert!(plan["tap_points_ms"].as_f64().is_some_and(|ms| ms > 0.0));
     let picture = std::fs::read(&png).unwrap();
     assert_eq!(&picture[1..4], b"PNG");
 }

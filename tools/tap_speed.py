@@ -32,6 +32,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from speed_venv import run_in_venv
+
 ROOT = Path(__file__).resolve().parent.parent
 VENV = ROOT / "target" / "tap-speed-venv"
 PACKAGES = [
@@ -45,17 +47,7 @@ PACKAGES = [
 
 def ensure_venv():
     """Re-runs this script in the venv, making it first if needed."""
-    if Path(sys.prefix).resolve() == VENV.resolve():
-        return
-    python = VENV / "bin" / "python"
-    if not python.exists():
-        print(f"making {VENV} with {' '.join(PACKAGES)}", file=sys.stderr)
-        subprocess.run([sys.executable, "-m", "venv", str(VENV)], check=True)
-        subprocess.run(
-            [str(python), "-m", "pip", "install", "-q", "--disable-pip-version-check", *PACKAGES],
-            check=True,
-        )
-    os.execv(str(python), [str(python), __file__, *sys.argv[1:]])
+    run_in_venv(VENV, PACKAGES, __file__)
 
 
 def main():

@@ -187,7 +187,9 @@ fn pose_json(pose: Pose2D) -> Value {
 }
 
 /// The JSON scripts may rely on: `taps` (`x`, `y`, `yaw`, `approach`), `tour_length_m`,
-/// `frontiers`, `goal` (null when exploration is complete), `timings_ms`.
+/// `frontiers`, `goal` (null when exploration is complete), `timings_ms` (per stage; the
+/// corners overlap the reach and the boundary), `tap_points_ms` (wall time of the tap-point
+/// stages, classify to taps).
 pub fn plan_json(plan: &Plan, robot: Pose2D) -> Value {
     let planning = &plan.planning;
     let resolution_corner = |c: &tapmap_planning::corners::Corner| json!({ "x_cell": c.x, "y_cell": c.y, "response": c.response });
@@ -216,6 +218,7 @@ pub fn plan_json(plan: &Plan, robot: Pose2D) -> Value {
         "dropped_components": planning.dropped_components,
         "boundary_cells": planning.boundary_cells,
         "timings_ms": planning.timings_ms.iter().map(|(k, v)| (k.to_string(), json!(v))).collect::<serde_json::Map<_, _>>(),
+        "tap_points_ms": planning.wall_ms,
     })
 }
 

@@ -255,6 +255,11 @@ impl TypedQuery {
     }
 
     /// The message the query carries, if any.
+    /// Whether the query carries a payload (a write) or not (a read).
+    pub fn has_payload(&self) -> bool {
+        self.query.payload().is_some()
+    }
+
     pub fn payload<M: Message>(&self) -> Option<Result<M, RuntimeError>> {
         self.query.payload().map(|bytes| {
             decode::<M>(&bytes.to_bytes()).map_err(|error| RuntimeError::Decode {

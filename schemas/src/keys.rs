@@ -135,7 +135,8 @@ impl Keys {
     }
 
     /// Where one observation is delivered to the mapper (a query carrying the observation; the
-    /// reply is the mapper's acknowledgement).
+    /// reply is the mapper's acknowledgement), and read back (a query without a payload; the
+    /// reply is the stored `MaterialObservation`).
     pub fn observation(&self, tap_id: &TapId) -> String {
         self.key(&format!("material/observation/{tap_id}"))
     }

@@ -7,7 +7,9 @@ use tapmap_runtime::{
     typed::{self, TypedSubscriber},
     CancellationToken, RetryPolicy, RuntimeError, Session,
 };
-use tapmap_schemas::{Keys, MaterialMap, MaterialMapUpdate, MaterialObservation, ObservationAck};
+use tapmap_schemas::{
+    Keys, MaterialMap, MaterialMapUpdate, MaterialObservation, ObservationAck, TapId,
+};
 use zenoh::{
     handlers::FifoChannelHandler,
     pubsub::Subscriber,
@@ -24,6 +26,17 @@ pub async fn send_observation(
 ) -> Result<ObservationAck, RuntimeError> {
     let key = keys.observation(observation.tap_id());
     deliver_until_acked(session, &key, observation, policy, shutdown).await
+}
+
+/// The observation the mapper stored for `tap_id` (the first copy, for a tap sent twice): one
+/// small reply, whatever the size of the map. A tap it does not hold is `RuntimeError::Refused`.
+pub async fn fetch_observation(
+    session: &Session,
+    keys: &Keys,
+    tap_id: &TapId,
+    timeout: Duration,
+) -> Result<MaterialObservation, RuntimeError> {
+    typed::get(session, &keys.observation(tap_id), timeout).await
 }
 
 /// The whole material map, as the mapper holds it now.

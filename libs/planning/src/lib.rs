@@ -43,8 +43,11 @@ pub struct TapPlanning {
     pub corners: Vec<Corner>,
     pub segments: Vec<Segment>,
     pub taps: Vec<TapPoint>,
-    /// Milliseconds per stage, in order.
+    /// Milliseconds per stage, in order. The corners are found on a thread of their own while
+    /// the reach and the boundary are computed, so stages overlap.
     pub timings_ms: Vec<(&'static str, f64)>,
+    /// Wall-clock milliseconds from classifying the grid to the last tap placed.
+    pub wall_ms: f64,
 }
 
 /// Algorithm 1, lines 6–25, on one grid. With a robot pose, approach poses must be reachable
@@ -57,71 +60,85 @@ pub fn plan_taps(
     robot: Option<Pose2D>,
     tapped: &[tapmap_schemas::Point2],
 ) -> TapPlanning {
-    let clock = Instant::now();
-    let classified = ClassifiedGrid::new(grid, thresholds);
-    let classify_ms = clock.elapsed().as_secs_f64() * 1e3;
-    let robot_field = robot
-        .and_then(|pose| classified.cell_of(pose.position()))
-        .map(|start| DistanceField::from_start(&classified, start));
-    taps_on(
-        &classified,
-        classify_ms,
-        params,
-        robot_field.as_ref(),
-        tapped,
-    )
+    tap_points(grid, params, thresholds, robot, tapped).0
 }
 
-/// The tap-point stages on an already classified grid (`classify_ms`: what classifying took),
-/// with approach poses that `robot_field` (a search from the robot) reaches.
-fn taps_on(
-    classified: &ClassifiedGrid,
-    classify_ms: f64,
+/// The tap-point stages, and the classified grid and search from the robot they used.
+fn tap_points(
+    grid: &OccupancyGrid,
     params: &PlanParams,
-    robot_field: Option<&DistanceField>,
+    thresholds: Thresholds,
+    robot: Option<Pose2D>,
     tapped: &[tapmap_schemas::Point2],
-) -> TapPlanning {
-    let mut timings_ms = vec![("classify", classify_ms)];
-    let mut clock = Instant::now();
-    let mut lap = |name: &'static str, timings: &mut Vec<(&'static str, f64)>| {
-        timings.push((name, clock.elapsed().as_secs_f64() * 1e3));
-        clock = Instant::now();
+) -> (TapPlanning, ClassifiedGrid, Option<DistanceField>) {
+    let started = Instant::now();
+    let classified = ClassifiedGrid::new(grid, thresholds);
+    let classify_ms = started.elapsed().as_secs_f64() * 1e3;
+    let corner_params = corners::CornerParams {
+        quality_level: params.corner_quality_level,
+        min_distance_cells: params.corner_min_distance_m / classified.resolution_m,
+        block_size: params.corner_block_size,
+        max_corners: 0,
     };
-    let boundary = Boundary::extract(classified, params.sigma_cells as usize);
-    lap("boundary", &mut timings_ms);
-    let corners = corners::good_features_to_track(
-        classified,
-        corners::CornerParams {
-            quality_level: params.corner_quality_level,
-            min_distance_cells: params.corner_min_distance_m / classified.resolution_m,
-            block_size: params.corner_block_size,
-            max_corners: 0,
-        },
-    );
-    lap("corners", &mut timings_ms);
-    let segments = segments::split(classified, &boundary, &corners, 1, 2);
-    lap("segments", &mut timings_ms);
+    let lap = |clock: &mut Instant| {
+        let ms = clock.elapsed().as_secs_f64() * 1e3;
+        *clock = Instant::now();
+        ms
+    };
+    // The corners need only the grid: they are found beside the reach and the boundary.
+    let ((robot_field, reach_ms, boundary, boundary_ms), (corners, corners_ms)) =
+        std::thread::scope(|scope| {
+            let corners = scope.spawn(|| {
+                let mut clock = Instant::now();
+                let corners = corners::good_features_to_track(&classified, corner_params);
+                (corners, lap(&mut clock))
+            });
+            let mut clock = Instant::now();
+            // One search from the robot serves the approach poses and the frontiers.
+            let robot_field = robot
+                .and_then(|pose| classified.cell_of(pose.position()))
+                .map(|start| DistanceField::from_start(&classified, start));
+            let reach_ms = lap(&mut clock);
+            let boundary = Boundary::extract(&classified, params.sigma_cells as usize);
+            let boundary_ms = lap(&mut clock);
+            let corners = corners
+                .join()
+                .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
+            ((robot_field, reach_ms, boundary, boundary_ms), corners)
+        });
+    let mut clock = Instant::now();
+    let segments = segments::split(&classified, &boundary, &corners, 1, 2);
+    let segments_ms = lap(&mut clock);
     let taps = taps::place(
-        classified,
+        &classified,
         &segments,
         taps::TapParams {
             gamma_m: params.gamma_m,
             standoff_m: params.standoff_m,
             robot_radius_m: DEFAULT_ROBOT_RADIUS_M,
         },
-        robot_field,
+        robot_field.as_ref(),
         tapped,
     );
-    lap("taps", &mut timings_ms);
-    TapPlanning {
+    let taps_ms = lap(&mut clock);
+    let planning = TapPlanning {
         boundary_cells: boundary.cell_count(),
         components: boundary.components.len(),
         dropped_components: boundary.dropped_components,
         corners,
         segments,
         taps,
-        timings_ms,
-    }
+        timings_ms: vec![
+            ("classify", classify_ms),
+            ("reach", reach_ms),
+            ("boundary", boundary_ms),
+            ("corners", corners_ms),
+            ("segments", segments_ms),
+            ("taps", taps_ms),
+        ],
+        wall_ms: started.elapsed().as_secs_f64() * 1e3,
+    };
+    (planning, classified, robot_field)
 }
 
 /// A whole plan: the taps, the order to visit them, and where to explore next.
@@ -148,23 +165,8 @@ pub fn plan(
     tapped: &[tapmap_schemas::Point2],
     blacklist: &[tapmap_schemas::Point2],
 ) -> Plan {
-    let clock = Instant::now();
-    let classified = ClassifiedGrid::new(grid, thresholds);
-    let classify_ms = clock.elapsed().as_secs_f64() * 1e3;
-    // One search from the robot serves the approach poses and the frontiers.
-    let clock = Instant::now();
-    let robot_field = classified
-        .cell_of(robot.position())
-        .map(|start| DistanceField::from_start(&classified, start));
-    let reach_ms = clock.elapsed().as_secs_f64() * 1e3;
-    let mut planning = taps_on(
-        &classified,
-        classify_ms,
-        params,
-        robot_field.as_ref(),
-        tapped,
-    );
-    planning.timings_ms.insert(1, ("reach", reach_ms));
+    let (mut planning, classified, robot_field) =
+        tap_points(grid, params, thresholds, Some(robot), tapped);
     let clock = Instant::now();
     let visitable: Vec<usize> = (0..planning.taps.len())
         .filter(|i| planning.taps[*i].approach.is_some())
@@ -176,6 +178,10 @@ pub fn plan(
             .filter_map(|i| planning.taps[*i].approach.map(|a| a.position())),
     );
     let distances = tour::path_distances(&classified, &stops);
+    planning
+        .timings_ms
+        .push(("distances", clock.elapsed().as_secs_f64() * 1e3));
+    let clock = Instant::now();
     let order = tour::solve(&distances);
     let tour_length_m = tour::length(&distances, &order);
     let tour: Vec<usize> = order

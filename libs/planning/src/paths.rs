@@ -8,7 +8,12 @@ use crate::grid::{CellClass, ClassifiedGrid};
 /// costs let the queue be a ring of buckets (Dial's algorithm): every push and pop is O(1).
 const STRAIGHT: u32 = 70;
 const DIAGONAL: u32 = 99;
-const BUCKETS: usize = DIAGONAL as usize + 1;
+/// A ring of buckets wider than the largest step, a power of two so that a bit mask of the
+/// non-empty ones skips the (many) empty costs in one instruction.
+const BUCKETS: usize = 128;
+const BLOCKED: u32 = 0;
+const UNREACHED: u32 = u32::MAX;
+const _: () = assert!(BUCKETS > DIAGONAL as usize && BUCKETS == u128::BITS as usize);
 
 /// One search's result and the buffers for the next. Cells the last search did not reach read
 /// as unreachable. Internally the grid has a one-cell frame of blocked cells, so a neighbour is
@@ -17,13 +22,18 @@ const BUCKETS: usize = DIAGONAL as usize + 1;
 pub struct DistanceField {
     width: usize,
     padded_width: usize,
-    free: Vec<bool>,
-    /// Path cost + 1 per framed cell; 0: not reached.
+    /// Per framed cell: `BLOCKED` (not free, never entered), `UNREACHED` (free, not reached by
+    /// the last search), or the path cost + 1. One array, so a neighbour costs one load and one
+    /// comparison: nothing improves on `BLOCKED`, anything improves on `UNREACHED`.
     cost: Vec<u32>,
-    touched: Vec<usize>,
+    touched: Vec<u32>,
     /// Bucket `c % BUCKETS` holds the cells pushed with cost `c` (costs in flight never span
     /// more than one step, so the ring never mixes two costs in one bucket).
-    buckets: Vec<Vec<usize>>,
+    buckets: Vec<Vec<u32>>,
+    /// Per framed cell: the number of the search for which it is a target (a stamp, so no
+    /// clearing between searches).
+    target_of: Vec<u32>,
+    search_number: u32,
     resolution_m: f64,
 }
 
@@ -38,21 +48,23 @@ impl DistanceField {
     pub fn new(grid: &ClassifiedGrid) -> Self {
         let (width, height) = (grid.width as usize, grid.height as usize);
         let padded_width = width + 2;
-        let mut free = vec![false; padded_width * (height + 2)];
+        let mut cost = vec![BLOCKED; padded_width * (height + 2)];
         for (y, row) in grid.classes().chunks_exact(width.max(1)).enumerate() {
-            let out = &mut free[(y + 1) * padded_width + 1..][..width];
-            for (f, class) in out.iter_mut().zip(row) {
-                *f = *class == CellClass::Free;
+            let out = &mut cost[(y + 1) * padded_width + 1..][..width];
+            for (c, class) in out.iter_mut().zip(row) {
+                if *class == CellClass::Free {
+                    *c = UNREACHED;
+                }
             }
         }
         Self {
             width,
             padded_width,
-            // Zeroed memory comes lazily from the OS: only the pages a search reaches are touched.
-            cost: vec![0; free.len()],
-            free,
+            cost,
             touched: Vec::new(),
             buckets: vec![Vec::new(); BUCKETS],
+            target_of: Vec::new(),
+            search_number: 0,
             resolution_m: grid.resolution_m,
         }
     }
@@ -72,7 +84,7 @@ impl DistanceField {
     /// is settled or nothing is left to reach; an empty `targets` searches everything.
     pub fn search(&mut self, grid: &ClassifiedGrid, start: (i32, i32), targets: &[usize]) {
         for index in self.touched.drain(..) {
-            self.cost[index] = 0;
+            self.cost[index as usize] = UNREACHED;
         }
         for bucket in &mut self.buckets {
             bucket.clear();
@@ -80,16 +92,44 @@ impl DistanceField {
         if grid.class(start.0, start.1) != CellClass::Free {
             return;
         }
-        let start_index = self.padded(grid.index(start.0, start.1));
-        self.cost[start_index] = 1;
-        self.touched.push(start_index);
-        self.buckets[0].push(start_index);
-        let mut pending = 1usize;
+        // Cells are numbered in u32 (half the queue's memory traffic). A grid of 4 G cells
+        // (4 GB of occupancy) is beyond any map; it reads as reaching nothing.
+        if u32::try_from(self.cost.len()).is_err() {
+            return;
+        }
+        let start_index = self.padded(grid.index(start.0, start.1)) as u32;
         // Targets may repeat; count each cell once.
-        let mut is_target: Vec<usize> = targets.iter().map(|t| self.padded(*t)).collect();
-        is_target.sort_unstable();
-        is_target.dedup();
-        let mut targets_left = is_target.len();
+        let mut targets_left = 0usize;
+        if !targets.is_empty() {
+            if self.target_of.len() != self.cost.len() {
+                self.target_of = vec![0; self.cost.len()];
+            }
+            self.search_number = self.search_number.wrapping_add(1);
+            if self.search_number == 0 {
+                self.target_of.fill(0);
+                self.search_number = 1;
+            }
+            for target in targets {
+                let cell = self.padded(*target);
+                if let Some(mark) = self.target_of.get_mut(cell) {
+                    if *mark != self.search_number {
+                        *mark = self.search_number;
+                        targets_left += 1;
+                    }
+                }
+            }
+        }
+        let searching_all = targets.is_empty();
+        let number = self.search_number;
+        let cost_of = &mut self.cost;
+        let touched = &mut self.touched;
+        let buckets = &mut self.buckets;
+        let target_of = &self.target_of;
+        cost_of[start_index as usize] = 1;
+        touched.push(start_index);
+        buckets[0].push(start_index);
+        // Bit b: bucket b may hold entries.
+        let mut nonempty: u128 = 1;
         let row = self.padded_width;
         let steps = [
             (1, STRAIGHT),
@@ -98,17 +138,22 @@ impl DistanceField {
             (row + 1, DIAGONAL),
         ];
         let mut cost = 0u32;
-        while pending > 0 {
-            let bucket = cost as usize % BUCKETS;
-            let Some(index) = self.buckets[bucket].pop() else {
-                cost += 1;
+        loop {
+            let slot = cost as usize & (BUCKETS - 1);
+            let Some(index) = buckets[slot].pop() else {
+                nonempty &= !(1u128 << slot);
+                if nonempty == 0 {
+                    return;
+                }
+                // On to the next cost that has entries (costs in flight span less than the ring).
+                cost += nonempty.rotate_right(slot as u32).trailing_zeros();
                 continue;
             };
-            pending -= 1;
-            if cost + 1 > self.cost[index] {
+            let index = index as usize;
+            if cost + 1 > cost_of[index] {
                 continue; // a stale entry: the cell was settled cheaper
             }
-            if !is_target.is_empty() && is_target.binary_search(&index).is_ok() {
+            if !searching_all && target_of[index] == number {
                 targets_left -= 1;
                 if targets_left == 0 {
                     return;
@@ -117,18 +162,16 @@ impl DistanceField {
             // The frame keeps index ± row ± 1 inside the arrays for every interior cell.
             for (offset, step) in steps {
                 for next in [index + offset, index - offset] {
-                    if !self.free[next] {
-                        continue;
-                    }
                     let candidate = cost + step;
-                    let known = self.cost[next];
-                    if known == 0 || candidate + 1 < known {
-                        if known == 0 {
-                            self.touched.push(next);
+                    let known = cost_of[next];
+                    if candidate + 1 < known {
+                        if known == UNREACHED {
+                            touched.push(next as u32);
                         }
-                        self.cost[next] = candidate + 1;
-                        self.buckets[candidate as usize % BUCKETS].push(next);
-                        pending += 1;
+                        cost_of[next] = candidate + 1;
+                        let slot = candidate as usize & (BUCKETS - 1);
+                        buckets[slot].push(next as u32);
+                        nonempty |= 1u128 << slot;
                     }
                 }
             }
@@ -137,14 +180,17 @@ impl DistanceField {
 
     /// Whether the last search reached cell `index` (a grid index).
     pub fn reached(&self, index: usize) -> bool {
-        self.cost.get(self.padded(index)).is_some_and(|c| *c != 0)
+        self.cost
+            .get(self.padded(index))
+            .is_some_and(|c| *c != BLOCKED && *c != UNREACHED)
     }
 
     /// Path distance (metres) from the last search's start to cell `index`, if it was reached.
     /// (With targets, only the targets' distances are final.)
     pub fn metres(&self, index: usize) -> Option<f64> {
         let stored = *self.cost.get(self.padded(index))?;
-        (stored != 0).then(|| (stored - 1) as f64 / STRAIGHT as f64 * self.resolution_m)
+        (stored != BLOCKED && stored != UNREACHED)
+            .then(|| (stored - 1) as f64 / STRAIGHT as f64 * self.resolution_m)
     }
 }
 

@@ -17,45 +17,86 @@ use crate::{
 pub const COARSE_CELL_M: f64 = 0.2;
 
 /// The symmetric matrix of path distances between `stops` (metres). Pairs no path joins get the
-/// straight-line distance times `UNREACHABLE_PENALTY`, so a tour still exists.
-#[allow(clippy::needless_range_loop)] // a symmetric matrix reads best by index
+/// straight-line distance times `UNREACHABLE_PENALTY`, so a tour still exists. The searches run
+/// on every core.
 pub fn path_distances(grid: &ClassifiedGrid, stops: &[Point2]) -> Vec<Vec<f64>> {
-    const UNREACHABLE_PENALTY: f64 = 10.0;
     // A coarse cell is blocked if any of its cells is occupied.
     let coarse = grid.coarsened_by_max((COARSE_CELL_M / grid.resolution_m).round().max(1.0) as u32);
     let cells: Vec<Option<(i32, i32)>> = stops.iter().map(|p| nearest_free(&coarse, *p)).collect();
     let n = stops.len();
-    let mut matrix = vec![vec![0.0; n]; n];
-    let mut field = DistanceField::new(&coarse);
-    for i in 0..n {
-        // The matrix is symmetric: one search from each stop to the stops after it.
-        let targets: Vec<usize> = cells[i + 1..]
-            .iter()
-            .flatten()
-            .map(|(x, y)| coarse.index(*x, *y))
+    // Row i holds the distances from stop i to the stops after it (the matrix is symmetric).
+    // Early rows search the most, so rows are dealt out to the threads in turn.
+    let threads = std::thread::available_parallelism()
+        .map_or(1, |count| count.get())
+        .min(n.div_ceil(16))
+        .max(1);
+    let (coarse, cells) = (&coarse, &cells);
+    let rows: Vec<(usize, Vec<f64>)> = std::thread::scope(|scope| {
+        let workers: Vec<_> = (0..threads)
+            .map(|first| {
+                scope.spawn(move || {
+                    let mut field = DistanceField::new(coarse);
+                    (first..n)
+                        .step_by(threads)
+                        .map(|i| (i, row_after(coarse, &mut field, stops, cells, i)))
+                        .collect::<Vec<_>>()
+                })
+            })
             .collect();
-        let start = match cells[i] {
-            Some(start) if !targets.is_empty() => Some(start),
-            _ => None,
-        };
-        if let Some(start) = start {
-            field.search(&coarse, start, &targets);
-        }
-        for j in i + 1..n {
-            let straight = stops[i].distance_to(&stops[j]);
-            let through = start
-                .and(cells[j])
-                .and_then(|(x, y)| field.metres(coarse.index(x, y)));
-            let d = match through {
-                // Coarse distances run between cell centres; never shorter than straight.
-                Some(through) => through.max(straight),
-                None => straight * UNREACHABLE_PENALTY,
-            };
+        workers
+            .into_iter()
+            .flat_map(|worker| {
+                worker
+                    .join()
+                    .unwrap_or_else(|panic| std::panic::resume_unwind(panic))
+            })
+            .collect()
+    });
+    let mut matrix = vec![vec![0.0; n]; n];
+    for (i, row) in rows {
+        for (k, d) in row.into_iter().enumerate() {
+            let j = i + 1 + k;
             matrix[i][j] = d;
             matrix[j][i] = d;
         }
     }
     matrix
+}
+
+/// Distances from stop `i` to stops `i + 1..`, by one search that stops once they are settled.
+fn row_after(
+    coarse: &ClassifiedGrid,
+    field: &mut DistanceField,
+    stops: &[Point2],
+    cells: &[Option<(i32, i32)>],
+    i: usize,
+) -> Vec<f64> {
+    const UNREACHABLE_PENALTY: f64 = 10.0;
+    let targets: Vec<usize> = cells[i + 1..]
+        .iter()
+        .flatten()
+        .map(|(x, y)| coarse.index(*x, *y))
+        .collect();
+    let start = match cells[i] {
+        Some(start) if !targets.is_empty() => Some(start),
+        _ => None,
+    };
+    if let Some(start) = start {
+        field.search(coarse, start, &targets);
+    }
+    (i + 1..stops.len())
+        .map(|j| {
+            let straight = stops[i].distance_to(&stops[j]);
+            let through = start
+                .and(cells[j])
+                .and_then(|(x, y)| field.metres(coarse.index(x, y)));
+            match through {
+                // Coarse distances run between cell centres; never shorter than straight.
+                Some(through) => through.max(straight),
+                None => straight * UNREACHABLE_PENALTY,
+            }
+        })
+        .collect()
 }
 
 /// The free coarse cell holding `point`, or the nearest free one within two cells.
@@ -83,144 +124,385 @@ pub fn length(distances: &[Vec<f64>], order: &[usize]) -> f64 {
         .fold(0.0, |total, w| total + distances[w[0]][w[1]])
 }
 
+/// Candidate moves per node: each node's nearest neighbours by path distance.
+const NEIGHBOURS: usize = 10;
+
+/// Kicks of the iterated local search per stop (at least `MIN_KICKS` in all).
+const KICKS_PER_STOP: usize = 4;
+const MIN_KICKS: usize = 2000;
+
+/// Cut points of a kick lie within this many positions of each other.
+const KICK_SPAN: usize = 30;
+
 /// An open tour over nodes 0..n starting at node 0 (the robot): nearest neighbour, then 2-opt
-/// and Or-opt to a local optimum, then an iterated local search (double-bridge kicks, kept when
-/// they lead somewhere shorter). Deterministic. Returns the node order, starting with 0.
+/// and Or-opt on neighbour lists with don't-look bits to a local optimum, then an iterated local
+/// search (local double-bridge kicks, each repaired by the same local search around its cuts and
+/// kept only when the path got shorter). Deterministic. Returns the node order, starting with 0.
 pub fn solve(distances: &[Vec<f64>]) -> Vec<usize> {
     let n = distances.len();
-    if n <= 3 {
-        let mut order: Vec<usize> = (0..n).collect();
-        local_search(distances, &mut order);
-        return order;
+    if n <= 2 {
+        return (0..n).collect();
     }
-    let mut order = vec![0usize];
-    let mut left: Vec<usize> = (1..n).collect();
-    while !left.is_empty() {
-        let last = *order.last().unwrap_or(&0);
-        let (pick, _) = left
-            .iter()
-            .enumerate()
-            .min_by(|a, b| distances[last][*a.1].total_cmp(&distances[last][*b.1]))
-            .unwrap_or((0, &0));
-        order.push(left.swap_remove(pick));
+    let neighbours = neighbour_lists(distances);
+    let mut path = Path::new(distances, nearest_neighbour(distances));
+    let mut queue = WorkQueue::full(n);
+    path.local_search(&neighbours, &mut queue);
+    if n <= 4 {
+        return path.order;
     }
-    local_search(distances, &mut order);
-    let mut best_length = length(distances, &order);
+    path.length_m = length(distances, &path.order);
+    path.dirty = (usize::MAX, 0);
+    let mut best_length = path.length_m;
+    let mut best_order = path.order.clone();
     let mut seed = 0x9E37_79B9_7F4A_7C15u64;
     let mut random = move |bound: usize| {
         seed ^= seed << 13;
         seed ^= seed >> 7;
         seed ^= seed << 17;
-        (seed % bound as u64) as usize
+        (seed % bound.max(1) as u64) as usize
     };
-    let kicks = (2000 / n).clamp(10, 100);
-    for _ in 0..kicks {
-        // Double bridge on positions 1..n: A B C D -> A C B D.
-        let mut cuts = [1 + random(n - 1), 1 + random(n - 1), 1 + random(n - 1)];
-        cuts.sort_unstable();
-        let [a, b, c] = cuts;
-        if a == b || b == c {
+    let kicks = (KICKS_PER_STOP * n).max(MIN_KICKS);
+    let span = KICK_SPAN.min((n - 1) / 3).max(1);
+    for kick in 0..kicks {
+        // Double bridge on positions 1..n: A B C D -> A C B D. Most kicks keep B and C short
+        // (a local change the local search repairs around); every fourth one cuts anywhere, for
+        // the changes of order no short move reaches (a cluster of stops visited elsewhere).
+        let (a, b, c) = if kick % 4 == 3 {
+            let mut cuts = [1 + random(n - 1), 1 + random(n - 1), 1 + random(n)];
+            cuts.sort_unstable();
+            (cuts[0], cuts[1], cuts[2])
+        } else {
+            let a = 1 + random(n - 1);
+            let b = a + 1 + random(span);
+            (a, b, b + 1 + random(span))
+        };
+        if a >= b || b >= c || c > n {
             continue;
         }
-        let mut candidate = order[..a].to_vec();
-        candidate.extend_from_slice(&order[b..c]);
-        candidate.extend_from_slice(&order[a..b]);
-        candidate.extend_from_slice(&order[c..]);
-        local_search(distances, &mut candidate);
-        let candidate_length = length(distances, &candidate);
-        if candidate_length + 1e-9 < best_length {
-            best_length = candidate_length;
-            order = candidate;
+        path.double_bridge(a, b, c);
+        let middle = a + c - b;
+        for position in [a - 1, a, middle - 1, middle, c - 1, c] {
+            if let Some(&node) = path.order.get(position) {
+                queue.push(node);
+            }
         }
+        path.local_search(&neighbours, &mut queue);
+        if path.length_m + 1e-9 < best_length {
+            best_length = path.length_m;
+            path.keep(&mut best_order);
+        } else {
+            path.reset(&best_order, best_length);
+        }
+    }
+    best_order
+}
+
+/// The tour nearest neighbour first, from node 0.
+fn nearest_neighbour(distances: &[Vec<f64>]) -> Vec<usize> {
+    let n = distances.len();
+    let mut order = Vec::with_capacity(n);
+    order.push(0usize);
+    let mut left: Vec<usize> = (1..n).collect();
+    while !left.is_empty() {
+        let last = order[order.len() - 1];
+        let pick = (0..left.len())
+            .min_by(|a, b| distances[last][left[*a]].total_cmp(&distances[last][left[*b]]))
+            .unwrap_or(0);
+        order.push(left.swap_remove(pick));
     }
     order
 }
 
-/// 2-opt and Or-opt moves on an open path with a fixed start, until neither improves.
-fn local_search(d: &[Vec<f64>], order: &mut [usize]) {
-    const EPS: f64 = 1e-9;
-    let n = order.len();
-    if n < 3 {
-        return;
+/// Each node's `NEIGHBOURS` nearest other nodes, nearest first.
+fn neighbour_lists(distances: &[Vec<f64>]) -> Vec<Vec<usize>> {
+    let n = distances.len();
+    let k = NEIGHBOURS.min(n - 1);
+    (0..n)
+        .map(|a| {
+            let row = &distances[a];
+            let by_distance = |x: &usize, y: &usize| row[*x].total_cmp(&row[*y]).then(x.cmp(y));
+            let mut others: Vec<usize> = (0..n).filter(|b| *b != a).collect();
+            if k < others.len() {
+                others.select_nth_unstable_by(k, by_distance);
+                others.truncate(k);
+            }
+            others.sort_unstable_by(by_distance);
+            others
+        })
+        .collect()
+}
+
+/// The nodes whose neighbourhood may hold an improving move (don't-look bits as a queue).
+struct WorkQueue {
+    queued: Vec<bool>,
+    nodes: std::collections::VecDeque<usize>,
+}
+
+impl WorkQueue {
+    fn full(n: usize) -> Self {
+        Self {
+            queued: vec![true; n],
+            nodes: (0..n).collect(),
+        }
     }
-    loop {
-        let mut improved = false;
-        // 2-opt: reverse order[i..=j] (i >= 1).
-        for i in 1..n - 1 {
-            for j in i + 1..n {
-                let (a, b, c) = (order[i - 1], order[i], order[j]);
-                let (before, after) = match order.get(j + 1) {
-                    Some(&e) => (d[a][b] + d[c][e], d[a][c] + d[b][e]),
-                    None => (d[a][b], d[a][c]),
-                };
-                if after + EPS < before {
-                    order[i..=j].reverse();
-                    improved = true;
-                }
-            }
+
+    fn push(&mut self, node: usize) {
+        if !self.queued[node] {
+            self.queued[node] = true;
+            self.nodes.push_back(node);
         }
-        // Or-opt: move a run of 1-3 stops elsewhere, either way round.
-        for run in 1..=3usize.min(n - 2) {
-            let mut i = 1;
-            while i + run <= n {
-                if or_move(d, order, i, run) {
-                    improved = true;
-                }
-                i += 1;
-            }
-        }
-        if !improved {
-            return;
-        }
+    }
+
+    fn pop(&mut self) -> Option<usize> {
+        let node = self.nodes.pop_front()?;
+        self.queued[node] = false;
+        Some(node)
     }
 }
 
-/// Moves order[i..i + run] to its best other place if that shortens the path.
-fn or_move(d: &[Vec<f64>], order: &mut [usize], i: usize, run: usize) -> bool {
-    let n = order.len();
-    let (first, last) = (order[i], order[i + run - 1]);
-    let before = order[i - 1];
-    let after = order.get(i + run).copied();
-    let gain = d[before][first] + after.map_or(0.0, |q| d[last][q] - d[before][q]);
-    // Candidate edges (u, v) of the path without the run; v = None past the end.
-    let mut best: Option<(f64, usize, bool)> = None;
-    for at in 0..n {
-        if (i - 1..i + run).contains(&at) {
-            continue; // edges touching the run (the joined edge is considered as `i - 1`)
+/// An open path with a fixed first node, as an order and each node's position in it.
+struct Path<'a> {
+    d: &'a [Vec<f64>],
+    order: Vec<usize>,
+    position: Vec<usize>,
+    /// The positions changed since the last `keep` or `reset` (empty when `dirty.0 > dirty.1`).
+    dirty: (usize, usize),
+    /// The path's length, kept up to date move by move.
+    length_m: f64,
+}
+
+/// An improving move found for one node.
+enum Move {
+    /// Reverse the positions `from..=to`.
+    Reverse { from: usize, to: usize },
+    /// Move the `run` stops from position `from` to just after position `after`, reversed or not.
+    Shift {
+        from: usize,
+        run: usize,
+        after: usize,
+        reversed: bool,
+    },
+}
+
+impl<'a> Path<'a> {
+    fn new(d: &'a [Vec<f64>], order: Vec<usize>) -> Self {
+        let mut position = vec![0; order.len()];
+        for (at, node) in order.iter().enumerate() {
+            position[*node] = at;
         }
-        let u = order[at];
-        let v = order.get(at + 1).copied();
-        if at + 1 == i {
-            continue;
+        let length_m = length(d, &order);
+        Self {
+            d,
+            order,
+            position,
+            dirty: (usize::MAX, 0),
+            length_m,
         }
-        for reversed in [false, true] {
-            let (head, tail) = if reversed {
-                (last, first)
-            } else {
-                (first, last)
-            };
-            let cost = d[u][head] + v.map_or(0.0, |v| d[tail][v] - d[u][v]);
-            if cost + 1e-9 < gain && best.is_none_or(|b| cost < b.0) {
-                best = Some((cost, at, reversed));
+    }
+
+    /// Takes the changes since the last `keep` or `reset` into `best`.
+    fn keep(&mut self, best: &mut [usize]) {
+        let (from, to) = self.dirty;
+        if from <= to {
+            best[from..=to].copy_from_slice(&self.order[from..=to]);
+        }
+        self.dirty = (usize::MAX, 0);
+    }
+
+    /// Undoes the changes since the last `keep` or `reset`: `best` is the path as it was then,
+    /// `length_m` its length.
+    fn reset(&mut self, best: &[usize], length_m: f64) {
+        let (from, to) = self.dirty;
+        if from <= to {
+            self.order[from..=to].copy_from_slice(&best[from..=to]);
+            for at in from..=to {
+                self.position[self.order[at]] = at;
+            }
+        }
+        self.dirty = (usize::MAX, 0);
+        self.length_m = length_m;
+    }
+
+    fn at(&self, position: usize) -> Option<usize> {
+        self.order.get(position).copied()
+    }
+
+    /// Distance between two nodes; to or from past the end of the path costs nothing.
+    fn cost(&self, a: Option<usize>, b: Option<usize>) -> f64 {
+        match (a, b) {
+            (Some(a), Some(b)) => self.d[a][b],
+            _ => 0.0,
+        }
+    }
+
+    fn renumber(&mut self, from: usize, to: usize) {
+        let to = to.min(self.order.len() - 1);
+        for at in from..=to {
+            self.position[self.order[at]] = at;
+        }
+        self.dirty = (self.dirty.0.min(from), self.dirty.1.max(to));
+    }
+
+    fn apply(&mut self, change: &Move) {
+        match *change {
+            Move::Reverse { from, to } => {
+                self.order[from..=to].reverse();
+                self.renumber(from, to);
+            }
+            Move::Shift {
+                from,
+                run,
+                after,
+                reversed,
+            } => {
+                let (start, end) = if after >= from + run {
+                    self.order[from..=after].rotate_left(run);
+                    (from, after)
+                } else {
+                    self.order[after + 1..from + run].rotate_right(run);
+                    (after + 1, from + run - 1)
+                };
+                if reversed {
+                    let first = if after >= from + run {
+                        after + 1 - run
+                    } else {
+                        after + 1
+                    };
+                    self.order[first..first + run].reverse();
+                }
+                self.renumber(start, end);
             }
         }
     }
-    let Some((_, at, reversed)) = best else {
-        return false;
-    };
-    let mut segment: Vec<usize> = order[i..i + run].to_vec();
-    if reversed {
-        segment.reverse();
+
+    /// A → C B → D on the positions `[a, b)` and `[b, c)`.
+    fn double_bridge(&mut self, a: usize, b: usize, c: usize) {
+        let (before_a, first_b, last_b) = (self.order[a - 1], self.order[a], self.order[b - 1]);
+        let (first_c, last_c, after) = (self.order[b], self.order[c - 1], self.at(c));
+        self.length_m +=
+            self.d[before_a][first_c] + self.d[last_c][first_b] + self.cost(Some(last_b), after)
+                - self.d[before_a][first_b]
+                - self.d[last_b][first_c]
+                - self.cost(Some(last_c), after);
+        self.order[a..c].rotate_left(b - a);
+        self.renumber(a, c - 1);
     }
-    let mut rest: Vec<usize> = order[..i].to_vec();
-    rest.extend_from_slice(&order[i + run..]);
-    // Position of `u` in `rest`.
-    let u_in_rest = if at < i { at } else { at - run };
-    let mut moved = rest[..=u_in_rest].to_vec();
-    moved.extend_from_slice(&segment);
-    moved.extend_from_slice(&rest[u_in_rest + 1..]);
-    order.copy_from_slice(&moved);
-    true
+
+    /// Applies improving moves around the queued nodes until none is left.
+    fn local_search(&mut self, neighbours: &[Vec<usize>], queue: &mut WorkQueue) {
+        while let Some(node) = queue.pop() {
+            if let Some((gain, change)) = self.improving_move(node, neighbours) {
+                self.length_m -= gain;
+                // The nodes whose edges change are worth another look.
+                let touched: Vec<usize> = match change {
+                    Move::Reverse { from, to } => vec![from.saturating_sub(1), from, to, to + 1],
+                    Move::Shift {
+                        from, run, after, ..
+                    } => vec![from - 1, from, from + run - 1, from + run, after, after + 1],
+                }
+                .into_iter()
+                .filter_map(|at| self.at(at))
+                .collect();
+                self.apply(&change);
+                for node in touched {
+                    queue.push(node);
+                }
+                queue.push(node);
+            }
+        }
+    }
+
+    /// The best improving 2-opt or Or-opt move that makes `node` adjacent to one of its
+    /// neighbours, if any.
+    fn improving_move(&self, node: usize, neighbours: &[Vec<usize>]) -> Option<(f64, Move)> {
+        const EPS: f64 = 1e-9;
+        let mut best: Option<(f64, Move)> = None;
+        let mut offer = |gain: f64, change: Move| {
+            if gain > EPS && best.as_ref().is_none_or(|(g, _)| gain > *g) {
+                best = Some((gain, change));
+            }
+        };
+        let d = self.d;
+        let pos_a = self.position[node];
+        for &other in &neighbours[node] {
+            let pos_c = self.position[other];
+            let (p, q) = if pos_a < pos_c {
+                (pos_a, pos_c)
+            } else {
+                (pos_c, pos_a)
+            };
+            let (first, second) = (self.order[p], self.order[q]);
+            let close = d[first][second];
+            // 2-opt, successor side: (p, p+1) and (q, q+1) become (p, q) and (p+1, q+1).
+            if q > p + 1 {
+                let (after_p, after_q) = (self.order[p + 1], self.at(q + 1));
+                let gain = d[first][after_p] + self.cost(Some(second), after_q)
+                    - close
+                    - self.cost(Some(after_p), after_q);
+                offer(gain, Move::Reverse { from: p + 1, to: q });
+            }
+            // 2-opt, predecessor side: (p-1, p) and (q-1, q) become (p-1, q-1) and (p, q).
+            if p >= 1 && q > p + 1 {
+                let (before_p, before_q) = (self.order[p - 1], self.order[q - 1]);
+                let gain = d[before_p][first] + d[before_q][second] - d[before_p][before_q] - close;
+                offer(gain, Move::Reverse { from: p, to: q - 1 });
+            }
+        }
+        // Or-opt: a run of 1-3 stops that starts or ends at `node`, moved next to a neighbour
+        // of one of its ends.
+        let n = self.order.len();
+        for run in 1..=3usize {
+            for from in [pos_a, (pos_a + 1).saturating_sub(run)] {
+                if from == 0 || from + run > n || (run == 1 && from != pos_a) {
+                    continue;
+                }
+                let (head, tail) = (self.order[from], self.order[from + run - 1]);
+                let before = self.order[from - 1];
+                let after = self.at(from + run);
+                let removal =
+                    d[before][head] + self.cost(Some(tail), after) - self.cost(Some(before), after);
+                if removal <= EPS {
+                    continue;
+                }
+                for (end, other_end) in [(head, tail), (tail, head)] {
+                    for &other in &neighbours[end] {
+                        let pos_c = self.position[other];
+                        if (from..from + run).contains(&pos_c) {
+                            continue;
+                        }
+                        // `end` next to `other`: after it (other, end ... other_end, next) or
+                        // before it (previous, other_end ... end, other).
+                        for after_position in [Some(pos_c), pos_c.checked_sub(1)] {
+                            let Some(u_at) = after_position else {
+                                continue;
+                            };
+                            if (from - 1..from + run).contains(&u_at) {
+                                continue;
+                            }
+                            let u = self.order[u_at];
+                            let v = self.at(u_at + 1);
+                            let (x, y) = if u_at == pos_c {
+                                (end, other_end)
+                            } else {
+                                (other_end, end)
+                            };
+                            let insertion = d[u][x] + self.cost(Some(y), v) - self.cost(Some(u), v);
+                            offer(
+                                removal - insertion,
+                                Move::Shift {
+                                    from,
+                                    run,
+                                    after: u_at,
+                                    reversed: x != head,
+                                },
+                            );
+                        }
+                    }
+                }
+            }
+        }
+        best
+    }
 }
 
 #[cfg(test)]
@@ -251,6 +533,59 @@ mod tests {
             }
         }
         best[full - 1].iter().copied().fold(f64::INFINITY, f64::min)
+    }
+
+    #[test]
+    fn large_tours_are_permutations_from_the_robot_and_beat_nearest_neighbour() {
+        // Rooms of clustered stops, one cluster behind a wall (its distances ten times the
+        // straight line, as `path_distances` gives unreachable pairs).
+        let mut seed = 777u64;
+        let mut random = move || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed % 10_000) as f64 / 10_000.0
+        };
+        let points: Vec<(Point2, bool)> = (0..400)
+            .map(|k| {
+                let room = (k % 8) as f64;
+                let point = Point2::new(room * 6.0 + random() * 4.0, random() * 4.0);
+                (point, k % 8 == 5)
+            })
+            .collect();
+        let d: Vec<Vec<f64>> = points
+            .iter()
+            .map(|(a, a_behind)| {
+                points
+                    .iter()
+                    .map(|(b, b_behind)| {
+                        let straight = a.distance_to(b);
+                        if a_behind == b_behind {
+                            straight
+                        } else {
+                            straight * 10.0
+                        }
+                    })
+                    .collect()
+            })
+            .collect();
+        let order = solve(&d);
+        assert_eq!(order[0], 0);
+        let mut sorted = order.clone();
+        sorted.sort_unstable();
+        assert_eq!(sorted, (0..d.len()).collect::<Vec<_>>());
+        let greedy = length(&d, &nearest_neighbour(&d));
+        let solved = length(&d, &order);
+        println!("nearest neighbour {greedy:.1} m, solved {solved:.1} m");
+        assert!(solved < 0.9 * greedy, "{solved} against {greedy}");
+        // The cluster behind the wall is entered once and left at most once.
+        let crossings = order
+            .windows(2)
+            .filter(|w| points[w[0]].1 != points[w[1]].1)
+            .count();
+        assert!(crossings <= 2, "{crossings} crossings");
+        // Deterministic: the same matrix, the same tour.
+        assert_eq!(solve(&d), order);
     }
 
     #[test]

@@ -9,7 +9,7 @@
 
 use std::time::Duration;
 
-use tapmap_mapper_client::fetch_map;
+use tapmap_mapper_client::{fetch_map, fetch_observation};
 use tapmap_runtime::{
     deliver_until_acked, typed, CancellationToken, RetryPolicy, RuntimeError, Session,
 };
@@ -393,17 +393,18 @@ impl Mission {
         let Some(_ack) = self.deliver(&request, shutdown).await? else {
             return Ok(None);
         };
-        let label = match fetch_map(&self.session, &self.keys, Duration::from_secs(5)).await {
-            Ok(map) => map
-                .observations
-                .iter()
-                .find(|s| s.observation.tap_id() == &tap_id)
-                .map(|s| s.observation.label),
-            Err(err) => {
-                tracing::warn!("cannot read back tap {tap_id}: {err}");
-                None
-            }
-        };
+        // One small read of this tap's observation, not the whole map: the cost of a tap does
+        // not grow with the map.
+        let label =
+            match fetch_observation(&self.session, &self.keys, &tap_id, Duration::from_secs(5))
+                .await
+            {
+                Ok(observation) => Some(observation.label),
+                Err(err) => {
+                    tracing::warn!("cannot read back tap {tap_id}: {err}");
+                    None
+                }
+            };
         Ok(Some(label.unwrap_or(Material::Empty)))
     }
 

@@ -13,7 +13,9 @@
 //! material and are left out of spans. A span's confidence is the mean probability its taps gave
 //! its material.
 
-use tapmap_schemas::{FusedSegment, MaterialSpan, Point2, StoredObservation};
+use std::collections::HashMap;
+
+use tapmap_schemas::{FusedSegment, MaterialMap, MaterialSpan, Point2, StoredObservation, TapId};
 
 /// How close (metres) a segment must lie to a group's line to be the same boundary.
 pub const DEFAULT_TOLERANCE_M: f64 = 0.15;
@@ -52,13 +54,38 @@ impl Group {
 
 /// Fuses every observation that names a segment; observations are taken in storage order.
 pub fn fuse(observations: &[StoredObservation], tolerance_m: f64) -> Vec<FusedSegment> {
-    let mut groups: Vec<Group> = Vec::new();
+    let mut fusion = Fusion::new(tolerance_m);
     for (index, stored) in observations.iter().enumerate() {
+        fusion.add(index, stored);
+    }
+    fusion.segments(observations)
+}
+
+/// The fusion state, kept between observations so that a new one costs only its own group:
+/// which group an observation joins depends only on the observations before it, so adding
+/// them one by one gives exactly what [`fuse`] gives for all of them at once.
+#[derive(Debug, Clone)]
+pub struct Fusion {
+    tolerance_m: f64,
+    groups: Vec<Group>,
+}
+
+impl Fusion {
+    pub fn new(tolerance_m: f64) -> Self {
+        Self {
+            tolerance_m,
+            groups: Vec::new(),
+        }
+    }
+
+    /// Takes in the observation at `index` of the map's observations (the next in storage
+    /// order). Returns the index of the group it joined or started (the segment at that index
+    /// of [`Fusion::segments`]), or `None` when it names no segment.
+    pub fn add(&mut self, index: usize, stored: &StoredObservation) -> Option<usize> {
+        let tolerance_m = self.tolerance_m;
         let context = &stored.observation.context;
-        let Some(segment) = context.segment else {
-            continue;
-        };
-        let found = groups.iter().position(|group| {
+        let segment = context.segment?;
+        let found = self.groups.iter().position(|group| {
             let (a, b) = (group.along(segment.start), group.along(segment.end));
             group.across(segment.start) <= tolerance_m
                 && group.across(segment.end) <= tolerance_m
@@ -67,7 +94,7 @@ pub fn fuse(observations: &[StoredObservation], tolerance_m: f64) -> Vec<FusedSe
         });
         let group_index = match found {
             Some(group_index) => {
-                let group = &mut groups[group_index];
+                let group = &mut self.groups[group_index];
                 let (a, b) = (group.along(segment.start), group.along(segment.end));
                 group.from_m = group.from_m.min(a.min(b));
                 group.to_m = group.to_m.max(a.max(b));
@@ -84,38 +111,127 @@ pub fn fuse(observations: &[StoredObservation], tolerance_m: f64) -> Vec<FusedSe
                 } else {
                     Point2::new(1.0, 0.0)
                 };
-                groups.push(Group {
+                self.groups.push(Group {
                     origin: segment.start,
                     direction,
                     from_m: 0.0,
                     to_m: length,
                     taps: Vec::new(),
                 });
-                groups.len() - 1
+                self.groups.len() - 1
             }
         };
-        let group = &mut groups[group_index];
+        let group = &mut self.groups[group_index];
         let along = group
             .along(context.tap_point)
             .clamp(group.from_m, group.to_m);
         group.taps.push((along, index));
+        Some(group_index)
     }
-    groups
-        .into_iter()
-        .enumerate()
-        .map(|(group_index, group)| spans_of(group_index as u64 + 1, group, observations))
-        .collect()
+
+    /// The fused segment of group `group_index` (`observations`: the map's, as added).
+    pub fn segment(
+        &self,
+        group_index: usize,
+        observations: &[StoredObservation],
+    ) -> Option<FusedSegment> {
+        let group = self.groups.get(group_index)?;
+        Some(spans_of(group_index as u64 + 1, group, observations))
+    }
+
+    /// Every fused segment, in group order.
+    pub fn segments(&self, observations: &[StoredObservation]) -> Vec<FusedSegment> {
+        self.groups
+            .iter()
+            .enumerate()
+            .map(|(group_index, group)| spans_of(group_index as u64 + 1, group, observations))
+            .collect()
+    }
 }
 
-fn spans_of(segment_id: u64, mut group: Group, observations: &[StoredObservation]) -> FusedSegment {
-    // Taps may fall outside the extent they were clamped against before the group grew.
-    for tap in &mut group.taps {
-        tap.0 = tap.0.clamp(group.from_m, group.to_m);
+/// The material map as a mapper holds it in memory: the observations, their fused segments,
+/// and what it takes to add one more at a cost that does not grow with the map (its group's
+/// segment is fused again, nothing else; its tap id is found by hash).
+#[derive(Debug, Clone)]
+pub struct LiveMap {
+    map: MaterialMap,
+    fusion: Fusion,
+    index_of_tap: HashMap<TapId, usize>,
+}
+
+impl LiveMap {
+    /// The map of `observations` (in storage order; `seq` is the last one's).
+    pub fn new(observations: Vec<StoredObservation>, tolerance_m: f64) -> Self {
+        let mut fusion = Fusion::new(tolerance_m);
+        let mut index_of_tap = HashMap::with_capacity(observations.len());
+        for (index, stored) in observations.iter().enumerate() {
+            fusion.add(index, stored);
+            index_of_tap
+                .entry(stored.observation.tap_id().clone())
+                .or_insert(index);
+        }
+        let map = MaterialMap {
+            seq: observations.last().map_or(0, |last| last.seq),
+            segments: fusion.segments(&observations),
+            observations,
+        };
+        Self {
+            map,
+            fusion,
+            index_of_tap,
+        }
     }
+
+    pub fn map(&self) -> &MaterialMap {
+        &self.map
+    }
+
+    /// The stored observation of tap `tap_id`, if the map holds it.
+    pub fn observation(&self, tap_id: &TapId) -> Option<&StoredObservation> {
+        self.index_of_tap
+            .get(tap_id)
+            .and_then(|index| self.map.observations.get(*index))
+    }
+
+    /// Adds a freshly stored observation (its `seq` becomes the map's) and returns the segments
+    /// it changed: the one of its group, if that differs from before.
+    pub fn push(&mut self, stored: StoredObservation) -> Vec<FusedSegment> {
+        let index = self.map.observations.len();
+        self.map.seq = stored.seq;
+        self.index_of_tap
+            .entry(stored.observation.tap_id().clone())
+            .or_insert(index);
+        let group = self.fusion.add(index, &stored);
+        self.map.observations.push(stored);
+        let Some(group) = group else {
+            return Vec::new();
+        };
+        let Some(segment) = self.fusion.segment(group, &self.map.observations) else {
+            return Vec::new();
+        };
+        match self.map.segments.get_mut(group) {
+            Some(old) if *old == segment => Vec::new(),
+            Some(old) => {
+                *old = segment.clone();
+                vec![segment]
+            }
+            None => {
+                self.map.segments.push(segment.clone());
+                vec![segment]
+            }
+        }
+    }
+}
+
+fn spans_of(segment_id: u64, group: &Group, observations: &[StoredObservation]) -> FusedSegment {
+    // Taps may fall outside the extent they were clamped against before the group grew.
     let mut taps: Vec<(f64, &StoredObservation)> = group
         .taps
         .iter()
-        .map(|(along, index)| (*along, &observations[*index]))
+        .filter_map(|(along, index)| {
+            let stored = observations.get(*index)?;
+            Some((along.clamp(group.from_m, group.to_m), stored))
+        })
         .filter(|(_, stored)| stored.observation.label.is_material())
         .collect();
     taps.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.seq.cmp(&b.1.seq)));
@@ -163,20 +279,6 @@ fn spans_of(segment_id: u64, mut group: Group, observations: &[StoredObservation
         end: group.point_at(group.to_m),
         spans,
     }
-}
-
-/// The segments of `after` that differ from `before` (new or changed).
-pub fn changed(before: &[FusedSegment], after: &[FusedSegment]) -> Vec<FusedSegment> {
-    after
-        .iter()
-        .filter(|segment| {
-            before
-                .iter()
-                .find(|old| old.segment_id == segment.segment_id)
-                != Some(*segment)
-        })
-        .cloned()
-        .collect()
 }
 
 #[cfg(test)]
@@ -277,19 +379,49 @@ mod tests {
     }
 
     #[test]
-    fn changed_reports_only_new_or_different_segments() {
-        let wall = ((0.0, 0.0), (6.0, 0.0));
-        let first = fuse(
-            &[tap(1, 0.5, 0.0, Material::Wall, wall)],
-            DEFAULT_TOLERANCE_M,
-        );
-        let observations = vec![
-            tap(1, 0.5, 0.0, Material::Wall, wall),
-            tap(2, 1.0, 3.0, Material::Glass, ((0.0, 3.0), (2.0, 3.0))),
+    fn a_live_map_fed_one_by_one_equals_fusing_all_at_once() {
+        // Walls along x and y, segments that grow from plan to plan, labels that change.
+        let materials = [
+            Material::Wall,
+            Material::Wood,
+            Material::Glass,
+            Material::Empty,
+            Material::Metal,
         ];
-        let second = fuse(&observations, DEFAULT_TOLERANCE_M);
-        let diff = changed(&first, &second);
-        assert_eq!(diff.len(), 1);
-        assert_eq!(diff[0].segment_id, 2);
+        let mut observations = Vec::new();
+        let mut live = LiveMap::new(Vec::new(), DEFAULT_TOLERANCE_M);
+        let mut before: Vec<FusedSegment> = Vec::new();
+        for k in 0..300u64 {
+            let wall = (k % 7) as f64 * 1.5;
+            let along = (k % 23) as f64 * 0.4;
+            let grown = along + 0.5 + (k % 3) as f64;
+            let (x, y, segment) = if k % 2 == 0 {
+                (
+                    along,
+                    wall,
+                    ((0.0, wall), (grown, wall + 0.01 * (k % 5) as f64)),
+                )
+            } else {
+                (wall, along, ((wall, 0.0), (wall, grown)))
+            };
+            let stored = tap(k + 1, x, y, materials[(k as usize * 7 / 5) % 5], segment);
+            let changed = live.push(stored.clone());
+            observations.push(stored);
+            let all_at_once = fuse(&observations, DEFAULT_TOLERANCE_M);
+            assert_eq!(live.map().segments, all_at_once, "after {} taps", k + 1);
+            // What changed is exactly what differs from the segments before this tap.
+            let differs: Vec<&FusedSegment> = all_at_once
+                .iter()
+                .filter(|segment| !before.contains(segment))
+                .collect();
+            assert_eq!(changed.iter().collect::<Vec<_>>(), differs);
+            before = all_at_once;
+            assert_eq!(live.map().seq, k + 1);
+        }
+        let tap_id = TapId::new("t42").unwrap();
+        assert_eq!(live.observation(&tap_id).map(|s| s.seq), Some(42));
+        assert!(live.observation(&TapId::new("t999").unwrap()).is_none());
+        let reloaded = LiveMap::new(observations, DEFAULT_TOLERANCE_M);
+        assert_eq!(reloaded.map(), live.map());
     }
 }

@@ -27,8 +27,8 @@ use tapmap_runtime::{
     wall_clock_ns, CancellationToken, RuntimeError, Session, StatusReporter,
 };
 use tapmap_schemas::{
-    CleanClip, Keys, MaterialMap, MaterialMapUpdate, MaterialObservation, ObservationAck,
-    OccupancyGrid, ServiceState, StoredObservation, TapId,
+    CleanClip, Keys, MaterialMapUpdate, MaterialObservation, ObservationAck, OccupancyGrid,
+    ServiceState, StoredObservation, TapId,
 };
 
 pub use store::{Store, StoreError};
@@ -102,7 +102,7 @@ async fn with_store<T: Send + 'static>(
 struct Mapper {
     args: MapperArgs,
     store: SharedStore,
-    map: MaterialMap,
+    map: fusion::LiveMap,
     grid: Option<OccupancyGrid>,
     grid_dirty: bool,
     updates: TypedPublisher<MaterialMapUpdate>,
@@ -128,8 +128,8 @@ pub async fn run(
     tracing::info!(
         "material map at {}: {} observations, {} segments, {} clips, grid {}",
         args.db.display(),
-        map.observations.len(),
-        map.segments.len(),
+        map.map().observations.len(),
+        map.map().segments.len(),
         clips,
         grid.as_ref().map_or("none".to_string(), |g| format!(
             "{} x {}",
@@ -171,7 +171,7 @@ pub async fn run(
                 mapper.report(&status);
             }
             Some(query) = map_queries.recv() => {
-                if let Err(err) = query.reply(&mapper.map).await {
+                if let Err(err) = query.reply(mapper.map.map()).await {
                     tracing::warn!("material map reply failed: {err}");
                 }
             }
@@ -196,20 +196,26 @@ pub async fn run(
         .set_state(ServiceState::Stopping, "shutting down")
         .await;
     mapper.flush_grid().await;
-    tracing::info!("mapper stopped at seq {}", mapper.map.seq);
+    tracing::info!("mapper stopped at seq {}", mapper.map.map().seq);
     Ok(())
 }
 
 impl Mapper {
     fn report(&self, status: &StatusReporter) {
-        status.set_counter("observations", self.map.observations.len() as u64);
-        status.set_counter("seq", self.map.seq);
-        status.set_counter("segments", self.map.segments.len() as u64);
+        let map = self.map.map();
+        status.set_counter("observations", map.observations.len() as u64);
+        status.set_counter("seq", map.seq);
+        status.set_counter("segments", map.segments.len() as u64);
         status.set_counter("duplicates", self.duplicates);
         status.set_counter("clean_clips", self.clips);
     }
 
     async fn on_observation(&mut self, query: TypedQuery) {
+        if !query.has_payload() {
+            // No payload: a read of the one observation the key names.
+            self.answer_observation(&query).await;
+            return;
+        }
         let Some(observation) = query
             .payload_or_refuse::<MaterialObservation>("observation")
             .await
@@ -262,31 +268,24 @@ impl Mapper {
         }
     }
 
-    /// Adds a freshly stored observation to the in-memory map and publishes the update.
+    /// Adds a freshly stored observation to the in-memory map and publishes the update: only
+    /// the observation's own segment is fused again, so the cost does not grow with the map.
     async fn insert(&mut self, seq: u64, observation: MaterialObservation) {
-        if seq != self.map.seq + 1 {
+        if seq != self.map.map().seq + 1 {
             // Only this process writes the database, so this means a bug; recover by reloading.
             tracing::error!(
                 "stored seq {seq} does not follow {}; reloading the map",
-                self.map.seq
+                self.map.map().seq
             );
             if let Ok(observations) = with_store(&self.store, |store| store.observations()).await {
-                self.map = MaterialMap {
-                    seq: observations.last().map_or(0, |last| last.seq),
-                    segments: fusion::fuse(&observations, self.args.fusion_tolerance_m),
-                    observations,
-                };
+                self.map = fusion::LiveMap::new(observations, self.args.fusion_tolerance_m);
             }
             return;
         }
-        self.map.seq = seq;
-        self.map.observations.push(StoredObservation {
+        let changed = self.map.push(StoredObservation {
             seq,
             observation: observation.clone(),
         });
-        let segments = fusion::fuse(&self.map.observations, self.args.fusion_tolerance_m);
-        let changed = fusion::changed(&self.map.segments, &segments);
-        self.map.segments = segments;
         let update = MaterialMapUpdate {
             seq,
             observation,
@@ -295,6 +294,29 @@ impl Mapper {
         if let Err(err) = self.updates.put(&update).await {
             // Subscribers that miss it see a gap at the next update and re-query.
             tracing::warn!("map update {seq} not published: {err}");
+        }
+    }
+
+    /// Answers a read of `material/observation/<tap_id>` with the stored observation.
+    async fn answer_observation(&self, query: &TypedQuery) {
+        let tap_id = match TapId::new(Keys::last_segment(query.key())) {
+            Ok(tap_id) => tap_id,
+            Err(err) => {
+                query.refuse_or_log(&err.to_string()).await;
+                return;
+            }
+        };
+        match self.map.observation(&tap_id) {
+            Some(stored) => {
+                if let Err(err) = query.reply(&stored.observation).await {
+                    tracing::debug!("observation {tap_id} reply failed: {err}");
+                }
+            }
+            None => {
+                query
+                    .refuse_or_log(&format!("no observation stored for tap {tap_id}"))
+                    .await
+            }
         }
     }
 
@@ -339,7 +361,7 @@ impl Mapper {
 pub(crate) async fn load(
     store: &SharedStore,
     fusion_tolerance_m: f64,
-) -> Result<(MaterialMap, Option<OccupancyGrid>, u64), MapperError> {
+) -> Result<(fusion::LiveMap, Option<OccupancyGrid>, u64), MapperError> {
     let (observations, grid, clips) = with_store(store, |store| {
         Ok((
             store.observations()?,
@@ -348,12 +370,11 @@ pub(crate) async fn load(
         ))
     })
     .await?;
-    let map = MaterialMap {
-        seq: observations.last().map_or(0, |last| last.seq),
-        segments: fusion::fuse(&observations, fusion_tolerance_m),
-        observations,
-    };
-    Ok((map, grid, clips))
+    Ok((
+        fusion::LiveMap::new(observations, fusion_tolerance_m),
+        grid,
+        clips,
+    ))
 }
 
 /// Answers a query on `…/audio/clean/<tap_id>` from the database.

@@ -28,9 +28,8 @@ const FETCH_TIMEOUT: Duration = Duration::from_secs(3);
 struct Replica {
     session: Session,
     keys: Keys,
-    args: MapperArgs,
     store: SharedStore,
-    map: MaterialMap,
+    map: fusion::LiveMap,
     /// The taps `map` holds.
     held: HashSet<TapId>,
     updates: TypedPublisher<MaterialMapUpdate>,
@@ -57,7 +56,7 @@ pub(crate) async fn run(
     tracing::info!(
         "replica {site} at {}: {} observations held",
         args.db.display(),
-        map.observations.len()
+        map.map().observations.len()
     );
 
     let updates = TypedPublisher::declare(&session, &map_key).await?;
@@ -85,6 +84,7 @@ pub(crate) async fn run(
         .resync_when_alive(&keys.alive(crate::SERVICE).map_err(RuntimeError::from)?)
         .await?;
     let held = map
+        .map()
         .observations
         .iter()
         .map(|stored| stored.observation.tap_id().clone())
@@ -93,7 +93,6 @@ pub(crate) async fn run(
     let mut replica = Replica {
         session: session.clone(),
         keys: keys.clone(),
-        args,
         store,
         map,
         held,
@@ -129,7 +128,7 @@ pub(crate) async fn run(
                 status.publish().await;
             }
             Some(query) = map_queries.recv() => {
-                if let Err(err) = query.reply(&replica.map).await {
+                if let Err(err) = query.reply(replica.map.map()).await {
                     tracing::warn!("replica map reply failed: {err}");
                 }
             }
@@ -155,14 +154,14 @@ pub(crate) async fn run(
         .set_state(ServiceState::Stopping, "shutting down")
         .await;
     replica.flush_grid().await;
-    tracing::info!("replica {site} stopped at seq {}", replica.map.seq);
+    tracing::info!("replica {site} stopped at seq {}", replica.map.map().seq);
     Ok(())
 }
 
 impl Replica {
     fn report(&self, status: &StatusReporter) {
-        status.set_counter("observations", self.map.observations.len() as u64);
-        status.set_counter("seq", self.map.seq);
+        status.set_counter("observations", self.map.map().observations.len() as u64);
+        status.set_counter("seq", self.map.map().seq);
         status.set_counter("clean_clips", self.clips);
         status.set_counter("clips_missing", self.clips_missing.len() as u64);
     }
@@ -225,14 +224,10 @@ impl Replica {
                 stored.seq
             );
         }
-        self.map.seq = saved.seq;
-        self.map.observations.push(StoredObservation {
+        let changed = self.map.push(StoredObservation {
             seq: saved.seq,
             observation: stored.observation.clone(),
         });
-        let segments = fusion::fuse(&self.map.observations, self.args.fusion_tolerance_m);
-        let changed = fusion::changed(&self.map.segments, &segments);
-        self.map.segments = segments;
         let update = MaterialMapUpdate {
             seq: saved.seq,
             observation: stored.observation,

@@ -3,7 +3,9 @@
 use std::time::Duration;
 
 use tapmap_mapper::MapperArgs;
-use tapmap_mapper_client::{fetch_map, send_observation, MapChange, MapFollower};
+use tapmap_mapper_client::{
+    fetch_map, fetch_observation, send_observation, MapChange, MapFollower,
+};
 use tapmap_runtime::{
     testing::{loopback_client, loopback_router},
     typed::{self, TypedPublisher},
@@ -126,7 +128,19 @@ async fn observations_are_stored_once_served_and_survive_a_restart() {
         .collect();
     assert_eq!(spans, vec![Material::Wall, Material::Wood]);
 
-    // A wrong key, an empty query and garbage are refused, and the mapper keeps serving.
+    // A query without a payload reads one stored observation back (what the executor does after
+    // each tap, instead of fetching the whole map); a tap not stored is refused by name.
+    let read = fetch_observation(&client, &keys, first.tap_id(), WAIT)
+        .await
+        .unwrap();
+    assert_eq!(read, first);
+    let unknown = fetch_observation(&client, &keys, &TapId::new("never").unwrap(), WAIT).await;
+    match unknown {
+        Err(RuntimeError::Refused { reason, .. }) => assert!(reason.contains("never"), "{reason}"),
+        other => panic!("expected a refusal, got {other:?}"),
+    }
+
+    // A wrong key and garbage are refused, and the mapper keeps serving.
     let wrong = typed::query::<_, ObservationAck>(
         &client,
         &keys.observation(&TapId::new("other").unwrap()),
