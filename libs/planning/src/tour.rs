@@ -327,12 +327,9 @@ impl<'a> Path<'a> {
         self.order.get(position).copied()
     }
 
-    /// Distance between two nodes; to or from past the end of the path costs nothing.
-    fn cost(&self, a: Option<usize>, b: Option<usize>) -> f64 {
-        match (a, b) {
-            (Some(a), Some(b)) => self.d[a][b],
-            _ => 0.0,
-        }
+    /// Distance from node `a` to `b`; to past the end of the path (`None`) costs nothing.
+    fn cost(&self, a: usize, b: Option<usize>) -> f64 {
+        b.map_or(0.0, |b| self.d[a][b])
     }
 
     fn renumber(&mut self, from: usize, to: usize) {
@@ -380,10 +377,10 @@ impl<'a> Path<'a> {
         let (before_a, first_b, last_b) = (self.order[a - 1], self.order[a], self.order[b - 1]);
         let (first_c, last_c, after) = (self.order[b], self.order[c - 1], self.at(c));
         self.length_m +=
-            self.d[before_a][first_c] + self.d[last_c][first_b] + self.cost(Some(last_b), after)
+            self.d[before_a][first_c] + self.d[last_c][first_b] + self.cost(last_b, after)
                 - self.d[before_a][first_b]
                 - self.d[last_b][first_c]
-                - self.cost(Some(last_c), after);
+                - self.cost(last_c, after);
         self.order[a..c].rotate_left(b - a);
         self.renumber(a, c - 1);
     }
@@ -436,9 +433,9 @@ impl<'a> Path<'a> {
             // 2-opt, successor side: (p, p+1) and (q, q+1) become (p, q) and (p+1, q+1).
             if q > p + 1 {
                 let (after_p, after_q) = (self.order[p + 1], self.at(q + 1));
-                let gain = d[first][after_p] + self.cost(Some(second), after_q)
+                let gain = d[first][after_p] + self.cost(second, after_q)
                     - close
-                    - self.cost(Some(after_p), after_q);
+                    - self.cost(after_p, after_q);
                 offer(gain, Move::Reverse { from: p + 1, to: q });
             }
             // 2-opt, predecessor side: (p-1, p) and (q-1, q) become (p-1, q-1) and (p, q).
@@ -459,8 +456,7 @@ impl<'a> Path<'a> {
                 let (head, tail) = (self.order[from], self.order[from + run - 1]);
                 let before = self.order[from - 1];
                 let after = self.at(from + run);
-                let removal =
-                    d[before][head] + self.cost(Some(tail), after) - self.cost(Some(before), after);
+                let removal = d[before][head] + self.cost(tail, after) - self.cost(before, after);
                 if removal <= EPS {
                     continue;
                 }
@@ -486,7 +482,7 @@ impl<'a> Path<'a> {
                             } else {
                                 (other_end, end)
                             };
-                            let insertion = d[u][x] + self.cost(Some(y), v) - self.cost(Some(u), v);
+                            let insertion = d[u][x] + self.cost(y, v) - self.cost(u, v);
                             offer(
                                 removal - insertion,
                                 Move::Shift {
