@@ -117,6 +117,8 @@ fn progress() -> MissionProgress {
         detail: String::new(),
         tour_left: vec![],
         frontier_goal: None,
+        frontiers_left: Vec::new(),
+        tap_points_unreachable: Vec::new(),
     }
 }
 

@@ -147,6 +147,70 @@ fn a_small_world_is_mapped_end_to_end_and_matches_its_ground_truth() {
         .map(|s| s["correct"].as_u64().unwrap())
         .sum();
     assert_eq!(correct, report["taps_correct"].as_u64().unwrap());
+    // Against the known map: the same planner on the world's true map.
+    assert_eq!(report["exploration_complete"], true);
+    assert!(
+        report["ending"].as_str().unwrap().starts_with("complete"),
+        "{report:#}"
+    );
+    assert_eq!(report["frontiers_left"].as_array().unwrap().len(), 0);
+    assert_eq!(report["coverage"].as_f64().unwrap(), 1.0, "{report:#}");
+    assert!(report["oracle_taps"].as_u64().unwrap() >= 8, "{report:#}");
+    let oracle_time_s = report["oracle_time_s"].as_f64().unwrap();
+    let oracle_distance_m = report["oracle_distance_m"].as_f64().unwrap();
+    assert!(oracle_distance_m > 3.0, "{report:#}");
+    assert!(
+        oracle_time_s > oracle_distance_m / 0.5,
+        "tour time plus tap time: {report:#}"
+    );
+    let ratio = report["time_ratio"].as_f64().unwrap();
+    let sim_time_s = report["sim_time_s"].as_f64().unwrap();
+    assert!((ratio - sim_time_s / oracle_time_s).abs() < 1e-9);
+    assert!(
+        ratio > 1.0,
+        "a mission cannot beat the known map: {report:#}"
+    );
+}
+
+/// The same world, γ, seed and noise give the same taps and the same report, even when three
+/// missions share the machine at once (the sim clock and the executor's decisions must not
+/// depend on message timing).
+#[test]
+fn the_same_seed_gives_the_same_mission_run_after_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut runs = Vec::new();
+    for k in 0..3 {
+        let out = dir.path().join(format!("run{k}"));
+        let endpoint = format!("tcp/127.0.0.1:{}", testing::free_loopback_port());
+        let mission = start_mission(
+            &out,
+            &endpoint,
+            &["--gamma", "0.7", "--seed", "3", "--no-dashboard"],
+        );
+        runs.push((out, mission));
+    }
+    let mut results = Vec::new();
+    for (out, mut mission) in runs {
+        let ok = mission.wait_success(MISSION_TIMEOUT);
+        let log = std::fs::read_to_string(out.with_extension("log")).unwrap_or_default();
+        assert!(ok, "the mission failed:\n{log}");
+        let taps = std::fs::read_to_string(out.join("taps/taps.csv")).unwrap();
+        let mut report = read_json(&out.join("report.json"));
+        let object = report.as_object_mut().unwrap();
+        assert!(object.remove("wall_time_s").is_some());
+        results.push((taps, report));
+    }
+    assert!(results[0].0.lines().count() > 5, "{}", results[0].0);
+    for (k, (taps, report)) in results.iter().enumerate().skip(1) {
+        assert_eq!(
+            taps, &results[0].0,
+            "taps.csv of run {k} differs from run 0"
+        );
+        assert_eq!(
+            report, &results[0].1,
+            "report of run {k} differs from run 0"
+        );
+    }
 }
 
 async fn progress(session: &zenoh::Session, keys: &Keys) -> Option<MissionProgress> {

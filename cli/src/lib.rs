@@ -8,6 +8,7 @@ pub mod features_cmd;
 pub mod launcher;
 pub mod map_cmd;
 pub mod mission_cmd;
+pub mod oracle;
 pub mod plan_cmd;
 pub mod profile;
 pub mod report;

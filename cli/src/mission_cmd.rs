@@ -250,6 +250,8 @@ pub async fn run(args: &MissionArgs, common: &CommonArgs) -> anyhow::Result<()> 
     let out = std::fs::canonicalize(&out)?;
     let present = world.materials_present();
     let reachable = world.materials_reachable(0.2, 0.6);
+    let oracle =
+        crate::oracle::known_map_plan(&world, args.gamma, tapmap_executor::DEFAULT_STANDOFF_M);
     let endpoint = match common.listen.first() {
         Some(endpoint) => endpoint.clone(),
         None => format!("tcp/127.0.0.1:{}", free_loopback_port()?),
@@ -276,6 +278,13 @@ pub async fn run(args: &MissionArgs, common: &CommonArgs) -> anyhow::Result<()> 
         args.seed,
         args.noise,
         out.display()
+    );
+    eprintln!(
+        "mission: on the true map the plan has {} tap points and a {:.1} m tour: {:.0} s for a \
+         robot that knew the building",
+        oracle.tap_points.len(),
+        oracle.distance_m,
+        oracle.time_s
     );
     if let Some(addr) = dashboard {
         eprintln!("mission: live operator page at http://{addr}/");
@@ -335,7 +344,9 @@ pub async fn run(args: &MissionArgs, common: &CommonArgs) -> anyhow::Result<()> 
             sim_time_s: sim.map_or(0.0, |s| s.sim_time_ns as f64 / 1e9),
             wall_time_s: started.elapsed().as_secs_f64(),
             distance_m: sim.map_or(0.0, |s| s.distance_m),
+            rotation_rad: sim.map_or(0.0, |s| s.rotation_rad),
             taps_fired: sim.map_or(0, |s| s.taps),
+            oracle: Some(&oracle),
         },
     );
     std::fs::write(

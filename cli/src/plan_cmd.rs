@@ -34,6 +34,10 @@ pub struct PlanArgs {
     /// Distance from the boundary to the robot's base when tapping, metres.
     #[arg(long, default_value_t = 0.35)]
     pub standoff: f64,
+    /// Replace the YAML's occupied_thresh (0–1): a map whose walls are grey (anti-aliased by
+    /// an image editor) needs a lower one, such as 0.25, for its walls to be tapped.
+    #[arg(long)]
+    pub occupied_thresh: Option<f64>,
     /// Print JSON (segments, corners, taps, tour, frontiers, goal, timings).
     #[arg(long)]
     pub json: bool,
@@ -59,8 +63,8 @@ fn parse_robot(text: &str) -> anyhow::Result<Pose2D> {
     }
 }
 
-/// A pose in the largest free region, at its cell nearest the grid's centre (a robot that was
-/// given no pose is most likely where most of the mapped free space is).
+/// A pose in the largest free region, at its cell nearest the grid's centre where the robot
+/// fits (a robot that was given no pose is most likely where most of the mapped free space is).
 fn central_free_pose(grid: &ClassifiedGrid) -> Option<Pose2D> {
     let mut label = vec![u32::MAX; grid.len()];
     let mut sizes: Vec<usize> = Vec::new();
@@ -89,8 +93,14 @@ fn central_free_pose(grid: &ClassifiedGrid) -> Option<Pose2D> {
     }
     let largest = (0..sizes.len()).max_by_key(|r| sizes[*r])? as u32;
     let (cx, cy) = (grid.width as f64 / 2.0, grid.height as f64 / 2.0);
+    // Where the robot fits (the navigation's model), if anywhere in the region.
+    let fit = tapmap_planning::fit::RobotFit::default();
+    let clearance_m = fit.clearance_m(grid);
+    let fits_somewhere =
+        (0..grid.len()).any(|i| label[i] == largest && fit.passable(clearance_m[i], false));
     (0..grid.len())
         .filter(|i| label[*i] == largest)
+        .filter(|i| !fits_somewhere || fit.passable(clearance_m[*i], false))
         .map(|i| grid.coords(i))
         .min_by(|a, b| {
             let da = (a.0 as f64 - cx).powi(2) + (a.1 as f64 - cy).powi(2);
@@ -107,7 +117,7 @@ pub fn run(args: &PlanArgs) -> anyhow::Result<()> {
     if !(args.gamma.is_finite() && args.gamma > 0.0) {
         bail!("--gamma must be positive");
     }
-    let grid = tapmap_mapio::load_map(&args.map)?;
+    let grid = tapmap_mapio::load_map_with(&args.map, args.occupied_thresh)?;
     let thresholds = Thresholds::default();
     let classified = ClassifiedGrid::new(&grid, thresholds);
     let robot = match &args.robot {
@@ -128,6 +138,20 @@ pub fn run(args: &PlanArgs) -> anyhow::Result<()> {
     }
     if let Some(path) = &args.tour_matrix {
         write_tour_matrix(&plan, path)?;
+    }
+    let free_cells = classified
+        .classes()
+        .iter()
+        .filter(|c| **c == CellClass::Free)
+        .count();
+    let segments_m = plan
+        .planning
+        .segments
+        .iter()
+        .fold(0.0, |sum, s| sum + s.length_m);
+    let free_area_m2 = free_cells as f64 * classified.resolution_m.powi(2);
+    if let Some(hint) = few_walls_hint(segments_m, free_area_m2) {
+        eprintln!("{}: {hint}", args.map.display());
     }
     if args.json {
         println!(
@@ -150,13 +174,27 @@ pub fn run(args: &PlanArgs) -> anyhow::Result<()> {
             reachable,
             plan.tour_length_m,
             plan.exploration.frontiers.len(),
-            match plan.exploration.goal {
-                Some((_, g)) => format!("({:.2}, {:.2})", g.x_m, g.y_m),
-                None => "none: exploration complete".into(),
+            match (plan.exploration.goal, plan.exploration.left().count()) {
+                (Some((_, g)), _) => format!("({:.2}, {:.2})", g.x_m, g.y_m),
+                (None, 0) => "none: exploration complete".into(),
+                (None, left) => format!("none: {left} frontier(s) the robot cannot reach"),
             }
         );
     }
     Ok(())
+}
+
+/// A map's free space is rimmed by walls: a square room's boundary is 4 √area long. Segments
+/// adding up to less than √area mean that the map's walls are mostly not occupied by its
+/// thresholds (grey, anti-aliased walls), and that there is little to tap.
+fn few_walls_hint(segments_m: f64, free_area_m2: f64) -> Option<String> {
+    (free_area_m2 > 0.0 && segments_m < free_area_m2.sqrt()).then(|| {
+        format!(
+            "only {segments_m:.1} m of boundary for {free_area_m2:.0} m² of free space: almost no \
+             occupied cell touches a free one, so there is little to tap; if the walls are drawn \
+             in grey (anti-aliased), lower the wall threshold (--occupied-thresh 0.25)"
+        )
+    })
 }
 
 /// The tour's matrix and the node order found on it (node 0 the robot, node k the k-th tap
@@ -213,7 +251,9 @@ pub fn plan_json(plan: &Plan, robot: Pose2D) -> Value {
             "blacklisted": f.blacklisted,
         })).collect::<Vec<_>>(),
         "goal": plan.exploration.goal.map(|(_, g)| pose_json(g)),
-        "exploration_complete": plan.exploration.goal.is_none(),
+        "exploration_complete": plan.exploration.goal.is_none()
+            && plan.exploration.left().next().is_none(),
+        "frontiers_left": plan.exploration.left().count(),
         "components": planning.components,
         "dropped_components": planning.dropped_components,
         "boundary_cells": planning.boundary_cells,

@@ -5,7 +5,9 @@ use std::{collections::BTreeMap, path::Path};
 
 use anyhow::Context;
 use serde::{Deserialize, Serialize};
-use tapmap_schemas::{Material, MaterialMap, MissionCounters, MissionProgress};
+use tapmap_schemas::{Material, MaterialMap, MissionCounters, MissionProgress, Point2};
+
+use crate::oracle::{coverage, Oracle};
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Score {
@@ -21,7 +23,17 @@ pub struct Report {
     pub strategy: String,
     pub seed: u64,
     pub noise: f64,
+    /// No frontier was left at the end (none unreachable, none given up).
     pub exploration_complete: bool,
+    /// How the mission ended, in words (the executor's last progress detail).
+    #[serde(default)]
+    pub ending: String,
+    /// Frontiers left at the end that the robot could not reach or gave up: `[x, y]` metres.
+    #[serde(default)]
+    pub frontiers_left: Vec<[f64; 2]>,
+    /// Tap points given up: `[x, y]` metres.
+    #[serde(default)]
+    pub tap_points_unreachable: Vec<[f64; 2]>,
     pub materials_present: Vec<String>,
     /// Present and standing where the robot can get within tapping reach.
     pub materials_reachable: Vec<String>,
@@ -41,6 +53,27 @@ pub struct Report {
     pub sim_time_s: f64,
     pub wall_time_s: f64,
     pub distance_m: f64,
+    /// How far the robot turned in all, radians (turning in place costs time the known-map
+    /// yardstick does not count).
+    #[serde(default)]
+    pub rotation_rad: f64,
+    /// The yardstick: the planner run once on the world's true map from the start pose, its
+    /// tour at the robot's speed plus one tap's time per tap point (`cli/src/oracle.rs`). Zero
+    /// where the run had no known map to compare with.
+    #[serde(default)]
+    pub oracle_time_s: f64,
+    /// The known-map plan's tour length from the start pose.
+    #[serde(default)]
+    pub oracle_distance_m: f64,
+    /// Tap points of the known-map plan (those whose approach pose the robot can reach).
+    #[serde(default)]
+    pub oracle_taps: u32,
+    /// sim_time_s / oracle_time_s: 1 is as fast as a robot that knew the building.
+    #[serde(default)]
+    pub time_ratio: f64,
+    /// Share of the known-map tap points with a mission tap within γ/2.
+    #[serde(default)]
+    pub coverage: f64,
     /// The executor's counters (written beside the other fields in report.json).
     #[serde(flatten)]
     pub counters: MissionCounters,
@@ -60,7 +93,13 @@ pub struct RunFacts<'a> {
     pub sim_time_s: f64,
     pub wall_time_s: f64,
     pub distance_m: f64,
+    pub rotation_rad: f64,
     pub taps_fired: u64,
+    pub oracle: Option<&'a Oracle>,
+}
+
+fn xy(points: &[Point2]) -> Vec<[f64; 2]> {
+    points.iter().map(|p| [p.x_m, p.y_m]).collect()
 }
 
 fn names(materials: &[Material]) -> Vec<String> {
@@ -101,6 +140,12 @@ impl Report {
             .map(|s| s.observation.model_id.clone())
             .unwrap_or_default();
         let progress = facts.progress;
+        let tapped: Vec<Point2> = map
+            .observations
+            .iter()
+            .map(|s| s.observation.context.tap_point)
+            .collect();
+        let oracle = facts.oracle;
         Self {
             world: facts.world.to_string(),
             gamma_m: facts.gamma_m,
@@ -108,6 +153,10 @@ impl Report {
             seed: facts.seed,
             noise: facts.noise,
             exploration_complete: progress.is_some_and(|p| p.exploration_complete),
+            ending: progress.map_or_else(String::new, |p| p.detail.clone()),
+            frontiers_left: progress.map_or_else(Vec::new, |p| xy(&p.frontiers_left)),
+            tap_points_unreachable: progress
+                .map_or_else(Vec::new, |p| xy(&p.tap_points_unreachable)),
             materials_present: names(facts.materials_present),
             materials_reachable: names(facts.materials_reachable),
             materials_found: names(&found),
@@ -124,6 +173,16 @@ impl Report {
             sim_time_s: facts.sim_time_s,
             wall_time_s: facts.wall_time_s,
             distance_m: facts.distance_m,
+            rotation_rad: facts.rotation_rad,
+            oracle_time_s: oracle.map_or(0.0, |o| o.time_s),
+            oracle_distance_m: oracle.map_or(0.0, |o| o.distance_m),
+            oracle_taps: oracle.map_or(0, |o| o.tap_points.len() as u32),
+            time_ratio: oracle
+                .filter(|o| o.time_s > 0.0)
+                .map_or(0.0, |o| facts.sim_time_s / o.time_s),
+            coverage: oracle.map_or(0.0, |o| {
+                coverage(&o.tap_points, &tapped, facts.gamma_m / 2.0)
+            }),
             counters: progress.map_or_else(MissionCounters::default, |p| p.counters),
             model_id,
         }
@@ -146,7 +205,7 @@ impl Report {
             })
             .collect();
         format!(
-            "| {} | {} | {} | {} | {} | {:.2} | {}/{} | {:.0} | {:.1} | {:.1} |",
+            "| {} | {} | {} | {} | {} | {:.2} | {}/{} | {:.0} | {:.1} | {:.0} | {:.2} | {:.2} | {:.1} |",
             self.world,
             self.gamma_m,
             self.strategy,
@@ -157,6 +216,9 @@ impl Report {
             self.materials_present.len(),
             self.sim_time_s,
             self.distance_m,
+            self.oracle_time_s,
+            self.time_ratio,
+            self.coverage,
             self.wall_time_s,
         )
     }
@@ -170,13 +232,15 @@ impl Report {
         text.push_str(&format!(
             "\n- Exploration complete: {}\n- Materials present: {}\n- Materials reachable: {}\n\
              - Materials found (a tap labelled correctly): {}\n- Taps: {} ({} correct, {} empty \
-             taps, {} retried, {} added by bisection, {} points given up)\n- Distance driven: {:.1} m; simulated \
-             mission time {:.0} s; wall time {:.1} s\n- Rounds: {}; frontiers visited {}, given \
-             up {}; failed drives {}\n- Model: {}; seed {}, noise × {}\n",
+             taps, {} retried, {} added by bisection, {} points given up)\n- Distance driven: {:.1} m, turned {:.0} rad; \
+             simulated mission time {:.0} s; wall time {:.1} s\n- Rounds: {}; frontiers visited {}, given \
+             up {}; failed drives {}\n- Against the known map (the plan on the world's true \
+             map): {} tap points, tour {:.1} m, {:.0} s; this mission took {:.2}× that time and \
+             tapped within γ/2 of {:.0} % of its tap points\n- Model: {}; seed {}, noise × {}\n",
             if self.exploration_complete {
-                "yes"
+                "yes".to_string()
             } else {
-                "no"
+                format!("no ({})", self.ending)
             },
             self.materials_present.join(", "),
             self.materials_reachable.join(", "),
@@ -188,12 +252,18 @@ impl Report {
             self.counters.taps_bisected,
             self.counters.taps_skipped,
             self.distance_m,
+            self.rotation_rad,
             self.sim_time_s,
             self.wall_time_s,
             self.counters.rounds,
             self.counters.frontiers_visited,
             self.counters.frontiers_blacklisted,
             self.counters.nav_failures,
+            self.oracle_taps,
+            self.oracle_distance_m,
+            self.oracle_time_s,
+            self.time_ratio,
+            self.coverage * 100.0,
             self.model_id,
             self.seed,
             self.noise,
@@ -235,10 +305,10 @@ const TABLE_CLASSES: [Material; 8] = [
 pub fn table(reports: &[Report]) -> String {
     let header: Vec<&str> = TABLE_CLASSES.iter().map(|m| m.name()).collect();
     let mut text = format!(
-        "| world | γ (m) | strategy | {} | taps | accuracy | found/present | sim time (s) | distance (m) | wall time (s) |\n",
+        "| world | γ (m) | strategy | {} | taps | accuracy | found/present | sim time (s) | distance (m) | known-map time (s) | time ratio | coverage | wall time (s) |\n",
         header.join(" | ")
     );
-    text.push_str(&format!("|{}\n", "---|".repeat(header.len() + 8)));
+    text.push_str(&format!("|{}\n", "---|".repeat(header.len() + 11)));
     for report in reports {
         text.push_str(&report.row());
         text.push('\n');
@@ -302,8 +372,20 @@ mod tests {
                 sim_time_s: 10.0,
                 wall_time_s: 1.0,
                 distance_m: 3.0,
+                rotation_rad: 1.0,
                 taps_fired: 4,
+                oracle: Some(&Oracle {
+                    time_s: 5.0,
+                    distance_m: 2.0,
+                    tap_points: vec![Point2::new(0.2, 0.0), Point2::new(5.0, 5.0)],
+                }),
             },
+        );
+        assert_eq!(report.oracle_taps, 2);
+        assert_eq!(report.time_ratio, 2.0);
+        assert_eq!(
+            report.coverage, 0.5,
+            "one of two known-map points tapped within γ/2"
         );
         assert_eq!(report.taps_total, 4);
         assert_eq!(report.taps_correct, 2);

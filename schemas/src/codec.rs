@@ -11,7 +11,7 @@ use serde::{de::DeserializeOwned, Serialize};
 use crate::InvalidMessage;
 
 /// Bump on any change to the bytes of any message (the golden vectors in the tests will fail).
-pub const WIRE_VERSION: u8 = 1;
+pub const WIRE_VERSION: u8 = 2;
 
 const HEADER_LEN: usize = 2;
 

@@ -63,6 +63,11 @@ pub struct MissionProgress {
     pub tour_left: Vec<Point2>,
     /// Where the robot is driving to explore, while it explores.
     pub frontier_goal: Option<Point2>,
+    /// Frontiers left that the robot cannot reach or gave up (centroids): at the end, an
+    /// exploration that stopped short says where.
+    pub frontiers_left: Vec<Point2>,
+    /// Tap points given up (their approach could not be driven to, or the tap was refused).
+    pub tap_points_unreachable: Vec<Point2>,
 }
 
 impl Message for MissionProgress {
@@ -87,6 +92,8 @@ struct ProgressFields {
     detail: String,
     tour_left: Vec<Point2>,
     frontier_goal: Option<Point2>,
+    frontiers_left: Vec<Point2>,
+    tap_points_unreachable: Vec<Point2>,
 }
 
 impl From<MissionProgress> for ProgressFields {
@@ -108,6 +115,8 @@ impl From<MissionProgress> for ProgressFields {
             detail: progress.detail,
             tour_left: progress.tour_left,
             frontier_goal: progress.frontier_goal,
+            frontiers_left: progress.frontiers_left,
+            tap_points_unreachable: progress.tap_points_unreachable,
         }
     }
 }
@@ -132,6 +141,8 @@ impl From<ProgressFields> for MissionProgress {
             detail: fields.detail,
             tour_left: fields.tour_left,
             frontier_goal: fields.frontier_goal,
+            frontiers_left: fields.frontiers_left,
+            tap_points_unreachable: fields.tap_points_unreachable,
         }
     }
 }

@@ -82,9 +82,13 @@ pub struct TapPlan {
     pub tour: Vec<u32>,
     /// Path length of the tour through free space, metres.
     pub tour_length_m: f64,
-    /// The next frontier goal; `None` together with `exploration_complete`.
+    /// The next frontier goal; `None` when no frontier is left to drive to.
     pub frontier_goal: Option<Pose2D>,
+    /// No frontier is left at all: none to drive to and none left over.
     pub exploration_complete: bool,
+    /// Frontiers no goal was chosen for (no place the robot fits sees them, or given up):
+    /// their centroids. Non-empty when the plan has no goal means exploration stopped short.
+    pub frontiers_left: Vec<Point2>,
 }
 
 impl Message for TapPlan {

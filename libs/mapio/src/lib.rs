@@ -15,5 +15,5 @@ mod material;
 
 pub use canvas::Canvas;
 pub use error::MapIoError;
-pub use mapserver::{load_map, save_map, MapMetadata, MapMode, SaveThresholds};
+pub use mapserver::{load_map, load_map_with, save_map, MapMetadata, MapMode, SaveThresholds};
 pub use material::{material_layer, save_material_layer, save_overlay};

@@ -96,12 +96,24 @@ impl MapMetadata {
 
 /// Loads a map_server map (YAML plus the image it names, relative to the YAML's folder).
 pub fn load_map(yaml_path: &Path) -> Result<OccupancyGrid, MapIoError> {
+    load_map_with(yaml_path, None)
+}
+
+/// [`load_map`] with the YAML's `occupied_thresh` replaced: a map whose walls were drawn in
+/// grey (an image editor's anti-aliasing) needs a lower one for its walls to count.
+pub fn load_map_with(
+    yaml_path: &Path,
+    occupied_thresh: Option<f64>,
+) -> Result<OccupancyGrid, MapIoError> {
     let text = std::fs::read_to_string(yaml_path).map_err(|err| MapIoError::io(yaml_path, err))?;
-    let metadata: MapMetadata =
+    let mut metadata: MapMetadata =
         serde_yaml_ng::from_str(&text).map_err(|source| MapIoError::Yaml {
             path: yaml_path.to_path_buf(),
             source,
         })?;
+    if let Some(threshold) = occupied_thresh {
+        metadata.occupied_thresh = threshold;
+    }
     let origin = metadata.validate(yaml_path)?;
     let image_path = match yaml_path.parent() {
         Some(dir) if metadata.image.is_relative() => dir.join(&metadata.image),

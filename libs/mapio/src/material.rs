@@ -30,17 +30,59 @@ fn cell_of(grid: &OccupancyGrid, point: Point2) -> Option<(u32, u32)> {
     Some((column as u32, row as u32))
 }
 
+/// How far a point of a fused span may be from the wall it is drawn on, metres.
+const SNAP_M: f64 = 0.15;
+/// Occupancy at or above this is a wall (map_server's 0.65).
+const OCCUPIED_MIN: i8 = 65;
+/// Occupancy below this is free space (map_server's 0.196).
+const FREE_BELOW: i8 = 20;
+
 /// The material layer on the grid's cells (row-major, row 0 at the bottom like the grid):
 /// 0 where nothing is known, `1 + Material::index()` along each fused span, and at each tap.
+///
+/// Spans are drawn on the map's boundary cells (occupied, with a free 8-neighbour): each point
+/// along a span's straight line is moved to the boundary cell nearest it within `SNAP_M`, and
+/// points with none are left out. A segment whose ends lie on different walls (its line crosses
+/// a room) is so drawn on its walls, not across the room.
 pub fn material_layer(grid: &OccupancyGrid, map: &MaterialMap) -> Vec<u8> {
     let width = grid.width as usize;
     let mut layer = vec![NONE_INDEX; width * grid.height as usize];
-    let mut paint = |point: Point2, value: u8| {
-        if let Some((column, row)) = cell_of(grid, point) {
-            layer[row as usize * width + column as usize] = value;
-        }
+    let value_at = |column: i64, row: i64| -> Option<i8> {
+        (column >= 0 && row >= 0)
+            .then(|| grid.cell(column as u32, row as u32))
+            .flatten()
     };
-    let step_m = grid.resolution_m as f64 / 2.0;
+    let is_boundary = |column: i64, row: i64| -> bool {
+        value_at(column, row).is_some_and(|v| v >= OCCUPIED_MIN)
+            && (-1..=1).any(|dy| {
+                (-1..=1).any(|dx| {
+                    value_at(column + dx, row + dy).is_some_and(|v| (0..FREE_BELOW).contains(&v))
+                })
+            })
+    };
+    let resolution = grid.resolution_m as f64;
+    let snap_cells = (SNAP_M / resolution).ceil() as i64;
+    // The boundary cell nearest `point` within SNAP_M.
+    let snap = |point: Point2| -> Option<(u32, u32)> {
+        let (column, row) = cell_of(grid, point)?;
+        let (column, row) = (column as i64, row as i64);
+        let mut best: Option<(i64, (i64, i64))> = None;
+        for dy in -snap_cells..=snap_cells {
+            for dx in -snap_cells..=snap_cells {
+                let d = dx * dx + dy * dy;
+                if (d as f64) * resolution * resolution > SNAP_M * SNAP_M
+                    || best.is_some_and(|(b, _)| b <= d)
+                {
+                    continue;
+                }
+                if is_boundary(column + dx, row + dy) {
+                    best = Some((d, (column + dx, row + dy)));
+                }
+            }
+        }
+        best.map(|(_, (c, r))| (c as u32, r as u32))
+    };
+    let step_m = resolution / 2.0;
     for segment in &map.segments {
         let length_m = segment.start.distance_to(&segment.end);
         if length_m <= 0.0 {
@@ -54,20 +96,22 @@ pub fn material_layer(grid: &OccupancyGrid, map: &MaterialMap) -> Vec<u8> {
             let steps = ((span.to_m - span.from_m).max(0.0) / step_m).ceil() as usize;
             for step in 0..=steps {
                 let along = (span.from_m + step as f64 * step_m).min(span.to_m);
-                paint(
-                    Point2::new(
-                        segment.start.x_m + direction.x_m * along,
-                        segment.start.y_m + direction.y_m * along,
-                    ),
-                    index_of(span.material),
+                let point = Point2::new(
+                    segment.start.x_m + direction.x_m * along,
+                    segment.start.y_m + direction.y_m * along,
                 );
+                if let Some((column, row)) = snap(point) {
+                    layer[row as usize * width + column as usize] = index_of(span.material);
+                }
             }
         }
     }
     for stored in &map.observations {
         let observation = &stored.observation;
         if observation.label.is_material() {
-            paint(observation.context.tap_point, index_of(observation.label));
+            if let Some((column, row)) = cell_of(grid, observation.context.tap_point) {
+                layer[row as usize * width + column as usize] = index_of(observation.label);
+            }
         }
     }
     layer

@@ -150,6 +150,62 @@ fn graded_cells_export_by_threshold() {
     assert_eq!(back.cells_i8().collect::<Vec<_>>(), vec![0, 0, -1, 100]);
 }
 
+/// Spans are drawn on the walls: a segment along a wall paints its boundary cells; one whose
+/// ends lie on opposite walls paints those walls, not the room between them.
+#[test]
+fn spans_are_drawn_on_boundary_cells_not_across_rooms() {
+    use tapmap_schemas::*;
+    // 3 m × 2 m at 0.05 m: two-cell walls along the bottom and the top, free between.
+    let (width, height) = (60u32, 40u32);
+    let cells: Vec<i8> = (0..width * height)
+        .map(|i| match i / width {
+            0 | 1 | 38 | 39 => 100,
+            _ => 0,
+        })
+        .collect();
+    let grid = OccupancyGrid::new(0, 0.05, width, height, Pose2D::default(), cells).unwrap();
+    let span = |from_m: f64, to_m: f64, material: Material| MaterialSpan {
+        from_m,
+        to_m,
+        material,
+        confidence: 0.9,
+        taps: 1,
+    };
+    let map = MaterialMap {
+        seq: 1,
+        observations: vec![],
+        segments: vec![
+            FusedSegment {
+                segment_id: 1,
+                start: Point2::new(0.525, 0.075),
+                end: Point2::new(0.525, 1.925),
+                spans: vec![span(0.0, 1.85, Material::Metal)],
+            },
+            FusedSegment {
+                segment_id: 2,
+                start: Point2::new(1.0, 0.07),
+                end: Point2::new(2.9, 0.08),
+                spans: vec![
+                    span(0.0, 1.0, Material::Wall),
+                    span(1.0, 1.9, Material::Glass),
+                ],
+            },
+        ],
+    };
+    let layer = material_layer(&grid, &map);
+    // Points in the middle of cells (the f32 resolution puts cell edges a hair off 0.05 k).
+    let at = |x: f64, y: f64| layer[(y / 0.05) as usize * width as usize + (x / 0.05) as usize];
+    let code = |m: Material| m.index() as u8 + 1;
+    assert_eq!(at(1.5, 0.075), code(Material::Wall));
+    assert_eq!(at(2.5, 0.075), code(Material::Glass));
+    assert_eq!(at(0.525, 1.925), code(Material::Metal), "the far wall");
+    assert_eq!(at(0.525, 0.075), code(Material::Metal), "the near wall");
+    for y in [0.3, 0.7, 1.0, 1.5] {
+        assert_eq!(at(0.525, y), 0, "nothing drawn across the room at y = {y}");
+    }
+    assert_eq!(at(1.5, 0.025), 0, "the wall's far side is not its boundary");
+}
+
 #[test]
 fn the_material_layer_marks_spans_and_taps_in_palette_order() {
     use tapmap_schemas::*;
@@ -218,8 +274,6 @@ fn the_material_layer_marks_spans_and_taps_in_palette_order() {
     assert_eq!(at(1.0, 0.5), Material::Wood.index() as u8 + 1);
     assert_eq!(at(-1.0, -0.5), Material::Metal.index() as u8 + 1);
     assert_eq!(at(0.0, 1.5), 0, "empty taps do not paint the layer");
-    assert_eq!(at(-1.2, -1.8), Material::Wall.index() as u8 + 1);
-    assert_eq!(at(1.0, -1.8), Material::Glass.index() as u8 + 1);
     assert_eq!(at(5.0, 5.0), 0);
 
     // TAPMAP_TEST_OUT keeps the pictures for a person to look at.

@@ -1,17 +1,28 @@
-//! Frontier exploration (Yamauchi 1997), chosen the way explore_lite does, by path distance.
+//! Frontier exploration (Yamauchi 1997), with the frontiers a robot can see and the one that
+//! pays most for the trip.
 //!
-//! A frontier cell is a free cell with an unknown 4-neighbour; frontiers are 8-connected
-//! clusters of at least `min_cells`. The goal is the frontier with the lowest cost
-//! `potential_scale · path_distance − gain_scale · size` (explore_lite's cost, with the path
-//! through free space instead of a straight line), and within it the cell nearest the robot.
-//! Frontiers no path reaches, and those near a blacklisted goal (one the robot failed to reach),
-//! are skipped; exploration is complete when none is left.
+//! A frontier cell is a free cell with an unknown 4-neighbour that is *open*: no occupied cell
+//! touches it. Unknown cells that touch an occupied one are the cells a SLAM left undecided
+//! along a wall face (a LiDAR grazing the wall, localisation error blurring it) or behind a
+//! gap in a wall line; driving to them shows nothing new, so they are not frontiers. Frontiers
+//! are 8-connected clusters of at least `min_cells`, in a free region with room for the robot
+//! somewhere (free cells carved beyond a wall line by a blurred localisation have none).
+//!
+//! Each frontier is visited from where the robot fits (the reach grid of [`crate::fit`], the
+//! navigation's own model): the goal is the cell of that grid nearest the frontier by a
+//! 4-connected path through free cells (in sight, not through a wall line), within `view_m`;
+//! of equals, the one the robot reaches soonest. A frontier with no such cell is unreachable. The goal is the frontier with
+//! the most expected new area per metre driven: the open unknown cells within `gain_depth_m`
+//! of it (through unknown cells), over the path length plus `fixed_cost_m`. Frontiers near a
+//! blacklisted goal (one the robot failed to reach, or reached and still saw offered) are
+//! skipped; exploration is complete when no reachable frontier is left.
 
 use std::collections::VecDeque;
 
 use tapmap_schemas::{Point2, Pose2D};
 
 use crate::{
+    fit::RobotFit,
     grid::{CellClass, ClassifiedGrid, NEIGHBOURS_8},
     paths::DistanceField,
 };
@@ -19,8 +30,13 @@ use crate::{
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FrontierParams {
     pub min_cells: usize,
-    pub potential_scale: f64,
-    pub gain_scale: f64,
+    /// How far from its goal a frontier may lie (the robot looks at it from there), metres.
+    pub view_m: f64,
+    /// How deep into the unknown the expected new area is counted, metres.
+    pub gain_depth_m: f64,
+    /// Added to every trip's length when weighing area against distance (a trip costs a stop
+    /// and a look around however short it is), metres.
+    pub fixed_cost_m: f64,
     /// A frontier with a cell this close to a blacklisted goal is skipped.
     pub blacklist_radius_m: f64,
 }
@@ -29,8 +45,9 @@ impl Default for FrontierParams {
     fn default() -> Self {
         Self {
             min_cells: 10,
-            potential_scale: 3.0,
-            gain_scale: 1.0,
+            view_m: 1.0,
+            gain_depth_m: 1.5,
+            fixed_cost_m: 2.0,
             blacklist_radius_m: 0.5,
         }
     }
@@ -41,10 +58,14 @@ pub struct Frontier {
     pub cells: Vec<usize>,
     pub centroid: Point2,
     pub size_m: f64,
-    /// Path distance from the robot to its nearest cell; `None` when unreachable.
+    /// Expected new area: open unknown within `gain_depth_m`, square metres.
+    pub gain_m2: f64,
+    /// Path distance from the robot to the frontier's goal; `None` when unreachable.
     pub distance_m: Option<f64>,
-    /// Its cell nearest the robot by path.
+    /// Where the robot goes to see it (its goal cell), or its first cell when unreachable.
     pub nearest: Point2,
+    /// Metres driven per square metre of expected new area (lower is better); `None` when
+    /// unreachable.
     pub cost: Option<f64>,
     pub blacklisted: bool,
 }
@@ -57,58 +78,75 @@ pub struct Exploration {
     pub goal: Option<(usize, Pose2D)>,
 }
 
-/// Finds the frontiers and chooses the next goal for a robot at `robot`.
+impl Exploration {
+    /// Frontiers left that no goal was chosen for: unreachable or given up (an ending that
+    /// leaves any is not a complete exploration).
+    pub fn left(&self) -> impl Iterator<Item = &Frontier> {
+        self.frontiers
+            .iter()
+            .filter(|f| f.blacklisted || f.distance_m.is_none())
+    }
+}
+
+/// Finds the frontiers and chooses the next goal for a robot of footprint `fit` at `robot`.
 pub fn explore(
     grid: &ClassifiedGrid,
     robot: Pose2D,
     params: FrontierParams,
+    fit: RobotFit,
     blacklist: &[Point2],
 ) -> Exploration {
-    let field = grid
+    let clearance_m = fit.clearance_m(grid);
+    let reach_grid = fit.reach_grid(grid, &clearance_m, Some(robot.position()));
+    let field = reach_grid
         .cell_of(robot.position())
-        .map(|start| DistanceField::from_start(grid, start));
-    explore_from(grid, field.as_ref(), params, blacklist)
+        .map(|start| DistanceField::from_start(&reach_grid, start));
+    explore_from(grid, &reach_grid, field.as_ref(), params, blacklist)
 }
 
-/// [`explore`] with the robot's search already made (`None`: the robot is off the grid).
+/// [`explore`] with the robot's search already made on `reach_grid` (`None`: the robot is off
+/// the grid).
 pub fn explore_from(
     grid: &ClassifiedGrid,
+    reach_grid: &ClassifiedGrid,
     robot_field: Option<&DistanceField>,
     params: FrontierParams,
     blacklist: &[Point2],
 ) -> Exploration {
-    // Frontier cells, row by row (no division per cell): free with an unknown 4-neighbour
-    // (off the grid counts as unknown).
     let (width, height) = (grid.width as i32, grid.height as i32);
     let classes = grid.classes();
-    let row = width as usize;
+    // Open unknown: unknown (or off the grid) with no occupied 8-neighbour.
+    let open_unknown = |x: i32, y: i32| -> bool {
+        grid.class(x, y) == CellClass::Unknown && !grid.has_neighbour(x, y, CellClass::Occupied)
+    };
     let mut frontier = vec![false; grid.len()];
-    for y in 0..height as usize {
-        let here = &classes[y * row..(y + 1) * row];
-        let below = (y > 0).then(|| &classes[(y - 1) * row..y * row]);
-        let above = (y + 1 < height as usize).then(|| &classes[(y + 1) * row..(y + 2) * row]);
-        let out = &mut frontier[y * row..(y + 1) * row];
-        for x in 0..row {
-            if here[x] != CellClass::Free {
-                continue;
-            }
-            let unknown = |c: Option<&CellClass>| c.is_none_or(|c| *c == CellClass::Unknown);
-            // Written only where true: the zeroed array's other pages are never touched.
-            if unknown(x.checked_sub(1).map(|l| &here[l]))
-                || unknown(here.get(x + 1))
-                || unknown(below.map(|r| &r[x]))
-                || unknown(above.map(|r| &r[x]))
-            {
-                out[x] = true;
-            }
+    for (index, class) in classes.iter().enumerate() {
+        if *class != CellClass::Free {
+            continue;
+        }
+        let (x, y) = grid.coords(index);
+        if STEPS_4.iter().any(|(dx, dy)| open_unknown(x + dx, y + dy)) {
+            frontier[index] = true;
         }
     }
-    // A frontier cell's flag is cleared when its cluster takes it.
+    let mut flood = Flood {
+        stamp: vec![0; grid.len()],
+        round: 0,
+    };
+    let is_free = |x: i32, y: i32| grid.class(x, y) == CellClass::Free;
+    let view_cells = (params.view_m / grid.resolution_m).round().max(1.0) as u32;
+    let gain_cells = (params.gain_depth_m / grid.resolution_m).round().max(1.0) as u32;
+    let cell_area_m2 = grid.resolution_m * grid.resolution_m;
+    let centre = |cell: usize| {
+        let (x, y) = grid.coords(cell);
+        grid.centre(x as f64, y as f64)
+    };
     let mut frontiers = Vec::new();
     for index in 0..grid.len() {
         if !frontier[index] {
             continue;
         }
+        // A frontier cell's flag is cleared when its cluster takes it.
         let mut cells = Vec::new();
         frontier[index] = false;
         let mut queue = VecDeque::from([index]);
@@ -130,38 +168,79 @@ pub fn explore_from(
         if cells.len() < params.min_cells {
             continue;
         }
-        let centre = |cell: usize| {
-            let (x, y) = grid.coords(cell);
-            grid.centre(x as f64, y as f64)
-        };
+        // Free space the robot fits nowhere in (a sliver carved beyond a wall line by a
+        // blurred localisation) is not a place to explore: skip frontiers of free regions
+        // without a single cell of the reach grid.
+        let mut roomy = false;
+        flood.run(grid, &cells, &NEIGHBOURS_8, u32::MAX, is_free, |cell, _| {
+            roomy = reach_grid.class_at(cell) == CellClass::Free;
+            !roomy
+        });
+        if !roomy {
+            continue;
+        }
         let (sum_x, sum_y) = cells.iter().fold((0.0, 0.0), |(sx, sy), c| {
             let p = centre(*c);
             (sx + p.x_m, sy + p.y_m)
         });
         let centroid = Point2::new(sum_x / cells.len() as f64, sum_y / cells.len() as f64);
-        // The cell nearest the robot by path (the first of equals), and its distance.
-        let (nearest_cell, distance_m) = match robot_field {
-            Some(field) => cells.iter().fold((cells[0], None), |(best, best_m), cell| {
-                match (field.metres(*cell), best_m) {
-                    (Some(m), None) => (*cell, Some(m)),
-                    (Some(m), Some(b)) if m < b => (*cell, Some(m)),
-                    _ => (best, best_m),
+
+        // Where to see it from: the cells in sight within `view_m` that the robot fits on and
+        // reaches; of those nearest the frontier, the one it reaches soonest.
+        let mut goal: Option<(usize, f64)> = None;
+        let mut goal_depth = u32::MAX;
+        flood.run(
+            grid,
+            &cells,
+            &STEPS_4,
+            view_cells,
+            is_free,
+            |cell, depth| {
+                if depth > goal_depth {
+                    return false;
                 }
-            }),
-            None => (cells[0], None),
-        };
+                if reach_grid.class_at(cell) == CellClass::Free {
+                    if let Some(metres) = robot_field.and_then(|field| field.metres(cell)) {
+                        if goal.is_none_or(|(_, best)| metres < best) {
+                            goal = Some((cell, metres));
+                            goal_depth = depth;
+                        }
+                    }
+                }
+                true
+            },
+        );
+
+        // Expected new area: open unknown cells within `gain_depth_m` of the frontier.
+        let mut gain = 0usize;
+        flood.run(
+            grid,
+            &cells,
+            &STEPS_4,
+            gain_cells,
+            open_unknown,
+            |_, depth| {
+                gain += usize::from(depth > 0);
+                true
+            },
+        );
+        let gain_m2 = gain as f64 * cell_area_m2;
         let size_m = cells.len() as f64 * grid.resolution_m;
         let blacklisted = blacklist.iter().any(|bad| {
             cells
                 .iter()
                 .any(|c| centre(*c).distance_to(bad) <= params.blacklist_radius_m)
+                || goal
+                    .is_some_and(|(g, _)| centre(g).distance_to(bad) <= params.blacklist_radius_m)
         });
+        let distance_m = goal.map(|(_, m)| m);
         frontiers.push(Frontier {
-            cost: distance_m.map(|d| params.potential_scale * d - params.gain_scale * size_m),
-            nearest: centre(nearest_cell),
+            cost: distance_m.map(|d| (d + params.fixed_cost_m) / gain_m2.max(cell_area_m2)),
+            nearest: centre(goal.map_or(cells[0], |(g, _)| g)),
             cells,
             centroid,
             size_m,
+            gain_m2,
             distance_m,
             blacklisted,
         });
@@ -180,43 +259,126 @@ pub fn explore_from(
     Exploration { frontiers, goal }
 }
 
+const STEPS_4: [(i32, i32); 4] = [(1, 0), (-1, 0), (0, 1), (0, -1)];
+
+/// Breadth-first searches bounded around one frontier, with per-cell stamps so that no search
+/// clears what the last one marked.
+struct Flood {
+    stamp: Vec<u32>,
+    round: u32,
+}
+
+impl Flood {
+    /// From `seeds` (depth 0) into the cells `enter` accepts, `steps` apart, at most
+    /// `max_depth` deep. `visit(cell, depth)` sees every cell reached, in order of depth, and
+    /// stops the search by returning false.
+    fn run(
+        &mut self,
+        grid: &ClassifiedGrid,
+        seeds: &[usize],
+        steps: &[(i32, i32)],
+        max_depth: u32,
+        enter: impl Fn(i32, i32) -> bool,
+        mut visit: impl FnMut(usize, u32) -> bool,
+    ) {
+        self.round += 1;
+        let round = self.round;
+        let (width, height) = (grid.width as i32, grid.height as i32);
+        let mut queue: VecDeque<(usize, u32)> = VecDeque::new();
+        for seed in seeds {
+            self.stamp[*seed] = round;
+            queue.push_back((*seed, 0));
+        }
+        while let Some((cell, depth)) = queue.pop_front() {
+            if !visit(cell, depth) {
+                return;
+            }
+            if depth == max_depth {
+                continue;
+            }
+            let (x, y) = grid.coords(cell);
+            for (dx, dy) in steps {
+                let (nx, ny) = (x + dx, y + dy);
+                if nx < 0 || ny < 0 || nx >= width || ny >= height || !enter(nx, ny) {
+                    continue;
+                }
+                let next = grid.index(nx, ny);
+                if self.stamp[next] != round {
+                    self.stamp[next] = round;
+                    queue.push_back((next, depth + 1));
+                }
+            }
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::boundary::tests::draw;
+
+    /// A robot small enough for the drawn maps' 0.1 m cells.
+    fn small_robot() -> RobotFit {
+        RobotFit {
+            radius_m: 0.12,
+            close_clearance_m: 0.06,
+            near_m: 0.3,
+        }
+    }
+
+    fn params() -> FrontierParams {
+        FrontierParams {
+            min_cells: 2,
+            ..FrontierParams::default()
+        }
+    }
+
+    /// Explores a drawn map for the small robot at (x, y).
+    fn explore_at(grid: &ClassifiedGrid, (x, y): (f64, f64), blacklist: &[Point2]) -> Exploration {
+        explore(
+            grid,
+            Pose2D::new(x, y, 0.0),
+            params(),
+            small_robot(),
+            blacklist,
+        )
+    }
 
     #[test]
     fn the_nearest_reachable_frontier_is_chosen_and_blacklists_work() {
         // A corridor with unknown at both ends; the robot near the left end. A walled-off
         // pocket on the right with its own unknown edge is unreachable.
         let grid = draw(&[
-            "##################################",
+            "#################################",
             "?...........................#...?",
             "?...........................#...?",
             "?...........................#...?",
-            "##################################",
+            "?...........................#...?",
+            "?...........................#...?",
+            "#################################",
         ]);
-        let params = FrontierParams {
-            min_cells: 2,
-            ..FrontierParams::default()
-        };
-        let robot = Pose2D::new(0.45, 0.25, 0.0);
-        let exploration = explore(&grid, robot, params, &[]);
+        let robot = Pose2D::new(0.55, 0.35, 0.0);
+        let exploration = explore_at(&grid, (robot.x_m, robot.y_m), &[]);
         assert_eq!(
             exploration.frontiers.len(),
             2,
-            "left end and the pocket's edge"
+            "left end and the pocket's edge: {:?}",
+            exploration.frontiers
         );
         let (index, goal) = exploration.goal.expect("a goal");
-        assert!(goal.x_m < 0.2, "the left end: {goal:?}");
+        assert!(goal.x_m < 0.5, "the left end: {goal:?}");
         assert!(exploration.frontiers[index].distance_m.is_some());
+        assert!(exploration.frontiers[index].gain_m2 > 0.0);
         assert!(
             exploration.frontiers.iter().any(|f| f.distance_m.is_none()),
             "the pocket is unreachable"
         );
-        // Blacklisting the left end leaves only the unreachable pocket: complete.
-        let exploration = explore(&grid, robot, params, &[goal.position()]);
+        assert_eq!(exploration.left().count(), 1, "the pocket is left");
+        // Blacklisting the left end leaves only the unreachable pocket: no goal, and two
+        // frontiers left (an honest ending says so).
+        let exploration = explore_at(&grid, (robot.x_m, robot.y_m), &[goal.position()]);
         assert_eq!(exploration.goal, None);
+        assert_eq!(exploration.left().count(), 2);
     }
 
     #[test]
@@ -226,9 +388,83 @@ mod tests {
             &grid,
             Pose2D::new(0.25, 0.15, 0.0),
             FrontierParams::default(),
+            small_robot(),
             &[],
         );
         assert!(exploration.frontiers.is_empty());
         assert_eq!(exploration.goal, None);
+    }
+
+    #[test]
+    fn undecided_cells_along_walls_are_not_frontiers() {
+        // A room whose wall lines have gaps and undecided cells at their faces (what a LiDAR
+        // grazing a wall and a blurred localisation leave): nothing there to explore.
+        let grid = draw(&[
+            "####?###??####",
+            "#.....?......#",
+            "?............#",
+            "#............?",
+            "#...........?#",
+            "##??##########",
+        ]);
+        let exploration = explore(
+            &grid,
+            Pose2D::new(0.65, 0.35, 0.0),
+            FrontierParams {
+                min_cells: 1,
+                ..FrontierParams::default()
+            },
+            small_robot(),
+            &[],
+        );
+        assert!(
+            exploration.frontiers.is_empty(),
+            "{:?}",
+            exploration.frontiers
+        );
+    }
+
+    #[test]
+    fn free_slivers_beyond_a_wall_line_are_no_frontier_rooms_beyond_one_are() {
+        // Localisation error carved free cells beyond the room's bottom wall; unknown lies
+        // below them. The robot cannot see them from the room: not a goal.
+        let grid = draw(&[
+            "##############",
+            "#............#",
+            "#............#",
+            "#............#",
+            "##############",
+            "...........???",
+            "??????????????",
+        ]);
+        let exploration = explore_at(&grid, (0.65, 0.55), &[]);
+        assert!(
+            exploration.frontiers.is_empty(),
+            "a sliver with no room for the robot is no frontier: {:?}",
+            exploration.frontiers
+        );
+        assert_eq!(exploration.goal, None);
+        // Where the free space beyond the wall has room (another room, seen through a gap the
+        // robot cannot pass), its frontier is real.
+        let grid = draw(&[
+            "##############",
+            "#............#",
+            "#............#",
+            "#............#",
+            "#######.######",
+            ".............?",
+            ".............?",
+            ".............?",
+            "??????????????",
+        ]);
+        let exploration = explore_at(&grid, (0.25, 0.65), &[]);
+        assert!(!exploration.frontiers.is_empty());
+        // Too narrow to pass, but the LiDAR sees through it: the goal is on the robot's side.
+        let (_, goal) = exploration.goal.expect("a place to look from");
+        assert!(goal.y_m > 0.5, "{goal:?}");
+        // Given up, it is left over: not a complete exploration.
+        let exploration = explore_at(&grid, (0.25, 0.65), &[goal.position()]);
+        assert_eq!(exploration.goal, None);
+        assert!(exploration.left().count() > 0);
     }
 }

@@ -172,6 +172,58 @@ impl ClassifiedGrid {
         }
     }
 
+    /// This grid's geometry with other classes.
+    fn with_classes(&self, classes: Vec<CellClass>) -> Self {
+        Self {
+            width: self.width,
+            height: self.height,
+            resolution_m: self.resolution_m,
+            origin_x_m: self.origin_x_m,
+            origin_y_m: self.origin_y_m,
+            classes,
+        }
+    }
+
+    /// This grid with every unknown cell that touches both a free and an occupied cell (its
+    /// 8-neighbours) turned occupied: one pass, so only single undecided cells between a wall
+    /// and free space are bridged. A SLAM leaves such cells along wall faces (a LiDAR grazing
+    /// the wall, localisation error blurring it; anti-aliased map edits do the same), and they
+    /// break a wall's boundary into pieces shorter than σ and seed false corners.
+    pub fn bridged(&self) -> Self {
+        let classes: Vec<CellClass> = (0..self.classes.len())
+            .map(|index| {
+                let class = self.classes[index];
+                if class != CellClass::Unknown {
+                    return class;
+                }
+                let (x, y) = self.coords(index);
+                if self.has_neighbour(x, y, CellClass::Free)
+                    && self.has_neighbour(x, y, CellClass::Occupied)
+                {
+                    CellClass::Occupied
+                } else {
+                    class
+                }
+            })
+            .collect();
+        self.with_classes(classes)
+    }
+
+    /// This grid with every free cell where `keep` is false turned occupied (a grid for
+    /// searches that must keep out of such cells).
+    pub fn restricted(&self, keep: impl Fn(usize) -> bool) -> Self {
+        let classes: Vec<CellClass> = self
+            .classes
+            .iter()
+            .enumerate()
+            .map(|(i, class)| match class {
+                CellClass::Free if !keep(i) => CellClass::Occupied,
+                other => *other,
+            })
+            .collect();
+        self.with_classes(classes)
+    }
+
     /// True when any 8-neighbour of (x, y) has class `class`.
     pub fn has_neighbour(&self, x: i32, y: i32, class: CellClass) -> bool {
         NEIGHBOURS_8

@@ -14,6 +14,7 @@
 
 pub mod boundary;
 pub mod corners;
+pub mod fit;
 pub mod frontiers;
 pub mod grid;
 pub mod paths;
@@ -70,9 +71,10 @@ fn tap_points(
     thresholds: Thresholds,
     robot: Option<Pose2D>,
     tapped: &[tapmap_schemas::Point2],
-) -> (TapPlanning, ClassifiedGrid, Option<DistanceField>) {
+) -> (TapPlanning, ClassifiedGrid, Reach) {
     let started = Instant::now();
-    let classified = ClassifiedGrid::new(grid, thresholds);
+    // Single undecided cells between walls and free space count as wall (see `bridged`).
+    let classified = ClassifiedGrid::new(grid, thresholds).bridged();
     let classify_ms = started.elapsed().as_secs_f64() * 1e3;
     let corner_params = corners::CornerParams {
         quality_level: params.corner_quality_level,
@@ -86,7 +88,7 @@ fn tap_points(
         ms
     };
     // The corners need only the grid: they are found beside the reach and the boundary.
-    let ((robot_field, reach_ms, boundary, boundary_ms), (corners, corners_ms)) =
+    let ((reach, reach_ms, boundary, boundary_ms), (corners, corners_ms)) =
         std::thread::scope(|scope| {
             let corners = scope.spawn(|| {
                 let mut clock = Instant::now();
@@ -94,17 +96,27 @@ fn tap_points(
                 (corners, lap(&mut clock))
             });
             let mut clock = Instant::now();
-            // One search from the robot serves the approach poses and the frontiers.
+            // Where the robot fits, the model the navigation shares: searches from the robot
+            // keep to it, so what is planned can be driven to.
+            let fit = fit::RobotFit::default();
+            let clearance_m = fit.clearance_m(&classified);
+            let reach_grid = fit.reach_grid(&classified, &clearance_m, robot.map(|r| r.position()));
+            // One search from the robot serves the approach poses, the tour and the frontiers.
             let robot_field = robot
-                .and_then(|pose| classified.cell_of(pose.position()))
-                .map(|start| DistanceField::from_start(&classified, start));
+                .and_then(|pose| reach_grid.cell_of(pose.position()))
+                .map(|start| DistanceField::from_start(&reach_grid, start));
             let reach_ms = lap(&mut clock);
             let boundary = Boundary::extract(&classified, params.sigma_cells as usize);
             let boundary_ms = lap(&mut clock);
             let corners = corners
                 .join()
                 .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
-            ((robot_field, reach_ms, boundary, boundary_ms), corners)
+            let reach = Reach {
+                clearance_m,
+                grid: reach_grid,
+                robot_field,
+            };
+            ((reach, reach_ms, boundary, boundary_ms), corners)
         });
     let mut clock = Instant::now();
     let segments = segments::split(&classified, &boundary, &corners, 1, 2);
@@ -117,7 +129,8 @@ fn tap_points(
             standoff_m: params.standoff_m,
             robot_radius_m: DEFAULT_ROBOT_RADIUS_M,
         },
-        robot_field.as_ref(),
+        reach.robot_field.as_ref(),
+        &reach.clearance_m,
         tapped,
     );
     let taps_ms = lap(&mut clock);
@@ -138,7 +151,15 @@ fn tap_points(
         ],
         wall_ms: started.elapsed().as_secs_f64() * 1e3,
     };
-    (planning, classified, robot_field)
+    (planning, classified, reach)
+}
+
+/// Where the robot can go: each cell's clearance, the grid its searches run on (free cells it
+/// does not fit turned occupied) and the search from the robot.
+struct Reach {
+    clearance_m: Vec<f64>,
+    grid: ClassifiedGrid,
+    robot_field: Option<DistanceField>,
 }
 
 /// A whole plan: the taps, the order to visit them, and where to explore next.
@@ -165,7 +186,7 @@ pub fn plan(
     tapped: &[tapmap_schemas::Point2],
     blacklist: &[tapmap_schemas::Point2],
 ) -> Plan {
-    let (mut planning, classified, robot_field) =
+    let (mut planning, classified, reach) =
         tap_points(grid, params, thresholds, Some(robot), tapped);
     let clock = Instant::now();
     let visitable: Vec<usize> = (0..planning.taps.len())
@@ -177,6 +198,8 @@ pub fn plan(
             .iter()
             .filter_map(|i| planning.taps[*i].approach.map(|a| a.position())),
     );
+    // On the classified grid: its coarse cells (a block is blocked when any cell is) would
+    // close the narrow passages of the fit grid; the distances only order the stops.
     let distances = tour::path_distances(&classified, &stops);
     planning
         .timings_ms
@@ -195,7 +218,8 @@ pub fn plan(
     let clock = Instant::now();
     let exploration = frontiers::explore_from(
         &classified,
-        robot_field.as_ref(),
+        &reach.grid,
+        reach.robot_field.as_ref(),
         frontiers::FrontierParams::default(),
         blacklist,
     );
@@ -241,7 +265,9 @@ impl Plan {
             taps,
             tour_length_m: self.tour_length_m,
             frontier_goal: self.exploration.goal.map(|(_, pose)| pose),
-            exploration_complete: self.exploration.goal.is_none(),
+            exploration_complete: self.exploration.goal.is_none()
+                && self.exploration.left().next().is_none(),
+            frontiers_left: self.exploration.left().map(|f| f.centroid).collect(),
         }
     }
 }

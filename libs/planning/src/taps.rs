@@ -116,6 +116,7 @@ pub fn place(
     segments: &[Segment],
     params: TapParams,
     reachable: Option<&DistanceField>,
+    clearance_m: &[f64],
     tapped: &[Point2],
 ) -> Vec<TapPoint> {
     let anchors = anchors(
@@ -145,9 +146,16 @@ pub fn place(
             {
                 continue;
             }
-            let (tap_point, approach) =
-                approach_pose(grid, surface, tangent, normal, params, reachable)
-                    .map_or((surface, None), |(p, a)| (p, Some(a)));
+            let (tap_point, approach) = approach_pose(
+                grid,
+                surface,
+                tangent,
+                normal,
+                params,
+                reachable,
+                clearance_m,
+            )
+            .map_or((surface, None), |(p, a)| (p, Some(a)));
             taps.push(TapPoint {
                 segment: segment.id,
                 along_m: along,
@@ -198,7 +206,7 @@ fn frame(grid: &ClassifiedGrid, segment: &Segment, i: usize) -> (Point2, Point2)
 }
 
 /// The first pose (standoff × {1, 1.25, 1.5, 0.8}, shifted along the boundary by 0, ±2, ±4
-/// cells) that is free, clear of obstacles by the robot radius and reachable. Returns the
+/// cells) that is free, clear of obstacles by the robot radius (the clearance of [`crate::fit`]) and reachable. Returns the
 /// (possibly shifted) tap point with it.
 fn approach_pose(
     grid: &ClassifiedGrid,
@@ -207,6 +215,7 @@ fn approach_pose(
     normal: Point2,
     params: TapParams,
     reachable: Option<&DistanceField>,
+    clearance_m: &[f64],
 ) -> Option<(Point2, Pose2D)> {
     let yaw = (-normal.y_m).atan2(-normal.x_m);
     for factor in [1.0, 1.25, 1.5, 0.8] {
@@ -224,28 +233,17 @@ fn approach_pose(
                     continue;
                 }
             }
-            if clear(grid, x, y, params.robot_radius_m) {
+            // The footprint model the navigation shares ([`crate::fit`]).
+            let fits = crate::fit::RobotFit {
+                radius_m: params.robot_radius_m,
+                ..crate::fit::RobotFit::default()
+            };
+            if fits.passable(clearance_m[grid.index(x, y)], false) {
                 return Some((tap_point, Pose2D::new(base.x_m, base.y_m, yaw)));
             }
         }
     }
     None
-}
-
-/// True when no occupied cell lies within `radius_m` of cell (x, y).
-fn clear(grid: &ClassifiedGrid, x: i32, y: i32, radius_m: f64) -> bool {
-    let r = (radius_m / grid.resolution_m).ceil() as i32;
-    let r_sq = (radius_m / grid.resolution_m).powi(2);
-    for dy in -r..=r {
-        for dx in -r..=r {
-            if ((dx * dx + dy * dy) as f64) <= r_sq
-                && grid.class(x + dx, y + dy) == CellClass::Occupied
-            {
-                return false;
-            }
-        }
-    }
-    true
 }
 
 #[cfg(test)]

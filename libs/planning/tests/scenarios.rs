@@ -253,16 +253,9 @@ fn every_shared_map_gets_tap_points_with_valid_approaches() {
         let grid = tapmap_mapio::load_map(&path).unwrap();
         let planning = plan(&grid, &PlanParams::default(), Thresholds::default(), None);
         check_approaches(&grid, &planning);
-        if path
-            .file_name()
-            .is_some_and(|n| n.to_string_lossy().starts_with("turtlebot_willow"))
-        {
-            // GIMP-edited: its walls are rimmed with anti-aliased grey (unknown) pixels, so
-            // almost no occupied cell touches a free one and nothing is tappable by the paper's
-            // definition of a boundary.
-            assert_eq!(planning.segments.len(), 0);
-            continue;
-        }
+        // turtlebot_willow is GIMP-edited: its walls are rimmed with anti-aliased grey
+        // (unknown) pixels, so almost no occupied cell touches a free one; the planner bridges
+        // single undecided cells between wall and free space, so its walls are tapped too.
         assert!(planning.segments.len() > 5, "{}", path.display());
         let with_approach = planning
             .taps

@@ -4,6 +4,7 @@
 //! simulation replans every half metre on the map as it grows, as move_base does.
 
 use pathfinding::directed::astar::astar;
+use tapmap_planning::fit::RobotFit;
 use tapmap_schemas::{OccupancyGrid, Point2};
 
 use crate::{raster::traverse, world::solid_distance};
@@ -12,24 +13,9 @@ use crate::{raster::traverse, world::solid_distance};
 const OCCUPIED_MIN: i8 = 65;
 const FREE_MAX: i8 = 25;
 
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct PathParams {
-    pub robot_radius_m: f64,
-    /// Near the start and the goal the robot may pass closer to obstacles (to leave a wall it
-    /// tapped, or to close in on one): down to this clearance, within `near_m`.
-    pub close_clearance_m: f64,
-    pub near_m: f64,
-}
-
-impl Default for PathParams {
-    fn default() -> Self {
-        Self {
-            robot_radius_m: 0.2,
-            close_clearance_m: 0.12,
-            near_m: 0.45,
-        }
-    }
-}
+/// The robot's footprint: the planner's own model ([`tapmap_planning::fit`]), so that what the
+/// planner offers, this navigation can reach.
+pub type PathParams = RobotFit;
 
 /// The map prepared for planning: free cells and their clearance from obstacles.
 pub struct NavMap {
@@ -106,13 +92,9 @@ impl NavMap {
         if self.class[i] == BLOCKED {
             return false;
         }
-        let clearance = self.clearance_m[i];
-        if clearance > p.robot_radius_m {
-            return true;
-        }
         let at = self.centre(cell);
-        clearance > p.close_clearance_m
-            && (at.distance_to(&start) < p.near_m || at.distance_to(&goal) < p.near_m)
+        let near_end = at.distance_to(&start) < p.near_m || at.distance_to(&goal) < p.near_m;
+        p.passable(self.clearance_m[i], near_end)
     }
 
     /// The nearest passable cell to `goal` within `tolerance_m`.

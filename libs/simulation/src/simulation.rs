@@ -84,6 +84,8 @@ pub struct NavOutcome {
     pub detail: String,
 }
 
+/// Time between two LiDAR sweeps (a 10 Hz LiDAR), seconds.
+const SWEEP_PERIOD_S: f64 = 0.1;
 /// Drives this far between scans.
 const SCAN_EVERY_M: f64 = 0.25;
 const SCAN_EVERY_RAD: f64 = 0.6;
@@ -134,7 +136,7 @@ impl Simulation {
             noise,
             lidar,
             path: PathParams {
-                robot_radius_m: robot.radius_m,
+                radius_m: robot.radius_m,
                 ..PathParams::default()
             },
             mapper,
@@ -353,7 +355,11 @@ impl Simulation {
         if self.distance_m - start_distance > RELOCALISE_AFTER_M {
             self.relocalise();
         }
-        // A last look from where it stopped, and the map with it.
+        // A last look from where it stopped, and the map with it, one LiDAR sweep later: every
+        // pose the goal published before (the one it arrived with, before the relocalisation
+        // moved the belief) is stamped earlier, so whoever asks for the pose at or after the
+        // goal's final stamp gets this one, however the messages were timed.
+        self.advance(SWEEP_PERIOD_S);
         let scan = self.sense();
         events.push(SimEvent::Scan(scan));
         events.push(SimEvent::Pose(self.estimate()));

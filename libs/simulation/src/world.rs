@@ -23,6 +23,8 @@ use std::path::{Path, PathBuf};
 use serde::Deserialize;
 use tapmap_schemas::{Material, Point2, Pose2D};
 
+pub use tapmap_planning::fit::solid_distance;
+
 use crate::raster::traverse;
 
 #[derive(Debug, thiserror::Error)]
@@ -360,6 +362,23 @@ impl World {
         &self.cells
     }
 
+    /// The world as a map that knew everything: free cells 0, solid cells 100 (what a perfect
+    /// SLAM would end with). The yardstick a mission is measured against plans on it.
+    pub fn true_grid(&self) -> tapmap_schemas::OccupancyGrid {
+        let mut grid = tapmap_schemas::OccupancyGrid::unknown(
+            0,
+            self.resolution_m as f32,
+            self.width,
+            self.height,
+            Pose2D::new(self.origin.x_m, self.origin.y_m, 0.0),
+        );
+        for (i, cell) in self.cells.iter().enumerate() {
+            let value = if cell.is_solid() { 100 } else { 0 };
+            grid.set_cell(i as u32 % self.width, i as u32 / self.width, value);
+        }
+        grid
+    }
+
     pub fn width_m(&self) -> f64 {
         self.width as f64 * self.resolution_m
     }
@@ -447,64 +466,6 @@ impl World {
             1.0,
         )
     }
-}
-
-/// For every cell, the distance (m) to the nearest cell where `solid` holds, capped at
-/// `cap_m` (cells farther than that get `cap_m`). Runs a two-pass chamfer transform.
-pub fn solid_distance(
-    width: u32,
-    height: u32,
-    resolution_m: f64,
-    solid: impl Fn(usize) -> bool,
-    cap_m: f64,
-) -> Vec<f64> {
-    let (w, h) = (width as usize, height as usize);
-    let big = cap_m / resolution_m;
-    let mut d: Vec<f64> = (0..w * h)
-        .map(|i| if solid(i) { 0.0 } else { big })
-        .collect();
-    let diag = std::f64::consts::SQRT_2;
-    for y in 0..h {
-        for x in 0..w {
-            let i = y * w + x;
-            let mut best = d[i];
-            if x > 0 {
-                best = best.min(d[i - 1] + 1.0);
-            }
-            if y > 0 {
-                best = best.min(d[i - w] + 1.0);
-                if x > 0 {
-                    best = best.min(d[i - w - 1] + diag);
-                }
-                if x + 1 < w {
-                    best = best.min(d[i - w + 1] + diag);
-                }
-            }
-            d[i] = best;
-        }
-    }
-    for y in (0..h).rev() {
-        for x in (0..w).rev() {
-            let i = y * w + x;
-            let mut best = d[i];
-            if x + 1 < w {
-                best = best.min(d[i + 1] + 1.0);
-            }
-            if y + 1 < h {
-                best = best.min(d[i + w] + 1.0);
-                if x + 1 < w {
-                    best = best.min(d[i + w + 1] + diag);
-                }
-                if x > 0 {
-                    best = best.min(d[i + w - 1] + diag);
-                }
-            }
-            d[i] = best;
-        }
-    }
-    d.into_iter()
-        .map(|cells| (cells * resolution_m).min(cap_m))
-        .collect()
 }
 
 #[cfg(test)]

@@ -38,6 +38,10 @@ impl Strategy {
     }
 }
 
+/// Distance from the boundary to the robot's base when it taps, metres (the default of
+/// `--standoff-m`).
+pub const DEFAULT_STANDOFF_M: f64 = 0.35;
+
 #[derive(Debug, Clone, clap::Args)]
 pub struct ExecutorArgs {
     /// How tap points are chosen.
@@ -50,7 +54,7 @@ pub struct ExecutorArgs {
     #[arg(long = "gamma", default_value_t = 1.0)]
     pub gamma_m: f64,
     /// Distance from the boundary to the robot's base when it arrives to tap, metres.
-    #[arg(long, default_value_t = 0.35)]
+    #[arg(long, default_value_t = DEFAULT_STANDOFF_M)]
     pub standoff_m: f64,
     /// Distance from base_link to the solenoid's tip at rest, metres.
     #[arg(long, default_value_t = 0.25)]
@@ -144,6 +148,8 @@ pub async fn run(
         detail: String::new(),
         tour_left: Vec::new(),
         frontier_goal: None,
+        frontiers_left: Vec::new(),
+        tap_points_unreachable: Vec::new(),
     });
     let server = tokio::spawn(serve_progress(
         session.clone(),

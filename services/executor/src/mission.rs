@@ -42,6 +42,8 @@ const SAME_FRONTIER_M: f64 = 0.5;
 const FRONTIER_VISITS: usize = 2;
 /// Drives to an approach pose are tried this many times before the point is given up.
 const DRIVE_ATTEMPTS: u32 = 2;
+/// How long a plan round waits for a map as new as the robot's last stop (wall clock).
+const FRESH_MAP_WAIT: Duration = Duration::from_secs(15);
 
 pub struct Mission {
     session: Session,
@@ -57,6 +59,7 @@ pub struct Mission {
     tour_left: Vec<Point2>,
     frontier_goal: Option<Point2>,
     clock_ns: u64,
+    stale_map_said: bool,
 }
 
 impl Mission {
@@ -89,6 +92,7 @@ impl Mission {
             tour_left: Vec::new(),
             frontier_goal: None,
             clock_ns: 0,
+            stale_map_said: false,
         })
     }
 
@@ -100,7 +104,8 @@ impl Mission {
             counters,
             taps_done: self.taps_done,
             taps_left: self.taps_left,
-            exploration_complete: phase == MissionPhase::Complete,
+            exploration_complete: phase == MissionPhase::Complete
+                && self.state.frontiers_left.is_empty(),
             detail: detail.into(),
             tour_left: self.tour_left.clone(),
             frontier_goal: if phase == MissionPhase::Exploring {
@@ -108,8 +113,43 @@ impl Mission {
             } else {
                 None
             },
+            frontiers_left: self.state.frontiers_left.clone(),
+            tap_points_unreachable: self.state.skipped.clone(),
         };
         self.progress.send_replace(progress);
+    }
+
+    /// How the mission ended, in words: complete only when no frontier is left at all.
+    fn ending(&self) -> String {
+        let (frontiers, points) = (self.state.frontiers_left.len(), self.state.skipped.len());
+        if frontiers == 0 && points == 0 {
+            return "complete: no frontier left and every tap point tapped".into();
+        }
+        let listed = |points: &[Point2]| {
+            let mut text: Vec<String> = points
+                .iter()
+                .take(5)
+                .map(|p| format!("({:.1}, {:.1})", p.x_m, p.y_m))
+                .collect();
+            if points.len() > 5 {
+                text.push(format!("and {} more", points.len() - 5));
+            }
+            text.join(", ")
+        };
+        let mut parts = Vec::new();
+        if frontiers > 0 {
+            parts.push(format!(
+                "{frontiers} frontier(s) unreachable or given up at {}",
+                listed(&self.state.frontiers_left)
+            ));
+        }
+        if points > 0 {
+            parts.push(format!(
+                "{points} tap point(s) unreachable at {}",
+                listed(&self.state.skipped)
+            ));
+        }
+        format!("stopped with {}", parts.join("; "))
     }
 
     fn save(&self) -> Result<(), MissionError> {
@@ -128,7 +168,8 @@ impl Mission {
         self.clock_ns = pose.stamp_ns;
         self.count_done().await;
         if self.state.complete {
-            self.publish(MissionPhase::Complete, "the mission was already complete");
+            let ending = format!("already ended: {}", self.ending());
+            self.publish(MissionPhase::Complete, ending);
             return Ok(MissionPhase::Complete);
         }
         if let Some(request) = self.state.in_flight.clone() {
@@ -174,13 +215,12 @@ impl Mission {
             match plan.frontier_goal {
                 None => {
                     self.state.complete = true;
+                    self.state.frontiers_left = plan.frontiers_left.clone();
                     self.save()?;
                     self.taps_left = 0;
                     self.tour_left.clear();
-                    self.publish(
-                        MissionPhase::Complete,
-                        "no reachable frontier left and every tap point done",
-                    );
+                    let ending = self.ending();
+                    self.publish(MissionPhase::Complete, ending);
                     return Ok(MissionPhase::Complete);
                 }
                 Some(goal) => {
@@ -208,13 +248,16 @@ impl Mission {
     }
 
     /// Asks the planner until it answers with a plan made from a map at least as new as the
-    /// robot's last stop.
+    /// robot's last stop. A map that stays older than that for `FRESH_MAP_WAIT` (a SLAM that
+    /// publishes its map every few seconds, or none at all) is planned on anyway, said once;
+    /// waiting for the fresh one first keeps a simulated mission's decisions independent of how
+    /// fast the map travels.
     async fn plan(
         &mut self,
         shutdown: &CancellationToken,
     ) -> Result<Option<TapPlan>, MissionError> {
         let mut warned = false;
-        let mut stale = 0u32;
+        let fresh_deadline = tokio::time::Instant::now() + FRESH_MAP_WAIT;
         loop {
             let Some(pose) = self.robot.pose(shutdown).await else {
                 return Ok(None);
@@ -239,10 +282,20 @@ impl Mission {
                 ) => answer,
             };
             match answer {
-                Ok(plan) if plan.map_stamp_ns >= self.clock_ns || stale >= 20 => {
-                    return Ok(Some(plan))
+                Ok(plan) if plan.map_stamp_ns >= self.clock_ns => return Ok(Some(plan)),
+                Ok(plan) if tokio::time::Instant::now() >= fresh_deadline => {
+                    if !self.stale_map_said {
+                        tracing::warn!(
+                            "the map is {:.1} s older than the robot's last stop after {} s of \
+                             waiting; planning on it (said once)",
+                            self.clock_ns.saturating_sub(plan.map_stamp_ns) as f64 / 1e9,
+                            FRESH_MAP_WAIT.as_secs()
+                        );
+                        self.stale_map_said = true;
+                    }
+                    return Ok(Some(plan));
                 }
-                Ok(_) => stale += 1,
+                Ok(_) => {}
                 Err(err) => {
                     if !warned {
                         tracing::warn!("no plan yet ({err}); asking again");
@@ -252,7 +305,7 @@ impl Mission {
             }
             tokio::select! {
                 _ = shutdown.cancelled() => return Ok(None),
-                _ = tokio::time::sleep(Duration::from_millis(100)) => {}
+                _ = tokio::time::sleep(Duration::from_millis(50)) => {}
             }
         }
     }

@@ -40,6 +40,9 @@ pub struct MissionState {
     pub frontiers_reached: Vec<Point2>,
     pub counters: MissionCounters,
     pub complete: bool,
+    /// At the end: the frontiers the last plan could not send the robot to (centroids).
+    #[serde(default)]
+    pub frontiers_left: Vec<Point2>,
 }
 
 /// The state file and its journal.
