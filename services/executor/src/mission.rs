@@ -40,8 +40,10 @@ const SAME_POINT_M: f64 = 0.1;
 const SAME_FRONTIER_M: f64 = 0.5;
 /// A frontier reached this many times and still offered is given up.
 const FRONTIER_VISITS: usize = 2;
-/// Drives to an approach pose are tried this many times before the point is given up.
-const DRIVE_ATTEMPTS: u32 = 2;
+/// A tap point whose approach cannot be driven to is planned once more on a newer map (the map
+/// changes while a long tour is driven: what was reachable when the tour was planned may be
+/// cut off now, and a fresh approach pose may not be); failing again, it is given up.
+const PLANS_PER_POINT: usize = 2;
 /// How long a plan round waits for a map as new as the robot's last stop (wall clock).
 const FRESH_MAP_WAIT: Duration = Duration::from_secs(15);
 
@@ -60,6 +62,8 @@ pub struct Mission {
     frontier_goal: Option<Point2>,
     clock_ns: u64,
     stale_map_said: bool,
+    /// Set when an approach failed for the first time: the tour stops and is planned again.
+    replan_now: bool,
 }
 
 impl Mission {
@@ -93,6 +97,7 @@ impl Mission {
             frontier_goal: None,
             clock_ns: 0,
             stale_map_said: false,
+            replan_now: false,
         })
     }
 
@@ -316,6 +321,7 @@ impl Mission {
         shutdown: &CancellationToken,
     ) -> Result<(), MissionError> {
         let mut labelled: Vec<(PlannedTap, Material)> = Vec::new();
+        self.replan_now = false;
         for (k, tap) in taps.iter().enumerate() {
             self.taps_left = (taps.len() - k) as u32;
             self.tour_left = taps[k..].iter().map(|t| t.tap_point).collect();
@@ -330,6 +336,10 @@ impl Mission {
                 if shutdown.is_cancelled() {
                     return Ok(());
                 }
+                if self.replan_now {
+                    // The map moved under the tour: plan the rest again.
+                    break;
+                }
                 continue;
             };
             if label == Material::Empty && self.args.retry_empty {
@@ -341,6 +351,9 @@ impl Mission {
                 }
             }
             labelled.push((*tap, label));
+            if self.replan_now {
+                break;
+            }
         }
         if self.args.strategy == Strategy::Adaptive {
             self.refine(labelled, shutdown).await?;
@@ -400,29 +413,34 @@ impl Mission {
         attempt: u32,
         shutdown: &CancellationToken,
     ) -> Result<Option<Material>, MissionError> {
-        let mut arrived = None;
-        for _ in 0..DRIVE_ATTEMPTS {
-            match self.robot.drive(tap.approach, 0.03, shutdown).await? {
-                Drive::Arrived { stamp_ns } => {
-                    arrived = Some(stamp_ns);
-                    break;
+        let stamp_ns = match self.robot.drive(tap.approach, 0.03, shutdown).await? {
+            Drive::Arrived { stamp_ns } => stamp_ns,
+            Drive::Cancelled => return Ok(None),
+            Drive::Failed { state, detail } => {
+                self.state.counters.nav_failures += 1;
+                tracing::info!(
+                    "approach to ({:.2}, {:.2}) {state:?}: {detail}",
+                    tap.tap_point.x_m,
+                    tap.tap_point.y_m
+                );
+                let failures = self
+                    .state
+                    .failed_approaches
+                    .iter()
+                    .filter(|p| p.distance_to(&tap.tap_point) < SAME_POINT_M)
+                    .count()
+                    + 1;
+                if failures >= PLANS_PER_POINT {
+                    self.state.counters.taps_skipped += 1;
+                    self.state.skipped.push(tap.tap_point);
+                } else {
+                    // Plan again on the map as it is now before giving the point up.
+                    self.state.failed_approaches.push(tap.tap_point);
+                    self.replan_now = true;
                 }
-                Drive::Cancelled => return Ok(None),
-                Drive::Failed { state, detail } => {
-                    self.state.counters.nav_failures += 1;
-                    tracing::info!(
-                        "approach to ({:.2}, {:.2}) {state:?}: {detail}",
-                        tap.tap_point.x_m,
-                        tap.tap_point.y_m
-                    );
-                }
+                self.save()?;
+                return Ok(None);
             }
-        }
-        let Some(stamp_ns) = arrived else {
-            self.state.counters.taps_skipped += 1;
-            self.state.skipped.push(tap.tap_point);
-            self.save()?;
-            return Ok(None);
         };
         self.clock_ns = self.clock_ns.max(stamp_ns);
         let stamp_ns = self.close_in(stamp_ns, shutdown).await?;

@@ -40,6 +40,9 @@ pub struct MissionState {
     pub frontiers_reached: Vec<Point2>,
     pub counters: MissionCounters,
     pub complete: bool,
+    /// Tap points whose approach failed once (planned again before being given up).
+    #[serde(default)]
+    pub failed_approaches: Vec<Point2>,
     /// At the end: the frontiers the last plan could not send the robot to (centroids).
     #[serde(default)]
     pub frontiers_left: Vec<Point2>,
