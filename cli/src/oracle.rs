@@ -4,9 +4,10 @@
 //! exploring robot could need; a mission's coverage is the share of its tap points that the
 //! mission tapped near.
 
+use serde::{Deserialize, Serialize};
 use tapmap_planning::{plan, Thresholds};
-use tapmap_schemas::{PlanParams, Point2};
-use tapmap_simulation::{simulation::RobotParams, World};
+use tapmap_schemas::{Material, PlanParams, Point2};
+use tapmap_simulation::{simulation::RobotParams, world::Cell, World};
 
 /// The known-map plan's figures.
 #[derive(Debug, Clone, PartialEq)]
@@ -17,6 +18,8 @@ pub struct Oracle {
     pub distance_m: f64,
     /// The tap points whose approach pose the robot can reach.
     pub tap_points: Vec<Point2>,
+    /// Where the material changes along the boundaries those tap points are on.
+    pub changes: Vec<Point2>,
 }
 
 /// Plans on the world's true map with the mission's γ and standoff (the planner's own code and
@@ -45,6 +48,7 @@ pub fn known_map_plan(world: &World, gamma_m: f64, standoff_m: f64) -> Oracle {
         time_s: known.tour_length_m / robot.speed_mps
             + tap_points.len() as f64 * robot.tap_duration_s,
         distance_m: known.tour_length_m,
+        changes: material_changes(world, &tap_points),
         tap_points,
     }
 }
@@ -60,6 +64,120 @@ pub fn coverage(wanted: &[Point2], tapped: &[Point2], radius_m: f64) -> f64 {
         .filter(|w| tapped.iter().any(|t| t.distance_to(w) <= radius_m))
         .count();
     near as f64 / wanted.len() as f64
+}
+
+/// Changes closer than this are one change.
+const SAME_CHANGE_M: f64 = 0.2;
+/// A change counts only on a boundary the known-map plan taps: within this of its tap points.
+const TAPPED_BOUNDARY_M: f64 = 1.0;
+
+/// Where the world's material changes along its boundaries: the midpoints of 8-neighbouring
+/// boundary cells (solid, with a free 4-neighbour) of different materials, merged within
+/// `SAME_CHANGE_M`, on boundaries the known-map plan taps (within `TAPPED_BOUNDARY_M` of one of
+/// `tap_points`).
+pub fn material_changes(world: &World, tap_points: &[Point2]) -> Vec<Point2> {
+    let (width, height) = (world.width as i64, world.height as i64);
+    let material = |x: i64, y: i64| -> Option<Material> {
+        match world.cell(x, y)? {
+            Cell::Solid(material) => {
+                let free = [(1, 0), (-1, 0), (0, 1), (0, -1)]
+                    .iter()
+                    .any(|(dx, dy)| world.cell(x + dx, y + dy) == Some(Cell::Free));
+                free.then_some(material)
+            }
+            Cell::Free => None,
+        }
+    };
+    let centre = |x: i64, y: i64| {
+        Point2::new(
+            world.origin.x_m + (x as f64 + 0.5) * world.resolution_m,
+            world.origin.y_m + (y as f64 + 0.5) * world.resolution_m,
+        )
+    };
+    let mut changes: Vec<Point2> = Vec::new();
+    for y in 0..height {
+        for x in 0..width {
+            let Some(here) = material(x, y) else { continue };
+            // Each pair once: right, and the three neighbours above.
+            for (dx, dy) in [(1, 0), (-1, 1), (0, 1), (1, 1)] {
+                let Some(there) = material(x + dx, y + dy) else {
+                    continue;
+                };
+                if there == here {
+                    continue;
+                }
+                let (a, b) = (centre(x, y), centre(x + dx, y + dy));
+                let point = Point2::new((a.x_m + b.x_m) / 2.0, (a.y_m + b.y_m) / 2.0);
+                let tapped = tap_points
+                    .iter()
+                    .any(|t| t.distance_to(&point) <= TAPPED_BOUNDARY_M);
+                if tapped
+                    && changes
+                        .iter()
+                        .all(|c| c.distance_to(&point) > SAME_CHANGE_M)
+                {
+                    changes.push(point);
+                }
+            }
+        }
+    }
+    changes
+}
+
+/// Where a mission located material changes: between each tap and its nearest other tap
+/// (within `max_gap_m`) when they heard different materials, the midpoint. Empty taps say
+/// nothing about the material and are left out.
+pub fn located_changes(taps: &[(Point2, Material)], max_gap_m: f64) -> Vec<Point2> {
+    let taps: Vec<&(Point2, Material)> = taps.iter().filter(|t| t.1.is_material()).collect();
+    let mut located = Vec::new();
+    for (i, (point, label)) in taps.iter().map(|t| (t.0, t.1)).enumerate() {
+        let nearest = taps
+            .iter()
+            .enumerate()
+            .filter(|(j, _)| *j != i)
+            .map(|(_, t)| (t.0.distance_to(&point), t))
+            .min_by(|a, b| a.0.total_cmp(&b.0));
+        if let Some((gap, other)) = nearest {
+            if gap <= max_gap_m && other.1 != label {
+                located.push(Point2::new(
+                    (point.x_m + other.0.x_m) / 2.0,
+                    (point.y_m + other.0.y_m) / 2.0,
+                ));
+            }
+        }
+    }
+    located
+}
+
+/// How well a mission located the world's material changes (the adaptive strategy's score).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct BoundaryError {
+    /// Mean over the true changes of the distance to the nearest located change, metres.
+    pub mean_m: f64,
+    pub max_m: f64,
+    /// True changes scored.
+    pub changes: u32,
+}
+
+/// `None` when the world has no change to locate or the mission located none.
+pub fn boundary_error(changes: &[Point2], located: &[Point2]) -> Option<BoundaryError> {
+    if changes.is_empty() || located.is_empty() {
+        return None;
+    }
+    let errors: Vec<f64> = changes
+        .iter()
+        .map(|c| {
+            located
+                .iter()
+                .map(|l| l.distance_to(c))
+                .fold(f64::INFINITY, f64::min)
+        })
+        .collect();
+    Some(BoundaryError {
+        mean_m: errors.iter().sum::<f64>() / errors.len() as f64,
+        max_m: errors.iter().copied().fold(0.0, f64::max),
+        changes: errors.len() as u32,
+    })
 }
 
 #[cfg(test)]
@@ -78,6 +196,40 @@ mod tests {
         assert_eq!(coverage(&wanted, &tapped, 0.6), 2.0 / 3.0);
         assert_eq!(coverage(&[], &tapped, 0.5), 1.0);
         assert_eq!(coverage(&wanted, &[], 0.5), 0.0);
+    }
+
+    #[test]
+    fn material_changes_are_found_and_scored() {
+        // A room of hardboard with a wooden stretch in its bottom wall from x = 1.5 to 2.5 m.
+        let start = tapmap_schemas::Pose2D::new(2.0, 1.5, 0.0);
+        let mut world = World::walled_room(0.05, 80, 60, Material::Wall, start);
+        for x in 30..50 {
+            world.set(x, 0, Cell::Solid(Material::Wood));
+        }
+        let everywhere = [Point2::new(2.0, 0.0)];
+        let changes = material_changes(&world, &everywhere);
+        assert_eq!(changes.len(), 2, "{changes:?}");
+        let xs: Vec<f64> = changes.iter().map(|c| c.x_m).collect();
+        assert!(
+            (xs[0] - 1.5).abs() < 0.05 && (xs[1] - 2.5).abs() < 0.05,
+            "{xs:?}"
+        );
+        assert!(material_changes(&world, &[Point2::new(10.0, 10.0)]).is_empty());
+        // Taps 1 m apart: wall at 1.0, wood at 2.0, wall at 3.0: changes located at 1.5, 2.5.
+        let taps = [
+            (Point2::new(1.0, 0.05), Material::Wall),
+            (Point2::new(2.0, 0.05), Material::Wood),
+            (Point2::new(3.0, 0.05), Material::Wall),
+            (Point2::new(3.2, 0.05), Material::Empty),
+        ];
+        let located = located_changes(&taps, 1.5);
+        let error = boundary_error(&changes, &located).unwrap();
+        assert!(error.max_m < 0.1, "{error:?}");
+        assert_eq!(error.changes, 2);
+        // Only one side located: the other change is a metre off.
+        let error = boundary_error(&changes, &located[..1]).unwrap();
+        assert!((0.9..1.1).contains(&error.max_m), "{error:?}");
+        assert_eq!(boundary_error(&changes, &[]), None);
     }
 
     #[test]

@@ -7,7 +7,7 @@ use anyhow::Context;
 use serde::{Deserialize, Serialize};
 use tapmap_schemas::{Material, MaterialMap, MissionCounters, MissionProgress, Point2};
 
-use crate::oracle::{coverage, Oracle};
+use crate::oracle::{boundary_error, coverage, located_changes, BoundaryError, Oracle};
 
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Score {
@@ -74,6 +74,12 @@ pub struct Report {
     /// Share of the known-map tap points with a mission tap within γ/2.
     #[serde(default)]
     pub coverage: f64,
+    /// For each material change along a boundary the known-map plan taps, the distance to the
+    /// nearest change the mission located (the midpoint of a tap and its nearest other tap,
+    /// within 1.5 γ, that heard another material): mean and max. Null when there was nothing
+    /// to locate or nothing was located.
+    #[serde(default)]
+    pub boundary_error_m: Option<BoundaryError>,
     /// The executor's counters (written beside the other fields in report.json).
     #[serde(flatten)]
     pub counters: MissionCounters,
@@ -183,6 +189,14 @@ impl Report {
             coverage: oracle.map_or(0.0, |o| {
                 coverage(&o.tap_points, &tapped, facts.gamma_m / 2.0)
             }),
+            boundary_error_m: oracle.and_then(|o| {
+                let heard: Vec<(Point2, Material)> = map
+                    .observations
+                    .iter()
+                    .map(|s| (s.observation.context.tap_point, s.observation.label))
+                    .collect();
+                boundary_error(&o.changes, &located_changes(&heard, 1.5 * facts.gamma_m))
+            }),
             counters: progress.map_or_else(MissionCounters::default, |p| p.counters),
             model_id,
         }
@@ -236,7 +250,8 @@ impl Report {
              simulated mission time {:.0} s; wall time {:.1} s\n- Rounds: {}; frontiers visited {}, given \
              up {}; failed drives {}\n- Against the known map (the plan on the world's true \
              map): {} tap points, tour {:.1} m, {:.0} s; this mission took {:.2}× that time and \
-             tapped within γ/2 of {:.0} % of its tap points\n- Model: {}; seed {}, noise × {}\n",
+             tapped within γ/2 of {:.0} % of its tap points\n- Material changes along tapped \
+             boundaries: {}\n- Model: {}; seed {}, noise × {}\n",
             if self.exploration_complete {
                 "yes".to_string()
             } else {
@@ -264,6 +279,13 @@ impl Report {
             self.oracle_time_s,
             self.time_ratio,
             self.coverage * 100.0,
+            match self.boundary_error_m {
+                Some(e) => format!(
+                    "{} in the world, located within {:.2} m on average, {:.2} m at worst",
+                    e.changes, e.mean_m, e.max_m
+                ),
+                None => "none to locate, or none located".into(),
+            },
             self.model_id,
             self.seed,
             self.noise,
@@ -378,6 +400,7 @@ mod tests {
                     time_s: 5.0,
                     distance_m: 2.0,
                     tap_points: vec![Point2::new(0.2, 0.0), Point2::new(5.0, 5.0)],
+                    changes: vec![],
                 }),
             },
         );
