@@ -135,6 +135,36 @@ async fn plans_come_from_the_live_grid_and_skip_what_was_tapped() {
     };
     let refused = typed::query::<_, TapPlan>(&client, &keys.plan_taps(), Some(&bad), WAIT).await;
     assert!(matches!(refused, Err(RuntimeError::Refused { .. })));
+    let no_robot = PlanRequest {
+        params: PlanParams {
+            robot_radius_m: f64::NAN,
+            ..request.params
+        },
+        ..request.clone()
+    };
+    let refused =
+        typed::query::<_, TapPlan>(&client, &keys.plan_taps(), Some(&no_robot), WAIT).await;
+    assert!(matches!(refused, Err(RuntimeError::Refused { .. })));
+    // A wider robot (a costmap's inflation) fits in fewer places: fewer approach poses.
+    let wide = PlanRequest {
+        params: PlanParams {
+            robot_radius_m: 0.6,
+            ..request.params
+        },
+        ..request.clone()
+    };
+    let wide_plan = typed::query::<_, TapPlan>(&client, &keys.plan_taps(), Some(&wide), WAIT)
+        .await
+        .unwrap();
+    let plan = typed::query::<_, TapPlan>(&client, &keys.plan_taps(), Some(&request), WAIT)
+        .await
+        .unwrap();
+    assert!(
+        wide_plan.taps.len() < plan.taps.len(),
+        "{} taps for a 0.6 m robot, {} for 0.2 m",
+        wide_plan.taps.len(),
+        plan.taps.len()
+    );
     assert!(
         typed::query::<_, TapPlan>(&client, &keys.plan_taps(), Some(&request), WAIT)
             .await

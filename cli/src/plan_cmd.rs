@@ -38,6 +38,10 @@ pub struct PlanArgs {
     /// an image editor) needs a lower one, such as 0.25, for its walls to be tapped.
     #[arg(long)]
     pub occupied_thresh: Option<f64>,
+    /// The robot's radius plus its navigation's inflation, metres: approach poses and frontier
+    /// goals keep at least this far from obstacles.
+    #[arg(long, default_value_t = tapmap_planning::DEFAULT_ROBOT_RADIUS_M)]
+    pub robot_radius: f64,
     /// Print JSON (segments, corners, taps, tour, frontiers, goal, timings).
     #[arg(long)]
     pub json: bool,
@@ -65,7 +69,7 @@ fn parse_robot(text: &str) -> anyhow::Result<Pose2D> {
 
 /// A pose in the largest free region, at its cell nearest the grid's centre where the robot
 /// fits (a robot that was given no pose is most likely where most of the mapped free space is).
-fn central_free_pose(grid: &ClassifiedGrid) -> Option<Pose2D> {
+fn central_free_pose(grid: &ClassifiedGrid, robot_radius_m: f64) -> Option<Pose2D> {
     let mut label = vec![u32::MAX; grid.len()];
     let mut sizes: Vec<usize> = Vec::new();
     for start in 0..grid.len() {
@@ -94,7 +98,10 @@ fn central_free_pose(grid: &ClassifiedGrid) -> Option<Pose2D> {
     let largest = (0..sizes.len()).max_by_key(|r| sizes[*r])? as u32;
     let (cx, cy) = (grid.width as f64 / 2.0, grid.height as f64 / 2.0);
     // Where the robot fits (the navigation's model), if anywhere in the region.
-    let fit = tapmap_planning::fit::RobotFit::default();
+    let fit = tapmap_planning::fit::RobotFit {
+        radius_m: robot_radius_m,
+        ..Default::default()
+    };
     let clearance_m = fit.clearance_m(grid);
     let fits_somewhere =
         (0..grid.len()).any(|i| label[i] == largest && fit.passable(clearance_m[i], false));
@@ -117,12 +124,17 @@ pub fn run(args: &PlanArgs) -> anyhow::Result<()> {
     if !(args.gamma.is_finite() && args.gamma > 0.0) {
         bail!("--gamma must be positive");
     }
+    if !(args.robot_radius.is_finite() && (0.0..=5.0).contains(&args.robot_radius)) {
+        bail!("--robot-radius must be between 0 and 5 metres");
+    }
     let grid = tapmap_mapio::load_map_with(&args.map, args.occupied_thresh)?;
     let thresholds = Thresholds::default();
     let classified = ClassifiedGrid::new(&grid, thresholds);
     let robot = match &args.robot {
         Some(text) => parse_robot(text)?,
-        None => central_free_pose(&classified).context("the map has no free cell")?,
+        None => {
+            central_free_pose(&classified, args.robot_radius).context("the map has no free cell")?
+        }
     };
     let params = PlanParams {
         gamma_m: args.gamma,
@@ -131,6 +143,7 @@ pub fn run(args: &PlanArgs) -> anyhow::Result<()> {
         corner_min_distance_m: args.corner_min_distance,
         corner_block_size: args.corner_block_size,
         standoff_m: args.standoff,
+        robot_radius_m: args.robot_radius,
     };
     let plan = plan(&grid, &params, thresholds, robot, &[], &[]);
     if let Some(png) = &args.png {

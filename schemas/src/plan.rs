@@ -20,6 +20,10 @@ pub struct PlanParams {
     pub corner_block_size: u32,
     /// How far from the boundary the robot's base stands to tap, metres.
     pub standoff_m: f64,
+    /// The robot's footprint radius plus the inflation its navigation keeps from obstacles
+    /// (on a ROS robot, the costmap's inscribed radius): the planner offers only approach poses
+    /// and frontier goals at least this far from obstacles, so the navigation will take them.
+    pub robot_radius_m: f64,
 }
 
 impl Default for PlanParams {
@@ -31,6 +35,7 @@ impl Default for PlanParams {
             corner_min_distance_m: 0.2,
             corner_block_size: 3,
             standoff_m: 0.35,
+            robot_radius_m: 0.2,
         }
     }
 }
@@ -55,6 +60,12 @@ impl Message for PlanRequest {
         finite("gamma_m", self.params.gamma_m)?;
         if self.params.gamma_m <= 0.0 {
             return Err(InvalidMessage::new("gamma_m must be positive"));
+        }
+        finite("robot_radius_m", self.params.robot_radius_m)?;
+        if !(0.0..=5.0).contains(&self.params.robot_radius_m) {
+            return Err(InvalidMessage::new(
+                "robot_radius_m must be between 0 and 5 metres",
+            ));
         }
         Ok(())
     }

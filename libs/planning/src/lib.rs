@@ -32,7 +32,8 @@ use crate::{
     boundary::Boundary, corners::Corner, paths::DistanceField, segments::Segment, taps::TapPoint,
 };
 
-/// The robot's footprint radius used for approach clearance, metres.
+/// The robot's footprint radius the planner assumes unless told (`PlanParams::robot_radius_m`),
+/// metres: the simulated robot's.
 pub const DEFAULT_ROBOT_RADIUS_M: f64 = 0.2;
 
 /// Everything the tap-point stage computes, for the service, the CLI and its pictures.
@@ -98,7 +99,10 @@ fn tap_points(
             let mut clock = Instant::now();
             // Where the robot fits, the model the navigation shares: searches from the robot
             // keep to it, so what is planned can be driven to.
-            let fit = fit::RobotFit::default();
+            let fit = fit::RobotFit {
+                radius_m: params.robot_radius_m,
+                ..fit::RobotFit::default()
+            };
             let clearance_m = fit.clearance_m(&classified);
             let reach_grid = fit.reach_grid(&classified, &clearance_m, robot.map(|r| r.position()));
             // One search from the robot serves the approach poses, the tour and the frontiers.
@@ -127,7 +131,7 @@ fn tap_points(
         taps::TapParams {
             gamma_m: params.gamma_m,
             standoff_m: params.standoff_m,
-            robot_radius_m: DEFAULT_ROBOT_RADIUS_M,
+            robot_radius_m: params.robot_radius_m,
         },
         reach.robot_field.as_ref(),
         &reach.clearance_m,

@@ -56,6 +56,11 @@ pub struct ExecutorArgs {
     /// Distance from the boundary to the robot's base when it arrives to tap, metres.
     #[arg(long, default_value_t = DEFAULT_STANDOFF_M)]
     pub standoff_m: f64,
+    /// The robot's radius plus the inflation its navigation keeps from obstacles (on ROS, the
+    /// costmap's inscribed radius), metres: the planner offers only approach poses and
+    /// frontiers the navigation will take.
+    #[arg(long, default_value_t = 0.2)]
+    pub robot_radius_m: f64,
     /// Distance from base_link to the solenoid's tip at rest, metres.
     #[arg(long, default_value_t = 0.25)]
     pub tip_rest_m: f64,
@@ -99,6 +104,7 @@ impl ExecutorArgs {
         for (name, value) in [
             ("--gamma", self.gamma_m),
             ("--standoff-m", self.standoff_m),
+            ("--robot-radius-m", self.robot_radius_m),
             ("--tip-rest-m", self.tip_rest_m),
             ("--stroke-m", self.stroke_m),
             ("--min-gap-m", self.min_gap_m),

@@ -272,6 +272,7 @@ impl Mission {
                 params: PlanParams {
                     gamma_m: self.args.gamma_m,
                     standoff_m: self.args.standoff_m,
+                    robot_radius_m: self.args.robot_radius_m,
                     ..PlanParams::default()
                 },
                 blacklist: self.state.blacklist.clone(),
