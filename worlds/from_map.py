@@ -10,7 +10,7 @@ region farthest from any obstacle.
     python3 worlds/from_map.py ../shared/maps/tb3_world_gmapping.yaml --out /tmp/tb3
     tapmap mission --world /tmp/tb3.yaml
 
-Only binary PGM (P5) and 8-bit grey PNG maps are read; that is what map_saver writes.
+Binary PGM (P5) and 8-bit PNG maps are read (grey, or RGB averaged as map_server does).
 """
 import argparse
 import math
@@ -72,6 +72,53 @@ def read_pgm(path):
     return width, height, [pixels[r * width:(r + 1) * width] for r in range(height)]
 
 
+def read_png(path):
+    """An 8-bit, non-interlaced grey, grey+alpha, RGB or RGBA PNG as rows of grey values."""
+    data = open(path, "rb").read()
+    if data[:8] != b"\x89PNG\r\n\x1a\n":
+        raise SystemExit(f"{path}: not a PNG")
+    pos, idat, header = 8, b"", None
+    while pos < len(data):
+        (length,) = struct.unpack(">I", data[pos:pos + 4])
+        kind, body = data[pos + 4:pos + 8], data[pos + 8:pos + 8 + length]
+        pos += 12 + length
+        if kind == b"IHDR":
+            header = struct.unpack(">IIBBBBB", body)
+        elif kind == b"IDAT":
+            idat += body
+    width, height, depth, colour, _, _, interlace = header
+    channels = {0: 1, 4: 2, 2: 3, 6: 4}.get(colour)
+    if depth != 8 or channels is None or interlace:
+        raise SystemExit(f"{path}: only 8-bit non-interlaced grey/RGB(A) PNG is read")
+    raw, stride = zlib.decompress(idat), width * channels
+    rows, previous = [], bytearray(stride)
+    for r in range(height):
+        start = r * (stride + 1)
+        kind, line = raw[start], bytearray(raw[start + 1:start + 1 + stride])
+        for i in range(stride):
+            left = line[i - channels] if i >= channels else 0
+            up = previous[i]
+            up_left = previous[i - channels] if i >= channels else 0
+            if kind == 1:
+                line[i] = (line[i] + left) & 0xFF
+            elif kind == 2:
+                line[i] = (line[i] + up) & 0xFF
+            elif kind == 3:
+                line[i] = (line[i] + (left + up) // 2) & 0xFF
+            elif kind == 4:
+                p = left + up - up_left
+                pa, pb, pc = abs(p - left), abs(p - up), abs(p - up_left)
+                predictor = left if pa <= pb and pa <= pc else up if pb <= pc else up_left
+                line[i] = (line[i] + predictor) & 0xFF
+        previous = line
+        colour_channels = 1 if channels <= 2 else 3
+        rows.append(bytes(
+            sum(line[c * channels:c * channels + colour_channels]) // colour_channels
+            for c in range(width)
+        ))
+    return width, height, rows
+
+
 def write_png(path, rows):
     height, width = len(rows), len(rows[0])
     raw = b"".join(b"\x00" + bytes(c for px in row for c in px) for row in rows)
@@ -97,7 +144,10 @@ def main():
 
     meta = read_yaml(args.map)
     image = os.path.join(os.path.dirname(os.path.abspath(args.map)), meta["image"])
-    width, height, rows = read_pgm(image)
+    if image.lower().endswith(".png"):
+        width, height, rows = read_png(image)
+    else:
+        width, height, rows = read_pgm(image)
     res = meta["resolution"]
     # Classes by map_server's rule; rows[0] is the top of the picture.
     cls = []
@@ -128,9 +178,12 @@ def main():
                 line.append(MATERIALS[tiles[tile]])
         picture.append(line)
 
-    # Clearance (chamfer, cells) from anything not free, then the largest free region.
-    big = 10 ** 6
-    dist = [[0 if cls[r][c] != 0 else big for c in range(width)] for r in range(height)]
+    # Clearance (chamfer, cells) from anything not free and from the picture's edge, then the
+    # largest free region.
+    dist = [
+        [0 if cls[r][c] != 0 else min(r + 1, c + 1, height - r, width - c) for c in range(width)]
+        for r in range(height)
+    ]
     for r in range(height):
         for c in range(width):
             d = dist[r][c]
