@@ -125,18 +125,35 @@ def python_taps(occupancy, resolution, robot_xy, gamma):
     height, width = occupancy.shape
     free = (occupancy >= 0) & (occupancy < 20)
     occupied = occupancy >= 65
-    # Reach: the free region (8-connected) holding the robot.
-    _, labels = cv2.connectedComponents(free.astype(np.uint8), connectivity=8)
+    kernel = np.ones((3, 3), np.uint8)
+    # As tapmap: a single unknown cell touching both free and occupied cells counts as wall.
+    unknown = ~free & ~occupied
+    touches_free = cv2.dilate(free.astype(np.uint8), kernel, borderValue=0) > 0
+    touches_occupied = cv2.dilate(occupied.astype(np.uint8), kernel, borderValue=0) > 0
+    occupied = occupied | (unknown & touches_free & touches_occupied)
+    # Where the robot fits: clearance (distance to the nearest occupied cell) above its radius,
+    # or above 0.12 m within 0.45 m of the robot; its own cell always.
+    clearance = cv2.distanceTransform((~occupied).astype(np.uint8), cv2.DIST_L2, 5) * resolution
     rx, ry = int(robot_xy[0] / resolution), int(robot_xy[1] / resolution)
-    # As tapmap: a robot off the grid checks no reach; one on a cell that is not free reaches
+    fits = free & (clearance > ROBOT_RADIUS_M)
+    ys_, xs_ = np.ogrid[:height, :width]
+    near = ((xs_ + 0.5) * resolution - robot_xy[0]) ** 2 + (
+        (ys_ + 0.5) * resolution - robot_xy[1]
+    ) ** 2 < 0.45**2
+    fits |= free & near & (clearance > 0.12)
+    # Reach: the region (8-connected) of cells the robot fits on that holds the robot. As
+    # tapmap: a robot off the grid checks no reach; one on a cell that is not free reaches
     # nothing.
     if not (0 <= rx < width and 0 <= ry < height):
         reached = np.ones_like(free)
+    elif free[ry, rx]:
+        fits[ry, rx] = True
+        _, labels = cv2.connectedComponents(fits.astype(np.uint8), connectivity=8)
+        reached = labels == labels[ry, rx]
     else:
-        reached = labels == labels[ry, rx] if free[ry, rx] else np.zeros_like(free)
+        reached = np.zeros_like(free)
     # Boundary cells: occupied with a free 8-neighbour.
-    near_free = cv2.dilate(free.astype(np.uint8), np.ones((3, 3), np.uint8), borderValue=0)
-    boundary = occupied & (near_free > 0)
+    boundary = occupied & touches_free
     ys, xs = np.nonzero(boundary)
     graph = nx.Graph()
     graph.add_nodes_from((ys * width + xs).tolist())
@@ -182,7 +199,6 @@ def python_taps(occupancy, resolution, robot_xy, gamma):
             segments.append(nx.shortest_path(sub, far, other))
     # Taps: γ apart along each segment, facing it, with a reachable approach pose clear of
     # obstacles by the robot's radius.
-    clearance = cv2.distanceTransform((~occupied).astype(np.uint8), cv2.DIST_L2, 5) * resolution
     taps = 0
     approached = 0
     for path in segments:

@@ -69,11 +69,14 @@ impl RobotFit {
             if Some(index) == start_index {
                 return true;
             }
-            let near = start.is_some_and(|start| {
-                let (x, y) = grid.coords(index);
-                grid.centre(x as f64, y as f64).distance_to(&start) < self.near_m
-            });
-            self.passable(clearance_m[index], near)
+            let clearance = clearance_m[index];
+            // The distance to the start only where the clearance alone does not decide.
+            self.passable(clearance, false)
+                || start.is_some_and(|start| {
+                    let (x, y) = grid.coords(index);
+                    grid.centre(x as f64, y as f64).distance_to(&start) < self.near_m
+                        && self.passable(clearance, true)
+                })
         })
     }
 }
@@ -93,45 +96,55 @@ pub fn solid_distance(
         .map(|i| if solid(i) { 0.0 } else { big })
         .collect();
     let diag = std::f64::consts::SQRT_2;
+    if w == 0 {
+        return d;
+    }
+    // Forward: from the left and the row below; row slices keep the loops free of bounds checks.
     for y in 0..h {
+        let (done, rest) = d.split_at_mut(y * w);
+        let row = &mut rest[..w];
+        let below = (y > 0).then(|| &done[(y - 1) * w..]);
         for x in 0..w {
-            let i = y * w + x;
-            let mut best = d[i];
+            let mut best = row[x];
             if x > 0 {
-                best = best.min(d[i - 1] + 1.0);
+                best = best.min(row[x - 1] + 1.0);
             }
-            if y > 0 {
-                best = best.min(d[i - w] + 1.0);
+            if let Some(below) = below {
+                best = best.min(below[x] + 1.0);
                 if x > 0 {
-                    best = best.min(d[i - w - 1] + diag);
+                    best = best.min(below[x - 1] + diag);
                 }
                 if x + 1 < w {
-                    best = best.min(d[i - w + 1] + diag);
+                    best = best.min(below[x + 1] + diag);
                 }
             }
-            d[i] = best;
+            row[x] = best;
         }
     }
+    // Backward: from the right and the row above.
     for y in (0..h).rev() {
+        let (row_part, done) = d.split_at_mut((y + 1) * w);
+        let row = &mut row_part[y * w..];
+        let above = (y + 1 < h).then(|| &done[..w]);
         for x in (0..w).rev() {
-            let i = y * w + x;
-            let mut best = d[i];
+            let mut best = row[x];
             if x + 1 < w {
-                best = best.min(d[i + 1] + 1.0);
+                best = best.min(row[x + 1] + 1.0);
             }
-            if y + 1 < h {
-                best = best.min(d[i + w] + 1.0);
+            if let Some(above) = above {
+                best = best.min(above[x] + 1.0);
                 if x + 1 < w {
-                    best = best.min(d[i + w + 1] + diag);
+                    best = best.min(above[x + 1] + diag);
                 }
                 if x > 0 {
-                    best = best.min(d[i + w - 1] + diag);
+                    best = best.min(above[x - 1] + diag);
                 }
             }
-            d[i] = best;
+            row[x] = best;
         }
     }
-    d.into_iter()
-        .map(|cells| (cells * resolution_m).min(cap_m))
-        .collect()
+    for cells in &mut d {
+        *cells = (*cells * resolution_m).min(cap_m);
+    }
+    d
 }

@@ -190,22 +190,38 @@ impl ClassifiedGrid {
     /// the wall, localisation error blurring it; anti-aliased map edits do the same), and they
     /// break a wall's boundary into pieces shorter than σ and seed false corners.
     pub fn bridged(&self) -> Self {
-        let classes: Vec<CellClass> = (0..self.classes.len())
-            .map(|index| {
-                let class = self.classes[index];
-                if class != CellClass::Unknown {
-                    return class;
+        let (width, height) = (self.width as usize, self.height as usize);
+        let mut classes = self.classes.clone();
+        // Per row, the classes present in each cell's 3 × 3 block, as bits (1 free, 2
+        // occupied): a column pass over three rows, then a row pass, with no bounds checks.
+        let bit = |class: CellClass| match class {
+            CellClass::Free => 1u8,
+            CellClass::Occupied => 2,
+            CellClass::Unknown => 0,
+        };
+        let mut column = vec![0u8; width];
+        for y in 0..height {
+            column.fill(0);
+            for row in y.saturating_sub(1)..(y + 2).min(height) {
+                let cells = &self.classes[row * width..(row + 1) * width];
+                for (c, class) in column.iter_mut().zip(cells) {
+                    *c |= bit(*class);
                 }
-                let (x, y) = self.coords(index);
-                if self.has_neighbour(x, y, CellClass::Free)
-                    && self.has_neighbour(x, y, CellClass::Occupied)
-                {
-                    CellClass::Occupied
-                } else {
-                    class
+            }
+            let here = &self.classes[y * width..(y + 1) * width];
+            let out = &mut classes[y * width..(y + 1) * width];
+            for x in 0..width {
+                if here[x] != CellClass::Unknown {
+                    continue;
                 }
-            })
-            .collect();
+                let block = column[x.saturating_sub(1)]
+                    | column[x]
+                    | column.get(x + 1).copied().unwrap_or(0);
+                if block == 3 {
+                    out[x] = CellClass::Occupied;
+                }
+            }
+        }
         self.with_classes(classes)
     }
 
