@@ -1,7 +1,8 @@
 //! Where the robot fits: one model of its footprint, shared by the planner (approach poses,
-//! frontier goals, the reach and the tour's path lengths) and the navigation (the simulated
-//! robot's planner; on a real robot, the costmap's inflation that the planner is told), so the
-//! planner never offers a place that the navigation will refuse.
+//! frontier goals and the reach search) and the navigation (the simulated robot's planner; on a
+//! real robot, the costmap's inflation that the planner is told through
+//! `PlanParams::robot_radius_m`), so the planner never offers a place that the navigation will
+//! refuse. (The tour's path lengths, which only order the stops, run on the classified grid.)
 //!
 //! A cell is passable when its clearance (the distance from its centre to the nearest occupied
 //! cell's centre) is more than the robot's radius; near the ends of a trip (leaving a wall just
