@@ -126,33 +126,29 @@ async fn plans_come_from_the_live_grid_and_skip_what_was_tapped() {
         .all(|t| t.tap_point.distance_to(&tapped.tap_point) > 0.5));
 
     // A malformed request is refused, and the planner keeps answering.
-    let bad = PlanRequest {
-        params: PlanParams {
-            gamma_m: -1.0,
-            ..request.params
-        },
+    // The request with other parameters.
+    let with = |params: PlanParams| PlanRequest {
+        params,
         ..request.clone()
     };
+    let bad = with(PlanParams {
+        gamma_m: -1.0,
+        ..request.params
+    });
     let refused = typed::query::<_, TapPlan>(&client, &keys.plan_taps(), Some(&bad), WAIT).await;
     assert!(matches!(refused, Err(RuntimeError::Refused { .. })));
-    let no_robot = PlanRequest {
-        params: PlanParams {
-            robot_radius_m: f64::NAN,
-            ..request.params
-        },
-        ..request.clone()
-    };
+    let no_robot = with(PlanParams {
+        robot_radius_m: f64::NAN,
+        ..request.params
+    });
     let refused =
         typed::query::<_, TapPlan>(&client, &keys.plan_taps(), Some(&no_robot), WAIT).await;
     assert!(matches!(refused, Err(RuntimeError::Refused { .. })));
     // A wider robot (a costmap's inflation) fits in fewer places: fewer approach poses.
-    let wide = PlanRequest {
-        params: PlanParams {
-            robot_radius_m: 0.6,
-            ..request.params
-        },
-        ..request.clone()
-    };
+    let wide = with(PlanParams {
+        robot_radius_m: 0.6,
+        ..request.params
+    });
     let wide_plan = typed::query::<_, TapPlan>(&client, &keys.plan_taps(), Some(&wide), WAIT)
         .await
         .unwrap();

@@ -146,11 +146,13 @@ impl Report {
             .map(|s| s.observation.model_id.clone())
             .unwrap_or_default();
         let progress = facts.progress;
-        let tapped: Vec<Point2> = map
+        // Where each tap was made and what it heard.
+        let heard: Vec<(Point2, Material)> = map
             .observations
             .iter()
-            .map(|s| s.observation.context.tap_point)
+            .map(|s| (s.observation.context.tap_point, s.observation.label))
             .collect();
+        let tapped: Vec<Point2> = heard.iter().map(|(point, _)| *point).collect();
         let oracle = facts.oracle;
         Self {
             world: facts.world.to_string(),
@@ -190,11 +192,6 @@ impl Report {
                 coverage(&o.tap_points, &tapped, facts.gamma_m / 2.0)
             }),
             boundary_error_m: oracle.and_then(|o| {
-                let heard: Vec<(Point2, Material)> = map
-                    .observations
-                    .iter()
-                    .map(|s| (s.observation.context.tap_point, s.observation.label))
-                    .collect();
                 boundary_error(&o.changes, &located_changes(&heard, 1.5 * facts.gamma_m))
             }),
             counters: progress.map_or_else(MissionCounters::default, |p| p.counters),

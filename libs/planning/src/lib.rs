@@ -89,6 +89,12 @@ fn tap_points(
         ms
     };
     // The corners need only the grid: they are found beside the reach and the boundary.
+    // Where the robot fits, the model the navigation shares: searches from the robot keep to
+    // it, and approach poses stand only where it does, so what is planned can be driven to.
+    let fit = fit::RobotFit {
+        radius_m: params.robot_radius_m,
+        ..fit::RobotFit::default()
+    };
     let ((reach, reach_ms, boundary, boundary_ms), (corners, corners_ms)) =
         std::thread::scope(|scope| {
             let corners = scope.spawn(|| {
@@ -97,15 +103,9 @@ fn tap_points(
                 (corners, lap(&mut clock))
             });
             let mut clock = Instant::now();
-            // Where the robot fits, the model the navigation shares: searches from the robot
-            // keep to it, so what is planned can be driven to.
-            let fit = fit::RobotFit {
-                radius_m: params.robot_radius_m,
-                ..fit::RobotFit::default()
-            };
             let clearance_m = fit.clearance_m(&classified);
             let reach_grid = fit.reach_grid(&classified, &clearance_m, robot.map(|r| r.position()));
-            // One search from the robot serves the approach poses, the tour and the frontiers.
+            // One search from the robot serves the approach poses and the frontiers.
             let robot_field = robot
                 .and_then(|pose| reach_grid.cell_of(pose.position()))
                 .map(|start| DistanceField::from_start(&reach_grid, start));
@@ -131,7 +131,7 @@ fn tap_points(
         taps::TapParams {
             gamma_m: params.gamma_m,
             standoff_m: params.standoff_m,
-            robot_radius_m: params.robot_radius_m,
+            fit,
         },
         reach.robot_field.as_ref(),
         &reach.clearance_m,

@@ -20,8 +20,9 @@ pub struct TapParams {
     pub gamma_m: f64,
     /// Distance from the boundary to the robot's base when tapping.
     pub standoff_m: f64,
-    /// No occupied cell may lie closer than this to the approach pose.
-    pub robot_radius_m: f64,
+    /// Where the robot fits ([`crate::fit`], the model the navigation shares): approach poses
+    /// stand only where it does.
+    pub fit: crate::fit::RobotFit,
 }
 
 /// A planned tap.
@@ -233,12 +234,7 @@ fn approach_pose(
                     continue;
                 }
             }
-            // The footprint model the navigation shares ([`crate::fit`]).
-            let fits = crate::fit::RobotFit {
-                radius_m: params.robot_radius_m,
-                ..crate::fit::RobotFit::default()
-            };
-            if fits.passable(clearance_m[grid.index(x, y)], false) {
+            if params.fit.passable(clearance_m[grid.index(x, y)], false) {
                 return Some((tap_point, Pose2D::new(base.x_m, base.y_m, yaw)));
             }
         }
