@@ -73,8 +73,8 @@ fn observation(n: u32) -> MaterialObservation {
 
 fn cli(endpoint: &str, args: &[&str]) -> std::process::Output {
     let output = tapmap()
-        .args(["--connect", endpoint, "--robot-id", ROBOT])
         .args(args)
+        .args(["--connect", endpoint, "--robot-id", ROBOT])
         .stdin(Stdio::null())
         .output()
         .expect("cannot run tapmap");
@@ -150,6 +150,30 @@ async fn the_mapper_killed_mid_stream_loses_nothing_and_stores_nothing_twice() {
     assert!(unique.iter().all(|id| expected.contains(*id)));
     assert_eq!(map["seq"], TOTAL as u64);
 
+    // A client in another language: PyPI's eclipse-zenoh asks for JSON and gets the same map.
+    let map_key = keys.material_map();
+    let status_key = keys.status("mapper").unwrap();
+    let output = Command::new("python3")
+        .arg(common::repo().join("tests/python/zenoh_json.py"))
+        .args([endpoint.as_str(), map_key.as_str(), status_key.as_str()])
+        .output()
+        .expect("python3 runs");
+    assert!(
+        output.status.success(),
+        "eclipse-zenoh's client failed (install it: python3 -m pip install eclipse-zenoh==1.10.2): {}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let answers: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
+    let replies = answers[map_key.as_str()].as_array().unwrap();
+    assert_eq!(replies.len(), 1, "{answers:#}");
+    assert_eq!(replies[0]["encoding"], "application/json");
+    assert_eq!(
+        replies[0]["value"], map,
+        "the JSON reply differs from `map get --json`"
+    );
+    let status = &answers[status_key.as_str()][0]["value"];
+    assert_eq!(status["service"], "mapper", "{answers:#}");
+
     let status: serde_json::Value =
         serde_json::from_slice(&cli(&endpoint, &["status", "--json"]).stdout).unwrap();
     let services = status["services"].as_array().unwrap();
@@ -210,8 +234,8 @@ fn commands_without_a_router_fail_clearly() {
     let endpoint = format!("tcp/127.0.0.1:{}", testing::free_loopback_port());
     for args in [&["status"][..], &["map", "get"][..]] {
         let output = tapmap()
-            .args(["--connect", &endpoint])
             .args(args)
+            .args(["--connect", &endpoint])
             .stdin(Stdio::null())
             .output()
             .unwrap();

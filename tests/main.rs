@@ -9,6 +9,7 @@ mod common;
 mod access_control;
 mod dashboard_browser;
 mod features_cli;
+mod foxglove_live;
 mod launcher;
 mod layers;
 mod link_loss;

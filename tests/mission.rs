@@ -36,7 +36,7 @@ fn start_mission(out: &Path, endpoint: &str, extra: &[&str]) -> MissionProcess {
     let log = std::fs::File::create(out.with_extension("log")).unwrap();
     let mut command = tapmap();
     command
-        .args(["--listen", endpoint, "mission", "--world"])
+        .args(["mission", "--listen", endpoint, "--world"])
         .arg(world("small"))
         .arg("--out")
         .arg(out)

@@ -132,13 +132,13 @@ async fn taps_go_from_request_to_the_map_through_every_stage_and_survive_a_kille
 
     let output = tapmap()
         .args([
+            "map",
+            "get",
+            "--json",
             "--connect",
             &endpoint,
             "--robot-id",
             ROBOT,
-            "map",
-            "get",
-            "--json",
         ])
         .stdin(Stdio::null())
         .output()

@@ -11,6 +11,7 @@ pub mod mission_cmd;
 pub mod oracle;
 pub mod plan_cmd;
 pub mod profile;
+pub mod record_cmd;
 pub mod report;
 pub mod services;
 pub mod status;

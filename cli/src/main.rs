@@ -29,10 +29,9 @@ fn main() -> std::process::ExitCode {
 const TRAIN: &str = "burn and linfa";
 
 async fn dispatch(cli: Cli) -> anyhow::Result<()> {
-    let common = cli.common;
     match cli.command {
-        Command::Up { profile } => tapmap::launcher::up(&profile, &common).await,
-        Command::Status { json } => tapmap::status::print(&common, json).await,
+        Command::Up { profile, common } => tapmap::launcher::up(&profile, &common).await,
+        Command::Status { json, common } => tapmap::status::print(&common, json).await,
         Command::Plan(args) => tapmap::plan_cmd::run(&args),
         Command::Features(args) => tapmap::features_cmd::run(&args),
         Command::Synth(args) => tapmap::synth_cmd::run(&args),
@@ -45,12 +44,15 @@ async fn dispatch(cli: Cli) -> anyhow::Result<()> {
         #[cfg(not(feature = "train"))]
         Command::Eval(args) => tapmap::unbuilt::refuse("eval", "train", TRAIN, &args.args),
         Command::Classify(args) => tapmap::classify_cmd::run(&args),
-        Command::Mission(args) => tapmap::mission_cmd::run(&args, &common).await,
+        Command::Mission { args, common } => tapmap::mission_cmd::run(&args, &common).await,
+        Command::Record { args, common } => tapmap::record_cmd::run(&args, &common).await,
         Command::Report { runs } => tapmap::report::print_table(&runs),
-        Command::Map(MapCommand::Get { json }) => tapmap::map_cmd::get(&common, json).await,
-        Command::Map(MapCommand::Export { out }) => tapmap::map_cmd::export(&common, &out).await,
-        Command::Map(MapCommand::Import { file }) => tapmap::map_cmd::import(&common, &file).await,
-        Command::Service(service) => {
+        Command::Map { command, common } => match command {
+            MapCommand::Get { json } => tapmap::map_cmd::get(&common, json).await,
+            MapCommand::Export { out } => tapmap::map_cmd::export(&common, &out).await,
+            MapCommand::Import { file } => tapmap::map_cmd::import(&common, &file).await,
+        },
+        Command::Service { service, common } => {
             let (session, keys, shutdown) = tapmap_runtime::start(&common)
                 .await
                 .context("cannot join the Zenoh network")?;

@@ -3,10 +3,10 @@
 use std::{path::Path, time::Duration};
 
 use anyhow::{bail, Context};
-use serde_json::{json, Value};
+use serde_json::Value;
 use tapmap_mapper_client::fetch_map;
 use tapmap_runtime::{typed, CommonArgs, RuntimeError, Session};
-use tapmap_schemas::{Keys, Material, MaterialMap, OccupancyGrid};
+use tapmap_schemas::{Keys, Material, MaterialMap, Message, OccupancyGrid};
 
 const TIMEOUT: Duration = Duration::from_secs(10);
 
@@ -18,57 +18,10 @@ async fn connect(common: &CommonArgs) -> anyhow::Result<(Session, Keys)> {
     Ok((session, keys))
 }
 
-/// The material map as JSON for scripts: `seq`, `counts`, `observations`, `segments`.
+/// The material map as JSON for scripts: `seq`, `counts`, `observations`, `segments` (the
+/// same view the mapper answers `material/map?format=json` with).
 pub fn map_json(map: &MaterialMap) -> Value {
-    let counts = map.counts();
-    let observations: Vec<Value> = map
-        .observations
-        .iter()
-        .map(|stored| {
-            let o = &stored.observation;
-            let probabilities: serde_json::Map<String, Value> = Material::ALL
-                .iter()
-                .map(|m| (m.name().to_string(), json!(o.probability(*m))))
-                .collect();
-            json!({
-                "seq": stored.seq,
-                "tap_id": o.tap_id().as_str(),
-                "label": o.label.name(),
-                "x": o.context.tap_point.x_m,
-                "y": o.context.tap_point.y_m,
-                "yaw": o.context.tap_yaw_rad,
-                "robot_pose": [o.context.map_from_base_link.x_m, o.context.map_from_base_link.y_m, o.context.map_from_base_link.yaw_rad],
-                "ground_truth": o.context.ground_truth.map(|m| m.name()),
-                "segment_id": o.context.segment.map(|s| s.segment_id),
-                "probabilities": probabilities,
-                "model_id": o.model_id,
-                "stamp_ns": o.stamp_ns,
-            })
-        })
-        .collect();
-    let segments: Vec<Value> = map
-        .segments
-        .iter()
-        .map(|s| {
-            let dominant = s.dominant();
-            json!({
-                "segment_id": s.segment_id,
-                "start": [s.start.x_m, s.start.y_m],
-                "end": [s.end.x_m, s.end.y_m],
-                "label": dominant.map(|d| d.0.name()),
-                "confidence": dominant.map(|d| d.1),
-                "spans": s.spans.iter().map(|span| json!({
-                    "from_m": span.from_m, "to_m": span.to_m, "material": span.material.name(),
-                    "confidence": span.confidence, "taps": span.taps,
-                })).collect::<Vec<_>>(),
-            })
-        })
-        .collect();
-    let counts: serde_json::Map<String, Value> = Material::ALL
-        .iter()
-        .map(|m| (m.name().to_string(), json!(counts[m.index()])))
-        .collect();
-    json!({ "seq": map.seq, "counts": counts, "observations": observations, "segments": segments })
+    map.to_json()
 }
 
 pub async fn get(common: &CommonArgs, json: bool) -> anyhow::Result<()> {

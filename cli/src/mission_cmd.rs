@@ -7,6 +7,7 @@
 //! <out>/map/                       occupancy.yaml/.pgm, materials.yaml/.png, overlay.png, JSON
 //! <out>/taps/taps.csv              every tap: pose, tap point, label, truth, probability
 //! <out>/taps/<tap_id>.wav          every tap's clean (denoised) clip
+//! <out>/mission.mcap               the whole mission on the sim clock (open it in Foxglove)
 //! <out>/mapper.sqlite              the mapper's database
 //! <out>/executor.json(.journal)    the executor's state and tap journal
 //! <out>/logs/<service>.log         each service's log
@@ -75,6 +76,12 @@ pub struct MissionArgs {
     /// Serve no operator page.
     #[arg(long)]
     pub no_dashboard: bool,
+    /// Where Foxglove connects live (ws://HOST:PORT; if the port is taken, a free one is used).
+    #[arg(long, default_value = "127.0.0.1:8765")]
+    pub foxglove: std::net::SocketAddr,
+    /// Serve nothing to Foxglove live (mission.mcap is written all the same).
+    #[arg(long)]
+    pub no_foxglove: bool,
 }
 
 /// Files that mark a folder as a previous run folder (safe to replace).
@@ -104,17 +111,24 @@ fn prepare_out(out: &Path) -> anyhow::Result<()> {
 }
 
 /// `wanted` if it can be bound now, else (or for port 0) a free port on the same address.
-fn dashboard_address(wanted: std::net::SocketAddr) -> anyhow::Result<std::net::SocketAddr> {
+fn serve_address(wanted: std::net::SocketAddr, what: &str) -> anyhow::Result<std::net::SocketAddr> {
     if wanted.port() != 0 && std::net::TcpListener::bind(wanted).is_ok() {
         return Ok(wanted);
     }
     let listener = std::net::TcpListener::bind((wanted.ip(), 0))
-        .with_context(|| format!("cannot serve the operator page on {}", wanted.ip()))?;
+        .with_context(|| format!("cannot serve {what} on {}", wanted.ip()))?;
     let chosen = listener.local_addr()?;
     if wanted.port() != 0 {
-        eprintln!("mission: {wanted} is taken; the operator page uses {chosen}");
+        eprintln!("mission: {wanted} is taken; {what} uses {chosen}");
     }
     Ok(chosen)
+}
+
+/// Where the mission serves: the operator page and Foxglove's WebSocket (None: not served).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct Served {
+    pub dashboard: Option<std::net::SocketAddr>,
+    pub foxglove: Option<std::net::SocketAddr>,
 }
 
 fn free_loopback_port() -> anyhow::Result<u16> {
@@ -143,7 +157,7 @@ pub fn mission_profile(
     out: &Path,
     robot_id: &str,
     endpoint: &str,
-    dashboard: Option<std::net::SocketAddr>,
+    served: Served,
 ) -> Profile {
     let path = |p: &Path| p.display().to_string();
     let synth = tapmap_audio::SynthParams::default();
@@ -196,12 +210,18 @@ pub fn mission_profile(
             ],
         ),
     ];
-    if let Some(addr) = dashboard {
+    if let Some(addr) = served.dashboard {
         services.push(service(
             tapmap_dashboard::SERVICE,
             vec!["--http-listen".into(), addr.to_string()],
         ));
     }
+    let mut foxglove = vec!["--mcap".into(), path(&out.join("mission.mcap"))];
+    match served.foxglove {
+        Some(addr) => foxglove.extend(["--ws-listen".into(), addr.to_string()]),
+        None => foxglove.push("--no-server".into()),
+    }
+    services.push(service(tapmap_foxglove::SERVICE, foxglove));
     Profile {
         robot_id: Some(robot_id.to_string()),
         router: RouterSpec {
@@ -258,11 +278,17 @@ pub async fn run(args: &MissionArgs, common: &CommonArgs) -> anyhow::Result<()> 
     };
     let robot_id = common.robot_id.clone();
     let keys = Keys::new(&robot_id)?;
-    let dashboard = match args.no_dashboard {
-        true => None,
-        false => Some(dashboard_address(args.dashboard)?),
+    let served = Served {
+        dashboard: match args.no_dashboard {
+            true => None,
+            false => Some(serve_address(args.dashboard, "the operator page")?),
+        },
+        foxglove: match args.no_foxglove {
+            true => None,
+            false => Some(serve_address(args.foxglove, "Foxglove's WebSocket")?),
+        },
     };
-    let profile = mission_profile(args, &world_path, &out, &robot_id, &endpoint, dashboard);
+    let profile = mission_profile(args, &world_path, &out, &robot_id, &endpoint, served);
     profile.check().context("the mission's own profile")?;
     eprintln!(
         "mission: {} ({:.0} m x {:.0} m; {}) with γ = {} m, seed {}, noise × {}; run folder {}",
@@ -286,8 +312,13 @@ pub async fn run(args: &MissionArgs, common: &CommonArgs) -> anyhow::Result<()> 
         oracle.distance_m,
         oracle.time_s
     );
-    if let Some(addr) = dashboard {
+    if let Some(addr) = served.dashboard {
         eprintln!("mission: live operator page at http://{addr}/");
+    }
+    if let Some(addr) = served.foxglove {
+        eprintln!(
+            "mission: live in Foxglove at ws://{addr} (layout: dashboards/foxglove/tapmap-layout.json)"
+        );
     }
 
     let signals = tapmap_runtime::shutdown_on_signals();
@@ -523,17 +554,20 @@ mod tests {
     fn the_mission_profile_names_each_service_with_args_it_takes() {
         let args =
             Wrapper::parse_from(["mission", "--gamma", "0.5", "--strategy", "adaptive"]).mission;
-        let dashboard = Some("127.0.0.1:8090".parse().unwrap());
+        let served = Served {
+            dashboard: Some("127.0.0.1:8090".parse().unwrap()),
+            foxglove: None,
+        };
         let profile = mission_profile(
             &args,
             Path::new("/w/world.yaml"),
             Path::new("/runs/x"),
             "robot1",
             "tcp/127.0.0.1:7447",
-            dashboard,
+            served,
         );
         profile.check().unwrap();
-        assert_eq!(profile.services.len(), 8);
+        assert_eq!(profile.services.len(), 9);
         let executor = ServiceCommand::parse(
             tapmap_executor::SERVICE,
             &profile

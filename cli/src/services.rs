@@ -73,6 +73,8 @@ registry! {
     Executor => tapmap_executor::ExecutorArgs;
     /// The operator's live page of the material map (HTTP, server-sent events).
     Dashboard => tapmap_dashboard::DashboardArgs;
+    /// The mission in Foxglove: a Foxglove WebSocket server, and an MCAP recording.
+    Foxglove => tapmap_foxglove::FoxgloveArgs;
     /// A ROS 1 robot in place of the sim: GMapping's map and tf, move_base, the LiDAR.
     #[cfg(feature = "ros")]
     RosBridge => tapmap_ros_bridge::RosBridgeArgs;
@@ -104,7 +106,7 @@ mod tests {
         names.sort_unstable();
         names.dedup();
         assert_eq!(names.len(), ServiceCommand::NAMES.len());
-        assert_eq!(names.len(), if cfg!(feature = "ros") { 9 } else { 8 });
+        assert_eq!(names.len(), if cfg!(feature = "ros") { 10 } else { 9 });
         let command = ServiceCommand::augment_subcommands(clap::Command::new("service"));
         let subcommands: Vec<&str> = command.get_subcommands().map(|c| c.get_name()).collect();
         assert_eq!(subcommands, ServiceCommand::NAMES);

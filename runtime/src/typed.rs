@@ -24,6 +24,15 @@ fn refusal_encoding() -> Encoding {
     Encoding::TEXT_PLAIN.with_schema("tapmap-refusal")
 }
 
+/// The format a query's reply is sent in.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ReplyFormat {
+    /// tapmap's envelope around postcard bytes (what every tapmap service reads).
+    Wire,
+    /// The message's JSON view ([`Message::to_json`]), encoding `application/json`.
+    Json,
+}
+
 /// A message and the key it arrived on.
 #[derive(Debug, Clone)]
 pub struct Received<M> {
@@ -269,11 +278,37 @@ impl TypedQuery {
         })
     }
 
+    /// How the querier asked to be answered: tapmap's wire format unless the selector says
+    /// `format=json` (`tapmap/robot1/material/map?format=json`), for clients in other languages.
+    pub fn reply_format(&self) -> Result<ReplyFormat, String> {
+        match self.query.parameters().get("format") {
+            None | Some("postcard") => Ok(ReplyFormat::Wire),
+            Some("json") => Ok(ReplyFormat::Json),
+            Some(other) => Err(format!(
+                "unknown reply format {other:?} (ask for format=json, or no format for tapmap's wire format)"
+            )),
+        }
+    }
+
+    /// Answers with `message`, in the format the querier asked for (see
+    /// [`TypedQuery::reply_format`]); a format nobody speaks is refused with the reason.
     pub async fn reply<M: Message>(&self, message: &M) -> Result<(), RuntimeError> {
-        self.query
-            .reply(self.query.key_expr().clone(), encode(message))
-            .await
-            .map_err(RuntimeError::Zenoh)
+        match self.reply_format() {
+            Ok(ReplyFormat::Wire) => self
+                .query
+                .reply(self.query.key_expr().clone(), encode(message))
+                .await
+                .map_err(RuntimeError::Zenoh),
+            Ok(ReplyFormat::Json) => {
+                let json = message.to_json().to_string();
+                self.query
+                    .reply(self.query.key_expr().clone(), json)
+                    .encoding(Encoding::APPLICATION_JSON)
+                    .await
+                    .map_err(RuntimeError::Zenoh)
+            }
+            Err(reason) => self.refuse(&reason).await,
+        }
     }
 
     /// Answers with an error the querier sees as [`RuntimeError::Refused`].

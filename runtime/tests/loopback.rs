@@ -189,6 +189,24 @@ async fn a_service_is_alive_and_reports_its_status() {
         .unwrap();
     assert_eq!(status.pid, std::process::id());
     assert_eq!(status.counters[0].value, 5);
+    // Asked for JSON (a client in another language), it answers the same status as JSON.
+    let json_key = format!("{}?format=json", keys.status("probe").unwrap());
+    let replies = router.get(json_key.as_str()).await.unwrap();
+    let reply = with_timeout(replies.recv_async()).await.unwrap();
+    let sample = reply.result().expect("a JSON reply, not an error");
+    assert_eq!(sample.encoding(), &zenoh::bytes::Encoding::APPLICATION_JSON);
+    let json: serde_json::Value = serde_json::from_slice(&sample.payload().to_bytes()).unwrap();
+    assert_eq!(json["service"], "probe");
+    assert_eq!(json["pid"], std::process::id());
+    assert_eq!(json["counters"][0]["name"], "taps");
+    assert_eq!(json["counters"][0]["value"], 5);
+    // A format nobody speaks is refused, saying what is spoken.
+    let bad_key = format!("{}?format=xml", keys.status("probe").unwrap());
+    let replies = router.get(bad_key.as_str()).await.unwrap();
+    let reply = with_timeout(replies.recv_async()).await.unwrap();
+    let refusal = reply.result().expect_err("xml is refused");
+    let reason = refusal.payload().try_to_string().unwrap().to_string();
+    assert!(reason.contains("format=json"), "{reason}");
     drop(reporter);
     // The token goes with the reporter.
     with_timeout(async {

@@ -41,7 +41,7 @@ impl Samples {
     }
 
     fn validate(&self, name: &str) -> Result<(), InvalidMessage> {
-        if self.0.len() % 4 != 0 {
+        if !self.0.len().is_multiple_of(4) {
             return Err(InvalidMessage::new(format!(
                 "{name}: {} bytes is not a whole number of f32 samples",
                 self.0.len()

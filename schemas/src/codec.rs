@@ -76,6 +76,14 @@ pub trait Message: Serialize + DeserializeOwned {
     fn validate(&self) -> Result<(), InvalidMessage> {
         Ok(())
     }
+
+    /// The message as JSON, for clients in other languages (a query with `?format=json`): its
+    /// fields as serde names them, unless the type gives a friendlier view
+    /// ([`MaterialMap`](crate::MaterialMap) gives the one `tapmap map get --json` prints).
+    fn to_json(&self) -> serde_json::Value {
+        // Serialising a tapmap message cannot fail: every map key is a string.
+        serde_json::to_value(self).unwrap_or(serde_json::Value::Null)
+    }
 }
 
 /// Everything that can be wrong with bytes handed to [`decode`].

@@ -106,6 +106,19 @@ impl OccupancyGrid {
 impl Message for OccupancyGrid {
     const KIND: MessageKind = MessageKind::OccupancyGrid;
 
+    /// As nav_msgs/OccupancyGrid reads: `data` holds the cells row by row, -1 unknown and
+    /// 0–100 percent occupied.
+    fn to_json(&self) -> serde_json::Value {
+        serde_json::json!({
+            "stamp_ns": self.stamp_ns,
+            "resolution_m": self.resolution_m,
+            "width": self.width,
+            "height": self.height,
+            "origin": self.origin,
+            "data": self.cells_i8().collect::<Vec<i8>>(),
+        })
+    }
+
     fn validate(&self) -> Result<(), InvalidMessage> {
         let expected = self.width as u64 * self.height as u64;
         if self.cells.len() as u64 != expected {

@@ -15,6 +15,7 @@ mod audio;
 pub mod codec;
 mod geometry;
 mod grid;
+pub mod json;
 pub mod keys;
 mod material;
 mod mission;

@@ -255,6 +255,10 @@ impl Message for MaterialMap {
             .iter()
             .try_for_each(|stored| stored.observation.validate())
     }
+
+    fn to_json(&self) -> serde_json::Value {
+        crate::json::material_map_json(self)
+    }
 }
 
 /// One change to the material map: an observation entered it, and the segments it changed.

@@ -12,3 +12,4 @@ pub const SIM: &str = "sim";
 pub const EXECUTOR: &str = "executor";
 pub const DASHBOARD: &str = "dashboard";
 pub const ROS_BRIDGE: &str = "ros-bridge";
+pub const FOXGLOVE: &str = "foxglove";

@@ -160,7 +160,7 @@ pub fn read_wav(path: &Path) -> Result<Clip, WavError> {
             path: path.to_owned(),
         });
     }
-    if interleaved.len() % channel_count != 0 {
+    if !interleaved.len().is_multiple_of(channel_count) {
         return Err(WavError::Corrupt {
             path: path.to_owned(),
             reason: format!(

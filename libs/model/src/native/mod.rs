@@ -769,7 +769,7 @@ fn reshape(input: &[usize], wanted: &[i64]) -> Result<Vec<usize>, String> {
     }
     if let Some(i) = infer {
         let known: usize = shape.iter().product();
-        if known == 0 || total % known != 0 {
+        if known == 0 || !total.is_multiple_of(known) {
             return Err(format!("cannot reshape {input:?} to {wanted:?}"));
         }
         shape[i] = total / known;
