@@ -34,6 +34,52 @@ fn features_print_librosa_values_as_json() {
     }
 }
 
+/// The largest and the mean absolute difference between our MFCC and a committed librosa one.
+fn mfcc_difference(ours: &serde_json::Value, expected: &serde_json::Value) -> (f64, f64) {
+    let (mut worst, mut sum, mut n) = (0.0f64, 0.0f64, 0usize);
+    for k in 0..40 {
+        for t in 0..45 {
+            let d = (ours["mfcc"][k][t].as_f64().unwrap() - expected[k][t].as_f64().unwrap()).abs();
+            worst = worst.max(d);
+            sum += d;
+            n += 1;
+        }
+    }
+    (worst, sum / n as f64)
+}
+
+#[test]
+fn a_one_second_clip_is_padded_as_librosa_would_be_given_it_and_44k_is_close_to_librosa_load() {
+    let data = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../libs/audio/tests/data");
+    let vectors: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(data.join("fitted_vectors.json")).unwrap())
+            .unwrap();
+    let output = tapmap(&[
+        "features".as_ref(),
+        data.join("tap_1s.wav").as_os_str(),
+        "--json".as_ref(),
+    ]);
+    let ours = common::json_output(&output);
+    assert_eq!(ours["frames"], 45);
+    let (worst, _) = mfcc_difference(&ours, &vectors["tap_1s"]["mfcc"]);
+    assert!(
+        worst < 1e-2,
+        "1.0 s at 22 050 Hz, padded: worst difference {worst}"
+    );
+    // 44.1 kHz: our resampler against librosa.load's (soxr); the same tap, the same frames.
+    let output = tapmap(&[
+        "features".as_ref(),
+        data.join("tap_1s_44k.wav").as_os_str(),
+        "--json".as_ref(),
+    ]);
+    let ours = common::json_output(&output);
+    assert_eq!(ours["frames"], 45);
+    let (worst, mean) = mfcc_difference(&ours, &vectors["tap_1s_44k"]["mfcc"]);
+    eprintln!("44.1 kHz against librosa.load(sr=22050): worst {worst:.3}, mean {mean:.4}");
+    // Measured: worst 1.04, mean 0.33 (rubato against soxr; the MFCC's own scale is tens).
+    assert!(mean < 0.5 && worst < 2.0, "worst {worst}, mean {mean}");
+}
+
 #[test]
 fn unusable_wavs_get_a_clear_error_and_a_failure_code() {
     let dir = tempfile::tempdir().unwrap();
@@ -42,7 +88,7 @@ fn unusable_wavs_get_a_clear_error_and_a_failure_code() {
     let wrong_rate = dir.path().join("rate.wav");
     let spec = hound::WavSpec {
         channels: 1,
-        sample_rate: 44_100,
+        sample_rate: 1_000,
         bits_per_sample: 16,
         sample_format: hound::SampleFormat::Int,
     };
@@ -64,7 +110,7 @@ fn unusable_wavs_get_a_clear_error_and_a_failure_code() {
     .unwrap();
     for (file, says) in [
         (&corrupt, "not a usable WAV file"),
-        (&wrong_rate, "44100 Hz, expected 22050 Hz"),
+        (&wrong_rate, "1000 Hz; tapmap takes 8000–384000 Hz"),
         (&empty, "holds no samples"),
         (&dir.path().join("missing.wav"), "cannot open"),
     ] {

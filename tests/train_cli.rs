@@ -153,11 +153,18 @@ fn every_command_names_the_unusable_wav_and_says_what_is_wrong() {
         },
     )
     .unwrap();
+    let slow = bad.join("slow.wav");
+    write_wav(
+        &slow,
+        &Clip {
+            sample_rate_hz: 1_000,
+            channels: vec![vec![0.1; 3_000], vec![0.1; 3_000]],
+        },
+    )
+    .unwrap();
     let mut cases = vec![
         (corrupt.clone(), "not a usable WAV"),
-        (short.clone(), "need at least 22528"),
-        (rate.clone(), "16000 Hz, expected 22050 Hz"),
-        (mono.clone(), "1 channel(s), expected 2"),
+        (slow.clone(), "1000 Hz; tapmap takes"),
     ];
     if empty.is_file() {
         cases.push((empty.clone(), "holds no samples"));
@@ -193,7 +200,94 @@ fn every_command_names_the_unusable_wav_and_says_what_is_wrong() {
             "eval {name}: {stderr}"
         );
     }
-    // Mono recordings are fine without the denoiser.
-    let out = ok(&["classify", "--no-denoise", "--json", s(&mono)]);
-    assert!(out.contains("\"label\""), "{out}");
+    // Short, other-rate and mono recordings are read as a researcher expects: padded,
+    // resampled, used without the denoiser.
+    for file in [&short, &rate, &mono] {
+        let out = ok(&["classify", "--json", s(file)]);
+        assert!(out.contains("\"label\""), "{out}");
+    }
+    let missing_rear = fails(&["classify", "--rear", "3", s(&rate)]);
+    assert!(missing_rear.contains("rear is channel 3"), "{missing_rear}");
+}
+
+/// A researcher's folder as phones record it: 44.1 kHz, mono, 16-bit, exactly 1.0 s, with
+/// `train/` and `test/` splits. `train` and `eval` take it as it is (resampled, padded, no
+/// denoiser for mono), and the model learns it.
+#[test]
+fn a_folder_of_44k_mono_one_second_wavs_trains_and_evals_as_it_is() {
+    let dir = tempfile::tempdir().unwrap();
+    let synth = dir.path().join("synth");
+    ok(&[
+        "synth",
+        "--out",
+        s(&synth),
+        "--per-class",
+        "12",
+        "--seed",
+        "5",
+    ]);
+    let data = dir.path().join("phone");
+    let classes = ["metal", "wood", "glass", "empty"];
+    for class in classes {
+        for i in 0..12 {
+            let clip =
+                tapmap_audio::read_wav(&synth.join(class).join(format!("{class}_{i:04}.wav")))
+                    .unwrap();
+            let front =
+                tapmap_audio::resample::resample(&clip.channels[..1], 22_050, 44_100).unwrap();
+            let split = if i < 8 { "train" } else { "test" };
+            let folder = data.join(split).join(class);
+            std::fs::create_dir_all(&folder).unwrap();
+            let spec = hound::WavSpec {
+                channels: 1,
+                sample_rate: 44_100,
+                bits_per_sample: 16,
+                sample_format: hound::SampleFormat::Int,
+            };
+            let mut writer =
+                hound::WavWriter::create(folder.join(format!("knock{i}.wav")), spec).unwrap();
+            for &sample in front[0].iter().take(44_100) {
+                writer
+                    .write_sample((sample.clamp(-1.0, 1.0) * 32_767.0) as i16)
+                    .unwrap();
+            }
+            writer.finalize().unwrap();
+        }
+    }
+    let model = dir.path().join("phone.onnx");
+    let out = tapmap(&[
+        "train",
+        "--data",
+        s(&data),
+        "--out",
+        s(&model),
+        "--epochs",
+        "12",
+        "--batch-size",
+        "8",
+    ]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "train failed: {stderr}");
+    assert!(
+        stderr.contains("resampled to 22050 Hz from 44100 Hz"),
+        "{stderr}"
+    );
+    assert!(stderr.contains("mono: no rear microphone"), "{stderr}");
+    let json = ok(&[
+        "eval",
+        "--model",
+        s(&model),
+        "--data",
+        s(&data.join("test")),
+        "--json",
+        "--png",
+        s(&dir.path().join("c.png")),
+    ]);
+    let report: serde_json::Value = serde_json::from_str(&json).unwrap();
+    let accuracy = report["accuracy"].as_f64().unwrap();
+    assert_eq!(report["classes"].as_array().unwrap().len(), classes.len());
+    assert!(
+        accuracy >= 0.75,
+        "accuracy {accuracy} on 4 × 4 held-out phone clips"
+    );
 }

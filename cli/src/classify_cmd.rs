@@ -5,7 +5,6 @@ use std::{collections::BTreeMap, path::PathBuf};
 
 use anyhow::bail;
 use serde::Serialize;
-use tapmap_audio::read_wav;
 use tapmap_classifier::ClassifierArgs;
 use tapmap_model::{input::FeatureExtractor, FeatureSettings};
 
@@ -13,15 +12,18 @@ use tapmap_model::{input::FeatureExtractor, FeatureSettings};
 pub struct ClassifyArgs {
     #[command(flatten)]
     pub model: ClassifierArgs,
-    /// Stereo recordings (front, rear); mono ones with --no-denoise.
+    /// Recordings (WAV, FLAC, Ogg/Vorbis; any rate): stereo (front, rear) are denoised first,
+    /// mono ones are not.
     #[arg(required = true)]
     pub files: Vec<PathBuf>,
     /// Print JSON: one object per file with `label` and `probs` (or `error`).
     #[arg(long)]
     pub json: bool,
-    /// Skip the NLMS denoiser (and accept mono files).
+    /// Skip the NLMS denoiser.
     #[arg(long)]
     pub no_denoise: bool,
+    #[command(flatten)]
+    pub channels: crate::channels::ChannelArgs,
 }
 
 #[derive(Serialize)]
@@ -41,14 +43,18 @@ pub fn run(args: &ClassifyArgs) -> anyhow::Result<()> {
         denoise: model.info().features.denoise && !args.no_denoise,
         ..model.info().features
     };
-    let extractor = FeatureExtractor::new(settings)?;
+    let extractor = FeatureExtractor::new(settings)?.with_channels(args.channels.pick());
+    let mut notes = tapmap_model::input::ReadingNotes::default();
     let classes = model.classes().to_vec();
     let mut results = Vec::with_capacity(args.files.len());
     for path in &args.files {
-        let outcome = read_wav(path)
+        let outcome = extractor
+            .from_file(path)
             .map_err(anyhow::Error::from)
-            .and_then(|clip| Ok(extractor.from_clip(path, &clip)?))
-            .and_then(|features| Ok(model.predict(&features)?));
+            .and_then(|(features, fitting)| {
+                notes.add(path, &fitting);
+                Ok(model.predict(&features)?)
+            });
         results.push(match outcome {
             Ok(prediction) => FileResult {
                 file: path.display().to_string(),
@@ -84,6 +90,7 @@ pub fn run(args: &ClassifyArgs) -> anyhow::Result<()> {
             }
         }
     }
+    crate::channels::say_notes(&notes, settings.denoise);
     let failed = results.iter().filter(|r| r.error.is_some()).count();
     if failed > 0 {
         bail!(

@@ -29,6 +29,8 @@ pub struct EvalArgs {
     /// Skip the NLMS denoiser even if the model was trained with it (to measure what it buys).
     #[arg(long)]
     pub no_denoise: bool,
+    #[command(flatten)]
+    pub channels: crate::channels::ChannelArgs,
 }
 
 #[derive(Serialize)]
@@ -67,7 +69,8 @@ fn features_of(
 ) -> anyhow::Result<FeatureSet> {
     let (classes, examples) = DataSet::open_for_eval(root)?;
     let map = class_map(&classes, model_classes)?;
-    let mut set = dataset::features_of(extractor, &examples, || {})?;
+    let (mut set, notes) = dataset::features_and_notes_of(extractor, &examples, || {})?;
+    crate::channels::say_notes(&notes, extractor.settings().denoise);
     for label in &mut set.labels {
         *label = map[*label];
     }
@@ -81,7 +84,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         denoise: model.info().features.denoise && !args.no_denoise,
         ..model.info().features
     };
-    let extractor = FeatureExtractor::new(settings)?;
+    let extractor = FeatureExtractor::new(settings)?.with_channels(args.channels.pick());
     let test = features_of(&extractor, &args.data, &classes)?;
     if test.features.is_empty() {
         bail!("{}: no recordings to evaluate", args.data.display());

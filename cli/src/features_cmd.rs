@@ -1,26 +1,49 @@
-//! `tapmap features FILE.wav`: the 40 × 45 MFCC of a clip (mono, or the front channel), as the
-//! classifier computes it, so anyone can compare it with librosa.
+//! `tapmap features FILE`: the 40 × 45 MFCC of a recording's front channel, read and fitted to
+//! one tap as every command reads files (any format and rate; padded or cut at the tap), as
+//! the classifier computes it, so anyone can compare it with librosa.
 
 use std::path::PathBuf;
 
 use anyhow::Context;
 use serde_json::json;
-use tapmap_audio::{wav::check_clip, CLIP_SAMPLE_RATE_HZ};
-use tapmap_audio::{Mfcc, MfccSettings};
+use tapmap_audio::{read_tap_recording, ChannelPick, Mfcc, MfccSettings};
 
 #[derive(Debug, clap::Args)]
 pub struct FeaturesArgs {
-    /// A WAV file at 22 050 Hz: mono, or stereo (front, rear) of which the front is used.
+    /// A recording (WAV, FLAC, Ogg/Vorbis; any rate and channel count).
     pub file: PathBuf,
+    /// The channel to compute the features of.
+    #[arg(long, default_value_t = 0)]
+    pub front: usize,
     /// Print JSON: `file`, `sample_rate_hz`, `n_mfcc`, `frames`, `mfcc` (rows = coefficients).
     #[arg(long)]
     pub json: bool,
 }
 
 pub fn run(args: &FeaturesArgs) -> anyhow::Result<()> {
-    let clip = tapmap_audio::read_wav(&args.file)?;
-    // Any length gives features (1 + samples / 512 frames); a classifier needs 45.
-    check_clip(&args.file, &clip, CLIP_SAMPLE_RATE_HZ, None, 1)?;
+    let pick = ChannelPick {
+        front: args.front,
+        rear: None,
+    };
+    let recording = read_tap_recording(&args.file, pick)?;
+    let clip = recording.clip;
+    let fitting = recording.fitting;
+    if fitting.source_rate_hz != clip.sample_rate_hz {
+        eprintln!("resampled from {} Hz", fitting.source_rate_hz);
+    }
+    if fitting.cut {
+        eprintln!(
+            "cut to one tap: {} samples from sample {}",
+            clip.len(),
+            fitting.cut_at
+        );
+    } else if fitting.padded > 0 {
+        eprintln!(
+            "padded with {} zeros to {} samples",
+            fitting.padded,
+            clip.len()
+        );
+    }
     let mfcc = Mfcc::new(MfccSettings::default()).context("MFCC settings")?;
     let features = mfcc
         .compute(&clip.channels[0])

@@ -29,6 +29,8 @@ pub struct TrainArgs {
     /// Use the front channel as it is (mono recordings, or no NLMS denoiser before the MFCC).
     #[arg(long)]
     pub no_denoise: bool,
+    #[command(flatten)]
+    pub channels: crate::channels::ChannelArgs,
 }
 
 fn bar(len: usize, message: &'static str) -> ProgressBar {
@@ -48,7 +50,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         denoise: !args.no_denoise,
         ..FeatureSettings::paper()
     };
-    let extractor = FeatureExtractor::new(settings)?;
+    let extractor = FeatureExtractor::new(settings)?.with_channels(args.channels.pick());
     println!(
         "{}: {} classes ({}), {} clips for training, {} held out",
         args.data.display(),
@@ -58,9 +60,13 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         data.test.len()
     );
     let progress = bar(data.train.len() + data.test.len(), "features");
-    let train = dataset::features_of(&extractor, &data.train, || progress.inc(1))?;
-    let test = dataset::features_of(&extractor, &data.test, || progress.inc(1))?;
+    let (train, mut notes) =
+        dataset::features_and_notes_of(&extractor, &data.train, || progress.inc(1))?;
+    let (test, test_notes) =
+        dataset::features_and_notes_of(&extractor, &data.test, || progress.inc(1))?;
     progress.finish_and_clear();
+    notes.merge(test_notes);
+    crate::channels::say_notes(&notes, settings.denoise);
 
     let params = TrainParams {
         epochs: args.epochs,

@@ -6,8 +6,10 @@ use std::path::{Path, PathBuf};
 
 use rand::{seq::SliceRandom, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use tapmap_audio::read_wav;
-use tapmap_model::{input::FeatureExtractor, Features};
+use tapmap_model::{
+    input::{FeatureExtractor, ReadingNotes},
+    Features,
+};
 
 use crate::TrainError;
 
@@ -135,16 +137,12 @@ fn scan(dir: &Path) -> Result<(Vec<String>, Vec<Example>), TrainError> {
         let mut files: Vec<PathBuf> = read_dir(&path)?
             .filter_map(Result::ok)
             .map(|entry| entry.path())
-            .filter(|p| {
-                p.is_file()
-                    && p.extension()
-                        .is_some_and(|ext| ext.eq_ignore_ascii_case("wav"))
-            })
+            .filter(|p| tapmap_audio::recording::is_audio_file(p))
             .collect();
         files.sort();
         if files.is_empty() {
             return Err(TrainError::Data(format!(
-                "{}: class folder holds no .wav files",
+                "{}: class folder holds no recordings (.wav, .flac, .ogg)",
                 path.display()
             )));
         }
@@ -160,14 +158,23 @@ fn scan(dir: &Path) -> Result<(Vec<String>, Vec<Example>), TrainError> {
 pub fn features_of(
     extractor: &FeatureExtractor,
     examples: &[Example],
-    mut progress: impl FnMut(),
+    progress: impl FnMut(),
 ) -> Result<FeatureSet, TrainError> {
+    features_and_notes_of(extractor, examples, progress).map(|(set, _)| set)
+}
+
+/// As [`features_of`], with what reading the files did to them (resampled, padded, cut, mono).
+pub fn features_and_notes_of(
+    extractor: &FeatureExtractor,
+    examples: &[Example],
+    mut progress: impl FnMut(),
+) -> Result<(FeatureSet, ReadingNotes), TrainError> {
     // Every core reads and featurises its share of the files; the results come back in the
     // examples' order, and the first unusable file (in that order) is the error.
     let workers = std::thread::available_parallelism()
         .map_or(1, |n| n.get())
         .min(examples.len().max(1));
-    let mut results: Vec<Option<Result<Features, TrainError>>> =
+    let mut results: Vec<Option<Result<(Features, tapmap_audio::Fitting), TrainError>>> =
         (0..examples.len()).map(|_| None).collect();
     std::thread::scope(|scope| {
         let (sender, receiver) = std::sync::mpsc::channel();
@@ -175,9 +182,7 @@ pub fn features_of(
             let sender = sender.clone();
             scope.spawn(move || {
                 for (index, example) in examples.iter().enumerate().skip(worker).step_by(workers) {
-                    let result = read_wav(&example.path)
-                        .map_err(TrainError::from)
-                        .and_then(|clip| Ok(extractor.from_clip(&example.path, &clip)?));
+                    let result = extractor.from_file(&example.path).map_err(TrainError::from);
                     if sender.send((index, result)).is_err() {
                         return;
                     }
@@ -191,12 +196,17 @@ pub fn features_of(
         }
     });
     let mut features = Vec::with_capacity(examples.len());
-    for result in results {
+    let mut notes = ReadingNotes::default();
+    for (result, example) in results.into_iter().zip(examples) {
         match result {
-            Some(result) => features.push(result?),
+            Some(result) => {
+                let (one, fitting) = result?;
+                notes.add(&example.path, &fitting);
+                features.push(one);
+            }
             None => unreachable!("every example is featurised by one worker"),
         }
     }
     let labels = examples.iter().map(|example| example.class).collect();
-    Ok(FeatureSet { features, labels })
+    Ok((FeatureSet { features, labels }, notes))
 }

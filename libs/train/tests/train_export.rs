@@ -172,13 +172,18 @@ fn unusable_data_sets_are_clear_errors_naming_the_file() {
     .unwrap();
     let extractor = FeatureExtractor::new(FeatureSettings::paper()).unwrap();
     let (_, examples) = DataSet::open_for_eval(dir.path()).unwrap();
-    let err = dataset::features_of(&extractor, &examples, || {})
-        .unwrap_err()
-        .to_string();
-    assert!(
-        err.contains("zz_mono.wav") && err.contains("channel"),
-        "{err}"
-    );
+    // A mono file is used without the denoiser (no rear microphone), not refused.
+    let (_, notes) = dataset::features_and_notes_of(
+        &extractor,
+        &examples
+            .iter()
+            .filter(|e| e.path == mono)
+            .cloned()
+            .collect::<Vec<_>>(),
+        || {},
+    )
+    .unwrap();
+    assert_eq!(notes.mono, 1);
     let metal: Vec<_> = examples
         .into_iter()
         .filter(|e| e.path.to_string_lossy().contains("metal"))

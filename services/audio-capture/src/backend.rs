@@ -6,7 +6,9 @@ use std::path::{Path, PathBuf};
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use tapmap_audio::{read_wav, synthesise, Clip, SynthParams, TapScene, WavError};
+use tapmap_audio::{
+    read_tap_recording, synthesise, ChannelPick, Clip, SynthParams, TapScene, WavError,
+};
 use tapmap_schemas::{Material, TapContact, TapRequest};
 
 #[derive(Debug, thiserror::Error)]
@@ -206,10 +208,7 @@ impl ReplayHead {
 }
 
 fn is_wav(path: &Path) -> bool {
-    path.is_file()
-        && path
-            .extension()
-            .is_some_and(|ext| ext.eq_ignore_ascii_case("wav"))
+    tapmap_audio::recording::is_audio_file(path)
 }
 
 fn wav_files(dir: &Path) -> std::io::Result<Vec<PathBuf>> {
@@ -227,23 +226,14 @@ impl TapHead for ReplayHead {
 
     fn tap(&mut self, request: &TapRequest) -> Result<Capture, CaptureError> {
         let (path, material) = self.pick(request.context.ground_truth);
-        let clip: Clip = read_wav(&path)?;
+        // Read and fitted to one tap as every command reads files (any format and rate).
+        let clip: Clip = read_tap_recording(&path, ChannelPick::default())?.clip;
         if clip.channels.len() != 2 {
+            // The tap head delivers both microphones; a mono file has no rear.
             return Err(WavError::WrongChannels {
                 path,
                 found: clip.channels.len(),
                 expected: 2,
-            }
-            .into());
-        }
-        // Enough for one clip at the file's rate (checked here, where the file can be named).
-        let needed = (tapmap_audio::CLIP_SAMPLES as u64 * clip.sample_rate_hz as u64)
-            .div_ceil(tapmap_audio::CLIP_SAMPLE_RATE_HZ as u64) as usize;
-        if clip.len() < needed {
-            return Err(WavError::TooShort {
-                path,
-                found: clip.len(),
-                needed,
             }
             .into());
         }

@@ -13,7 +13,8 @@
 pub mod alsa;
 pub mod backend;
 pub mod clip;
-pub mod resample;
+/// The resampler every recording goes through (the tap head's captures and files alike).
+pub use tapmap_audio::resample;
 pub mod service;
 pub mod solenoid;
 

@@ -223,6 +223,12 @@ impl Recorder {
         let mcap = match &args.mcap {
             None => None,
             Some(path) => {
+                if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
+                    std::fs::create_dir_all(parent).map_err(|err| FoxgloveError::Mcap {
+                        path: path.clone(),
+                        reason: format!("cannot create its folder: {err}"),
+                    })?;
+                }
                 let options = McapWriteOptions::default().compression(Some(McapCompression::Lz4));
                 let handle = McapWriter::with_options(options)
                     .context(&context)
