@@ -81,7 +81,7 @@ fn replay_resamples_and_plays_the_material_that_was_hit() {
 }
 
 #[test]
-fn replay_reports_missing_folders_mono_and_short_files_clearly() {
+fn replay_reports_missing_folders_mono_and_corrupt_files_clearly() {
     let dir = tempfile::tempdir().unwrap();
     let err = ReplayHead::open(&dir.path().join("nowhere")).err().unwrap();
     assert!(err.to_string().contains("nowhere"), "{err}");
@@ -113,12 +113,10 @@ fn replay_reports_missing_folders_mono_and_short_files_clearly() {
         err.contains("a_mono.wav") && err.contains("1 channel"),
         "{err}"
     );
-    let err = record(&mut head, &request("x-2", None))
-        .unwrap_err()
-        .to_string();
+    // A short file is read as every command reads files: resampled and padded to one clip.
     assert!(
-        err.contains("b_short.wav") && err.contains("need at least 49"),
-        "{err}"
+        record(&mut head, &request("x-2", None)).is_ok(),
+        "b_short.wav is replayed, padded"
     );
     let err = record(&mut head, &request("x-3", None))
         .unwrap_err()
