@@ -175,3 +175,104 @@ fn synth_writes_a_class_per_folder_deterministically() {
     let features: serde_json::Value = serde_json::from_slice(&output.stdout).unwrap();
     assert_eq!(features["frames"], 45);
 }
+
+/// `tapmap cut` on a long 44.1 kHz stereo recording of tapping: one clip per tap, each at
+/// 22 050 Hz, 22 528 samples, with its tap 5 ms in, and the picture of the cuts.
+#[test]
+fn cut_makes_one_clip_per_tap_of_a_long_recording() {
+    use tapmap_audio::{synthesise, Material, SynthParams, TapScene};
+    let dir = tempfile::tempdir().unwrap();
+    let rate = 22_050usize;
+    let mut front = vec![0.0f32; rate * 12];
+    let mut rear = vec![0.0f32; rate * 12];
+    let mut onsets = Vec::new();
+    let mut at = rate / 3;
+    let mut k = 0u64;
+    while at + rate < front.len() {
+        let material = Material::ALL[(k as usize) % Material::COUNT];
+        let recording = synthesise(
+            TapScene {
+                material,
+                size: 1.0,
+                position: 0.4,
+            },
+            SynthParams::default(),
+            40 + k,
+        );
+        let first = recording
+            .clean_front
+            .iter()
+            .position(|&s| s != 0.0)
+            .unwrap();
+        onsets.push(at + first);
+        for (i, (f, r)) in recording.clip.channels[0]
+            .iter()
+            .zip(&recording.clip.channels[1])
+            .enumerate()
+        {
+            if at + i < front.len() {
+                front[at + i] += f;
+                rear[at + i] += r;
+            }
+        }
+        at += rate * 7 / 10 + (k as usize % 3) * rate / 5;
+        k += 1;
+    }
+    let up = tapmap_audio::resample::resample(&[front, rear], 22_050, 44_100).unwrap();
+    let long = dir.path().join("door.wav");
+    tapmap_audio::write_wav(
+        &long,
+        &tapmap_audio::Clip {
+            sample_rate_hz: 44_100,
+            channels: up,
+        },
+    )
+    .unwrap();
+    let out = dir.path().join("set");
+    let output = tapmap(&[
+        "cut".as_ref(),
+        long.as_os_str(),
+        "--label".as_ref(),
+        "wood".as_ref(),
+        "--out".as_ref(),
+        out.as_os_str(),
+        "--json".as_ref(),
+    ]);
+    let report = common::json_output(&output);
+    let cut = report["clips"].as_array().unwrap();
+    assert_eq!(cut.len(), onsets.len(), "{report:#}");
+    for (clip, &onset) in cut.iter().zip(&onsets) {
+        let found_s = clip["onset_s"].as_f64().unwrap();
+        let true_s = onset as f64 / rate as f64;
+        assert!(
+            (found_s - true_s).abs() <= 0.01,
+            "tap at {true_s} s found at {found_s} s"
+        );
+        let start_s = clip["start_s"].as_f64().unwrap();
+        assert!((found_s - start_s - 0.005).abs() < 1e-3, "{clip}");
+    }
+    let mut clips: Vec<_> = std::fs::read_dir(out.join("wood"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|e| e == "wav"))
+        .collect();
+    clips.sort();
+    assert_eq!(clips.len(), onsets.len(), "{clips:?}");
+    for path in &clips {
+        let clip = tapmap_audio::read_wav(path).unwrap();
+        assert_eq!(clip.sample_rate_hz, 22_050);
+        assert_eq!(clip.channels.len(), 2, "front and rear");
+        assert_eq!(clip.len(), tapmap_audio::CLIP_SAMPLES);
+    }
+    assert!(out.join("wood/door_cuts.png").is_file());
+    // A label that cannot name a folder is refused.
+    let output = tapmap(&[
+        "cut".as_ref(),
+        long.as_os_str(),
+        "--label".as_ref(),
+        "../x".as_ref(),
+        "--out".as_ref(),
+        out.as_os_str(),
+    ]);
+    assert!(!output.status.success());
+}

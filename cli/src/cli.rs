@@ -58,6 +58,9 @@ pub enum Command {
     Eval(crate::unbuilt::NotBuiltArgs),
     /// Classify recordings with a model (default: the shipped one).
     Classify(crate::classify_cmd::ClassifyArgs),
+    /// Cut a long recording of tapping one surface into one clip per tap: DIR/<label>/*.wav,
+    /// with a picture of the waveform and the cuts.
+    Cut(crate::cut_cmd::CutArgs),
     /// Read, export or import the material map held by the mapper.
     Map {
         #[command(subcommand)]
@@ -141,7 +144,7 @@ mod tests {
             seen.push(name);
         }
         for offline in [
-            "plan", "features", "synth", "train", "eval", "classify", "report",
+            "cut", "plan", "features", "synth", "train", "eval", "classify", "report",
         ] {
             assert!(seen.iter().any(|s| s == offline), "no {offline} command");
         }

@@ -8,6 +8,7 @@
 pub mod kernels;
 pub mod mfcc;
 pub mod nlms;
+pub mod onsets;
 pub mod recording;
 pub mod resample;
 pub mod synth;
