@@ -332,16 +332,7 @@ const ONSET_SHARE_OF_PEAK: f64 = 0.05;
 /// floor (the 10th percentile of frame energies) and near the loudest frame, refined to the
 /// first sample in that frame above the frame before's level. 0 for silence.
 pub fn find_onset(samples: &[f32], _rate_hz: u32) -> usize {
-    let energies: Vec<f64> = samples
-        .chunks(ONSET_FRAME)
-        .map(|frame| {
-            frame
-                .iter()
-                .map(|&s| f64::from(s) * f64::from(s))
-                .sum::<f64>()
-                / frame.len() as f64
-        })
-        .collect();
+    let energies = crate::onsets::frame_energies(samples, ONSET_FRAME);
     let Some(peak) = energies.iter().copied().reduce(f64::max) else {
         return 0;
     };
