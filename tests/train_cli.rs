@@ -86,7 +86,15 @@ fn train_eval_and_classify_work_end_to_end_with_json_for_scripts() {
     assert_eq!(total, 32);
     let accuracy = report["accuracy"].as_f64().unwrap();
     assert!((0.0..=1.0).contains(&accuracy));
-    assert!(report["svm"]["accuracy"].as_f64().is_some());
+    let svm_accuracy = report["svm"]["accuracy"].as_f64().unwrap();
+    let better = if (accuracy - svm_accuracy).abs() < 1e-9 {
+        "tie"
+    } else if accuracy > svm_accuracy {
+        "cnn"
+    } else {
+        "svm"
+    };
+    assert_eq!(report["better"], better, "{report:#}");
     assert!(report["model_id"].as_str().unwrap().starts_with("small@"));
     let picture = image::open(&png).unwrap();
     assert!(picture.width() > 300 && picture.height() > 300);

@@ -42,6 +42,33 @@ struct EvalReport<'a> {
     cnn: &'a Evaluation,
     #[serde(skip_serializing_if = "Option::is_none")]
     svm: Option<&'a Evaluation>,
+    /// `"cnn"`, `"svm"` or `"tie"`, when the SVM was scored too.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    better: Option<&'static str>,
+}
+
+/// Which of the two scored higher on the same clips, and the sentence that says so.
+fn verdict(cnn: &Evaluation, svm: &Evaluation) -> (&'static str, String) {
+    let (c, s) = (100.0 * cnn.accuracy, 100.0 * svm.accuracy);
+    if (cnn.accuracy - svm.accuracy).abs() < 1e-9 {
+        (
+            "tie",
+            format!("The CNN and the SVM baseline are as good on these clips ({c:.1} %)."),
+        )
+    } else if cnn.accuracy > svm.accuracy {
+        (
+            "cnn",
+            format!("The CNN is better on these clips: {c:.1} % against the SVM's {s:.1} %."),
+        )
+    } else {
+        (
+            "svm",
+            format!(
+                "The SVM baseline is better on these clips: {s:.1} % against the CNN's {c:.1} % \
+                 (with few clips per class it often is; more clips help the CNN)."
+            ),
+        )
+    }
 }
 
 /// The index of each of `data_classes` among `model_classes`.
@@ -119,6 +146,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
             denoise: settings.denoise,
             cnn: &cnn,
             svm: svm.as_ref(),
+            better: svm.as_ref().map(|svm| verdict(&cnn, svm).0),
         };
         println!("{}", serde_json::to_string_pretty(&report)?);
     } else {
@@ -133,6 +161,7 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
         if let Some(svm) = &svm {
             println!("\nSVM baseline:");
             print!("{}", svm.to_text());
+            println!("\n{}", verdict(&cnn, svm).1);
         }
         println!("\nconfusion matrix drawn in {}", args.png.display());
     }

@@ -178,7 +178,7 @@ impl Recorder {
     ) -> Result<Self, FoxgloveError> {
         let grids = TypedSubscriber::declare_latest(session, &keys.occupancy()).await?;
         let poses = TypedSubscriber::declare(session, &keys.pose()).await?;
-        let scans = TypedSubscriber::declare_latest(session, &keys.scan()).await?;
+        let scans = TypedSubscriber::declare(session, &keys.scan()).await?;
         let progress = TypedSubscriber::declare(session, &keys.mission_progress()).await?;
         let clips = TypedSubscriber::declare(session, &keys.audio_clean_all()).await?;
         let follower = MapFollower::start(session, keys, Duration::from_secs(5))
