@@ -214,11 +214,12 @@ async fn foxglove_sees_the_mission_live_and_its_mcap_replays_it() {
             }
             "/map" => {
                 let grid = Grid::decode(message.payload.as_slice()).unwrap();
-                assert_eq!(
-                    grid.data.len() as u64,
-                    u64::from(grid.row_stride)
-                        * (grid.data.len() as u64 / u64::from(grid.row_stride))
-                );
+                // Whole rows of one int8 cell each, in the map frame.
+                assert_eq!(grid.frame_id, "map");
+                assert_eq!((grid.cell_stride, grid.row_stride), (1, grid.column_count));
+                assert!(grid.column_count > 0 && !grid.data.is_empty());
+                assert_eq!(grid.data.len() % grid.column_count as usize, 0);
+                assert_eq!(grid.fields[0].name, "occupancy");
                 grids += 1;
             }
             "/tf" => {

@@ -215,7 +215,10 @@ fn every_command_names_the_unusable_wav_and_says_what_is_wrong() {
         assert!(out.contains("\"label\""), "{out}");
     }
     let missing_rear = fails(&["classify", "--rear", "3", s(&rate)]);
-    assert!(missing_rear.contains("rear is channel 3"), "{missing_rear}");
+    assert!(
+        missing_rear.contains("no channel 3 for the rear microphone"),
+        "{missing_rear}"
+    );
 }
 
 /// A researcher's folder as phones record it: 44.1 kHz, mono, 16-bit, exactly 1.0 s, with

@@ -11,7 +11,7 @@
 //!    one is cut at the tap: the window starts [`PRE_ONSET_S`] before the onset found on the
 //!    front channel.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use crate::{read_wav, resample::resample, Clip, WavError, CLIP_SAMPLES, CLIP_SAMPLE_RATE_HZ};
 
@@ -264,10 +264,11 @@ pub fn fit_tap_recording(
             ),
         ));
     }
-    let missing = |what: &str, index: usize| WavError::WrongChannels {
-        path: PathBuf::from(format!("{} ({what} is channel {index})", path.display())),
+    let missing = |microphone: &'static str, index: usize| WavError::MissingChannel {
+        path: path.to_path_buf(),
         found: count,
-        expected: index + 1,
+        index,
+        microphone,
     };
     if pick.front >= count {
         return Err(missing("front", pick.front));
@@ -472,7 +473,7 @@ mod tests {
         .unwrap_err()
         .to_string();
         assert!(
-            error.contains("array.wav") && error.contains("rear is channel 7"),
+            error.contains("array.wav") && error.contains("no channel 7 for the rear microphone"),
             "{error}"
         );
     }

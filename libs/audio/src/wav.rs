@@ -39,6 +39,13 @@ pub enum WavError {
         found: usize,
         expected: usize,
     },
+    #[error("{path}: {found} channel(s), so no channel {index} for the {microphone} microphone (--front/--rear pick them)")]
+    MissingChannel {
+        path: PathBuf,
+        found: usize,
+        index: usize,
+        microphone: &'static str,
+    },
     #[error("{path}: {found} samples, need at least {needed}")]
     TooShort {
         path: PathBuf,

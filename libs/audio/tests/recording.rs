@@ -195,7 +195,7 @@ fn bad_files_are_refused_naming_the_file() {
             front: 0,
             rear: Some(3),
         },
-        "rear is channel 3",
+        "no channel 3 for the rear microphone",
     );
     // 1 kHz: not a microphone's rate.
     let low = dir.path().join("low.wav");
