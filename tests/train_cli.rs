@@ -60,6 +60,18 @@ fn train_eval_and_classify_work_end_to_end_with_json_for_scripts() {
     ]);
     assert!(out.contains("epoch   3/3"), "{out}");
     assert!(model.is_file());
+    // The model's card beside it: the data, the settings, the scores and the SVM's.
+    let card = std::fs::read_to_string(dir.path().join("small.card.md")).unwrap();
+    for needle in [
+        "| metal |",
+        "3 epochs, batch 8",
+        "### The SVM baseline",
+        "precision  recall",
+        "![confusion](small.confusion.png)",
+    ] {
+        assert!(card.contains(needle), "{needle:?} not in the card:\n{card}");
+    }
+    assert!(dir.path().join("small.confusion.png").is_file());
 
     let png = dir.path().join("confusion.png");
     let json = ok(&[

@@ -48,7 +48,7 @@ struct EvalReport<'a> {
 }
 
 /// Which of the two scored higher on the same clips, and the sentence that says so.
-fn verdict(cnn: &Evaluation, svm: &Evaluation) -> (&'static str, String) {
+pub(crate) fn verdict(cnn: &Evaluation, svm: &Evaluation) -> (&'static str, String) {
     let (c, s) = (100.0 * cnn.accuracy, 100.0 * svm.accuracy);
     if (cnn.accuracy - svm.accuracy).abs() < 1e-9 {
         (

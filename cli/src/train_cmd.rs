@@ -6,8 +6,9 @@ use std::path::PathBuf;
 
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
+use tapmap_model::inference::{Backend, CnnModel};
 use tapmap_model::{input::FeatureExtractor, FeatureSettings};
-use tapmap_train::{dataset, DataSet, TrainParams};
+use tapmap_train::{dataset, svm::SvmClassifier, DataSet, Evaluation, FeatureSet, TrainParams};
 
 #[derive(Debug, clap::Args)]
 pub struct TrainArgs {
@@ -67,6 +68,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     progress.finish_and_clear();
     notes.merge(test_notes);
     crate::channels::say_notes(&notes, settings.denoise);
+    let notes_text = notes.lines(settings.denoise);
 
     let params = TrainParams {
         epochs: args.epochs,
@@ -113,5 +115,102 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
         trained.onnx.len(),
         100.0 * trained.info.training.test_accuracy
     );
+    let card = write_card(args, &data, &trained, &train, &test, &notes_text)?;
+    println!("model card: {}", card.display());
     Ok(())
+}
+
+/// The held-out scores of the CNN (as the written ONNX runs) and of the SVM baseline trained on
+/// the same training split.
+fn held_out(
+    onnx: &[u8],
+    out: &std::path::Path,
+    classes: &[String],
+    train: &FeatureSet,
+    test: &FeatureSet,
+) -> anyhow::Result<(Evaluation, Evaluation)> {
+    let name = out
+        .file_stem()
+        .map_or_else(|| "model".to_string(), |s| s.to_string_lossy().into_owned());
+    let mut model =
+        CnnModel::from_bytes(onnx, &name, &out.display().to_string(), &Backend::Native)?;
+    let mut pairs = Vec::with_capacity(test.features.len());
+    for (features, &truth) in test.features.iter().zip(&test.labels) {
+        pairs.push((truth, model.predict(features)?.top));
+    }
+    let cnn = Evaluation::from_pairs(classes, &pairs);
+    let svm = SvmClassifier::fit(train, classes.len(), Default::default())?;
+    let pairs: Vec<(usize, usize)> = test
+        .features
+        .iter()
+        .zip(&test.labels)
+        .map(|(features, &truth)| (truth, svm.predict(features)))
+        .collect();
+    Ok((cnn, Evaluation::from_pairs(classes, &pairs)))
+}
+
+/// Writes `<out>.card.md` and `<out>.confusion.png` beside the model: the data, the training
+/// settings, the held-out scores per class, and the SVM's on the same split.
+fn write_card(
+    args: &TrainArgs,
+    data: &DataSet,
+    trained: &tapmap_train::Trained,
+    train: &FeatureSet,
+    test: &FeatureSet,
+    notes: &[String],
+) -> anyhow::Result<PathBuf> {
+    let card = args.out.with_extension("card.md");
+    let confusion = args.out.with_extension("confusion.png");
+    let info = &trained.info;
+    let t = &info.training;
+    let mut text = format!(
+        "# Model card: {}\n\n- Data: `{}` ({} classes)\n",
+        args.out.display(),
+        t.data,
+        info.classes.len()
+    );
+    text += "\n| class | training clips | held-out clips |\n|---|---|---|\n";
+    for (k, class) in info.classes.iter().enumerate() {
+        text += &format!(
+            "| {class} | {} | {} |\n",
+            t.train_clips.get(k).copied().unwrap_or(0),
+            t.test_clips.get(k).copied().unwrap_or(0)
+        );
+    }
+    if !notes.is_empty() {
+        text += "\nReading the recordings:\n";
+        for line in notes {
+            text += &format!("- {line}\n");
+        }
+    }
+    text += &format!(
+        "\n## Training\n\n- {} epochs, batch {}, learning rate {}, seed {}\n- denoiser: {}\n- features: {} MFCC × {} frames of {} samples at {} Hz\n- trainer: {}\n",
+        t.epochs,
+        t.batch_size,
+        t.learning_rate,
+        t.seed,
+        if info.features.denoise { "NLMS with the rear microphone (mono clips without)" } else { "off" },
+        info.features.mfcc.n_mfcc,
+        info.features.frames,
+        info.features.clip_samples,
+        info.features.mfcc.sample_rate_hz,
+        t.trainer
+    );
+    if test.features.is_empty() {
+        text += "\n## Held-out scores\n\nNo held-out clips: nothing was scored.\n";
+    } else {
+        let (cnn, svm) = held_out(&trained.onnx, &args.out, &data.classes, train, test)?;
+        cnn.write_png(&confusion)?;
+        text += &format!(
+            "\n## Held-out scores\n\n{}\n\n### The CNN\n\n```\n{}```\n\n![confusion]({})\n\n### The SVM baseline (same training split)\n\n```\n{}```\n",
+            crate::eval_cmd::verdict(&cnn, &svm).1,
+            cnn.to_text(),
+            confusion
+                .file_name()
+                .map_or_else(String::new, |n| n.to_string_lossy().into_owned()),
+            svm.to_text()
+        );
+    }
+    std::fs::write(&card, text).with_context(|| format!("writing {}", card.display()))?;
+    Ok(card)
 }
