@@ -1,7 +1,9 @@
 //! The paper's signal processing, with no network in it: tap clips as the acoustic pipeline
 //! handles them (22 050 Hz, 22 528 samples = 45 MFCC frames; front microphone near the tapper,
 //! rear near the noise), WAV files read and written with an error that says what is wrong with
-//! them ([`wav`]), tapping sound synthesis ([`synth`]), the active noise reduction of Section
+//! them ([`wav`]), any recording (WAV, FLAC, Ogg/Vorbis, any rate) fitted to that clip the one way
+//! every command reads files ([`recording`], with the shared [`resample`]r), the taps of a long
+//! recording ([`onsets`]), tapping sound synthesis ([`synth`]), the active noise reduction of Section
 //! III-B ([`nlms`]) and the features of Section IV-2, MFCC exactly as librosa computes them
 //! ([`mfcc`]).
 
