@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use anyhow::{bail, Context};
 use serde::Serialize;
 use tapmap_classifier::ClassifierArgs;
-use tapmap_model::{input::FeatureExtractor, FeatureSettings};
+use tapmap_model::{inference::CnnModel, input::FeatureExtractor, FeatureSettings};
 use tapmap_train::{dataset, svm::SvmClassifier, DataSet, Evaluation, FeatureSet};
 
 #[derive(Debug, clap::Args)]
@@ -104,6 +104,35 @@ fn features_of(
     Ok(set)
 }
 
+/// The CNN's scores on `test`.
+pub(crate) fn cnn_scores(
+    model: &mut CnnModel,
+    classes: &[String],
+    test: &FeatureSet,
+) -> anyhow::Result<Evaluation> {
+    let mut pairs = Vec::with_capacity(test.features.len());
+    for (features, &truth) in test.features.iter().zip(&test.labels) {
+        pairs.push((truth, model.predict(features)?.top));
+    }
+    Ok(Evaluation::from_pairs(classes, &pairs))
+}
+
+/// The SVM baseline, trained on `train`, scored on `test`.
+pub(crate) fn svm_scores(
+    classes: &[String],
+    train: &FeatureSet,
+    test: &FeatureSet,
+) -> anyhow::Result<Evaluation> {
+    let svm = SvmClassifier::fit(train, classes.len(), Default::default())?;
+    let pairs: Vec<(usize, usize)> = test
+        .features
+        .iter()
+        .zip(&test.labels)
+        .map(|(features, &truth)| (truth, svm.predict(features)))
+        .collect();
+    Ok(Evaluation::from_pairs(classes, &pairs))
+}
+
 pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     let mut model = args.model.load_model()?;
     let classes = model.classes().to_vec();
@@ -116,24 +145,12 @@ pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
     if test.features.is_empty() {
         bail!("{}: no recordings to evaluate", args.data.display());
     }
-    let mut pairs = Vec::with_capacity(test.features.len());
-    for (features, &truth) in test.features.iter().zip(&test.labels) {
-        let prediction = model.predict(features)?;
-        pairs.push((truth, prediction.top));
-    }
-    let cnn = Evaluation::from_pairs(&classes, &pairs);
+    let cnn = cnn_scores(&mut model, &classes, &test)?;
 
     let svm = match &args.svm_train {
         Some(train_dir) => {
             let train = features_of(&extractor, train_dir, &classes)?;
-            let svm = SvmClassifier::fit(&train, classes.len(), Default::default())?;
-            let pairs: Vec<(usize, usize)> = test
-                .features
-                .iter()
-                .zip(&test.labels)
-                .map(|(features, &truth)| (truth, svm.predict(features)))
-                .collect();
-            Some(Evaluation::from_pairs(&classes, &pairs))
+            Some(svm_scores(&classes, &train, &test)?)
         }
         None => None,
     };

@@ -8,7 +8,7 @@ use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 use tapmap_model::inference::{Backend, CnnModel};
 use tapmap_model::{input::FeatureExtractor, FeatureSettings};
-use tapmap_train::{dataset, svm::SvmClassifier, DataSet, Evaluation, FeatureSet, TrainParams};
+use tapmap_train::{dataset, DataSet, Evaluation, FeatureSet, TrainParams};
 
 #[derive(Debug, clap::Args)]
 pub struct TrainArgs {
@@ -134,19 +134,10 @@ fn held_out(
         .map_or_else(|| "model".to_string(), |s| s.to_string_lossy().into_owned());
     let mut model =
         CnnModel::from_bytes(onnx, &name, &out.display().to_string(), &Backend::Native)?;
-    let mut pairs = Vec::with_capacity(test.features.len());
-    for (features, &truth) in test.features.iter().zip(&test.labels) {
-        pairs.push((truth, model.predict(features)?.top));
-    }
-    let cnn = Evaluation::from_pairs(classes, &pairs);
-    let svm = SvmClassifier::fit(train, classes.len(), Default::default())?;
-    let pairs: Vec<(usize, usize)> = test
-        .features
-        .iter()
-        .zip(&test.labels)
-        .map(|(features, &truth)| (truth, svm.predict(features)))
-        .collect();
-    Ok((cnn, Evaluation::from_pairs(classes, &pairs)))
+    Ok((
+        crate::eval_cmd::cnn_scores(&mut model, classes, test)?,
+        crate::eval_cmd::svm_scores(classes, train, test)?,
+    ))
 }
 
 /// Writes `<out>.card.md` and `<out>.confusion.png` beside the model: the data, the training

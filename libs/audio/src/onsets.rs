@@ -60,16 +60,16 @@ pub fn frame_energies(samples: &[f32], frame: usize) -> Vec<f64> {
 }
 
 /// One signal's envelope and the levels a tap must pass on it.
-struct Envelope {
-    samples: Vec<f32>,
+struct Envelope<'a> {
+    samples: &'a [f32],
     energies: Vec<f64>,
     floor: f64,
     over_floor: f64,
 }
 
-impl Envelope {
-    fn new(samples: Vec<f32>, params: &OnsetParams) -> Option<Self> {
-        let energies = frame_energies(&samples, FRAME);
+impl<'a> Envelope<'a> {
+    fn new(samples: &'a [f32], params: &OnsetParams) -> Option<Self> {
+        let energies = frame_energies(samples, FRAME);
         let mut sorted = energies.clone();
         sorted.sort_by(f64::total_cmp);
         let peak = *sorted.last()?;
@@ -117,8 +117,8 @@ pub fn find_taps(samples: &[f32], rate_hz: u32, params: OnsetParams) -> Vec<usiz
         .chain(samples.windows(2).map(|w| w[1] - w[0]))
         .collect();
     let (Some(raw), Some(difference)) = (
-        Envelope::new(samples.to_vec(), &params),
-        Envelope::new(difference, &params),
+        Envelope::new(samples, &params),
+        Envelope::new(&difference, &params),
     ) else {
         return Vec::new();
     };

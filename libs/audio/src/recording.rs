@@ -303,7 +303,7 @@ pub fn fit_tap_recording(
             .collect()
     } else {
         let pre = (PRE_ONSET_S * f64::from(CLIP_SAMPLE_RATE_HZ)).round() as usize;
-        let onset = find_onset(&resampled[0], CLIP_SAMPLE_RATE_HZ);
+        let onset = find_onset(&resampled[0]);
         let start = onset.saturating_sub(pre).min(len - CLIP_SAMPLES);
         fitting.cut = true;
         fitting.cut_at = start;
@@ -332,7 +332,7 @@ const ONSET_SHARE_OF_PEAK: f64 = 0.05;
 /// The sample where the tap starts: the first frame whose energy rises well above the noise
 /// floor (the 10th percentile of frame energies) and near the loudest frame, refined to the
 /// first sample in that frame above the frame before's level. 0 for silence.
-pub fn find_onset(samples: &[f32], _rate_hz: u32) -> usize {
+pub fn find_onset(samples: &[f32]) -> usize {
     let energies = crate::onsets::frame_energies(samples, ONSET_FRAME);
     let Some(peak) = energies.iter().copied().reduce(f64::max) else {
         return 0;
@@ -396,11 +396,11 @@ mod tests {
     fn the_onset_is_found_within_a_millisecond_under_noise() {
         for onset in [0usize, 700, 5_000, 31_000] {
             let samples = tap_at(44_100, onset, 22_050);
-            let found = find_onset(&samples, 22_050);
+            let found = find_onset(&samples);
             assert!(found.abs_diff(onset) <= 22, "onset {onset}, found {found}");
         }
-        assert_eq!(find_onset(&[0.0; 1000], 22_050), 0);
-        assert_eq!(find_onset(&[], 22_050), 0);
+        assert_eq!(find_onset(&[0.0; 1000]), 0);
+        assert_eq!(find_onset(&[]), 0);
     }
 
     #[test]

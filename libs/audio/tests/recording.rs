@@ -84,7 +84,7 @@ fn ogg_vorbis_decodes_with_its_knock_where_it_was() {
     assert!(fitted.fitting.mono && !fitted.fitting.cut);
     assert!(fitted.fitting.padded > 0 && !fitted.fitting.mostly_padding());
     // The knock is 200 ms in, after resampling too.
-    let onset = tapmap_audio::recording::find_onset(&fitted.clip.channels[0], CLIP_SAMPLE_RATE_HZ);
+    let onset = tapmap_audio::recording::find_onset(&fitted.clip.channels[0]);
     let expected = (0.2 * CLIP_SAMPLE_RATE_HZ as f64) as usize;
     assert!(
         onset.abs_diff(expected) < 30,
