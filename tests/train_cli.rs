@@ -314,3 +314,153 @@ fn a_folder_of_44k_mono_one_second_wavs_trains_and_evals_as_it_is() {
         "accuracy {accuracy} on 4 × 4 held-out phone clips"
     );
 }
+
+#[test]
+fn collect_records_a_labelled_set_and_fine_tuning_starts_from_the_shipped_model() {
+    let dir = tempfile::tempdir().unwrap();
+    let set = dir.path().join("set");
+    for (split, seed, count) in [("train", "1", "5"), ("test", "2", "3")] {
+        for label in ["metal", "wood", "glass"] {
+            let out = ok(&[
+                "collect",
+                "--label",
+                label,
+                "--count",
+                count,
+                "--out",
+                s(&set.join(split)),
+                "--interval-s",
+                "0",
+                "--seed",
+                seed,
+                "--json",
+                // The simulated metal rings hot enough to clip the 16-bit range.
+                "--keep-flagged",
+            ]);
+            let report: serde_json::Value = serde_json::from_str(&out).unwrap();
+            assert_eq!(report["backend"], "simulated");
+            assert_eq!(
+                report["clips"].as_array().unwrap().len(),
+                count.parse::<usize>().unwrap()
+            );
+        }
+    }
+    // Every clip is both microphones at the classifier's rate and length.
+    let clip = tapmap_audio::read_wav(&set.join("train/wood/wood_0004.wav")).unwrap();
+    assert_eq!(clip.sample_rate_hz, 22_050);
+    assert_eq!(clip.channels.len(), 2);
+    assert_eq!(clip.len(), tapmap_audio::CLIP_SAMPLES);
+    // Without --keep-flagged a clipped take is taken again (the simulated wood clips now and
+    // then, the same taps every run).
+    let retakes = ok(&[
+        "collect",
+        "--label",
+        "wood",
+        "--count",
+        "3",
+        "--out",
+        s(&dir.path().join("retakes")),
+        "--interval-s",
+        "0",
+        "--json",
+    ]);
+    let retakes: serde_json::Value = serde_json::from_str(&retakes).unwrap();
+    assert_eq!(retakes["kept_flagged"], 0);
+    assert!(retakes["retaken"].as_u64().unwrap() > 0, "{retakes}");
+    // A second session on the same surface adds clips after the last one.
+    let extra = dir.path().join("extra");
+    std::fs::create_dir_all(extra.join("wood")).unwrap();
+    std::fs::copy(
+        set.join("train/wood/wood_0004.wav"),
+        extra.join("wood/wood_0007.wav"),
+    )
+    .unwrap();
+    ok(&[
+        "collect",
+        "--label",
+        "wood",
+        "--count",
+        "1",
+        "--out",
+        s(&extra),
+        "--interval-s",
+        "0",
+    ]);
+    assert!(extra.join("wood/wood_0008.wav").is_file());
+    // A class the simulated head cannot play needs --sim-material; with it, any name goes.
+    let error = fails(&[
+        "collect",
+        "--label",
+        "ceramic",
+        "--count",
+        "1",
+        "--out",
+        s(&extra),
+    ]);
+    assert!(error.contains("--sim-material"), "{error}");
+    ok(&[
+        "collect",
+        "--label",
+        "ceramic",
+        "--sim-material",
+        "glass",
+        "--count",
+        "1",
+        "--out",
+        s(&extra),
+        "--interval-s",
+        "0",
+    ]);
+    assert!(extra.join("ceramic/ceramic_0000.wav").is_file());
+
+    // Fine-tuning from the shipped model on the collected set.
+    let model = dir.path().join("tuned.onnx");
+    let out = ok(&[
+        "train",
+        "--data",
+        s(&set),
+        "--out",
+        s(&model),
+        "--init",
+        "default",
+        "--epochs",
+        "3",
+        "--augment",
+        "2",
+    ]);
+    assert!(out.contains("augmented: 2 copies"), "{out}");
+    assert!(out.contains("(best)"), "{out}");
+    let card = std::fs::read_to_string(dir.path().join("tuned.card.md")).unwrap();
+    for needle in [
+        "started from: tapmap-default@",
+        "kept: epoch",
+        "learning rate 0.0003",
+        "augmentation: 24 copies",
+        "classes balanced each epoch: yes",
+    ] {
+        assert!(card.contains(needle), "{needle:?} not in the card:\n{card}");
+    }
+    let json = ok(&[
+        "eval",
+        "--model",
+        s(&model),
+        "--data",
+        s(&set.join("test")),
+        "--json",
+    ]);
+    let report: serde_json::Value = serde_json::from_str(&json).unwrap();
+    // Three materials the shipped model knows: starting from it, a few epochs keep them apart.
+    let accuracy = report["accuracy"].as_f64().unwrap();
+    assert!(accuracy >= 0.66, "{report:#}");
+    // A model that is no model is refused by name.
+    let error = fails(&[
+        "train",
+        "--data",
+        s(&set),
+        "--out",
+        s(&dir.path().join("x.onnx")),
+        "--init",
+        s(&extra.join("wood/wood_0007.wav")),
+    ]);
+    assert!(error.contains("wood_0007.wav"), "{error}");
+}

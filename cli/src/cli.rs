@@ -61,6 +61,9 @@ pub enum Command {
     /// Cut a long recording of tapping one surface into one clip per tap: DIR/<label>/*.wav,
     /// with a picture of the waveform and the cuts.
     Cut(crate::cut_cmd::CutArgs),
+    /// Record a labelled data set with the tap head: fire, record both microphones, write
+    /// DIR/<label>/*.wav, --count times (ALSA + GPIO/serial on a robot; simulated or replay).
+    Collect(crate::collect_cmd::CollectArgs),
     /// Read, export or import the material map held by the mapper.
     Map {
         #[command(subcommand)]

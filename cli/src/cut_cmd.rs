@@ -39,7 +39,7 @@ pub struct CutArgs {
     pub json: bool,
 }
 
-fn label_ok(label: &str) -> bool {
+pub(crate) fn label_ok(label: &str) -> bool {
     !label.is_empty()
         && label
             .chars()

@@ -3,6 +3,7 @@
 pub mod channels;
 pub mod classify_cmd;
 pub mod cli;
+pub mod collect_cmd;
 pub mod cut_cmd;
 #[cfg(feature = "train")]
 pub mod eval_cmd;

@@ -45,6 +45,7 @@ async fn dispatch(cli: Cli) -> anyhow::Result<()> {
         Command::Eval(args) => tapmap::unbuilt::refuse("eval", "train", TRAIN, &args.args),
         Command::Classify(args) => tapmap::classify_cmd::run(&args),
         Command::Cut(args) => tapmap::cut_cmd::run(&args),
+        Command::Collect(args) => tapmap::collect_cmd::run(&args),
         Command::Mission { args, common } => tapmap::mission_cmd::run(&args, &common).await,
         Command::Record { args, common } => tapmap::record_cmd::run(&args, &common).await,
         Command::Report { runs } => tapmap::report::print_table(&runs),

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use anyhow::{bail, Context};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use tapmap_audio::{synthesise, write_wav, Material, SynthParams, TapScene};
+use tapmap_audio::{synthesise, write_wav, Material, SynthParams, TapScene, Variation};
 
 #[derive(Debug, clap::Args)]
 pub struct SynthArgs {
@@ -32,6 +32,29 @@ pub struct SynthArgs {
     /// factor drawn log-uniformly from [1/F, F] (1: every clip at the given level).
     #[arg(long, default_value_t = 1.0)]
     pub noise_spread: f32,
+    /// Draw these anew for every clip: any of mic, room, excitation, snr, or all (a
+    /// microphone response, a room, solenoid / knuckle / hammer, the noise level).
+    #[arg(long, value_delimiter = ',', value_parser = parse_variation)]
+    pub vary: Vec<Variation>,
+    /// Another robot: one microphone, room and excitation drawn from this seed for every clip
+    /// (what --vary names is still drawn per clip).
+    #[arg(long)]
+    pub robot: Option<u64>,
+}
+
+fn parse_variation(text: &str) -> Result<Variation, String> {
+    let none = Variation::default();
+    Ok(match text {
+        "mic" => Variation { mic: true, ..none },
+        "room" => Variation { room: true, ..none },
+        "excitation" => Variation {
+            excitation: true,
+            ..none
+        },
+        "snr" => Variation { snr: true, ..none },
+        "all" => Variation::ALL,
+        other => return Err(format!("{other:?}: one of mic, room, excitation, snr, all")),
+    })
 }
 
 pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
@@ -51,12 +74,28 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
         );
     }
     let spread_ln = args.noise_spread.ln();
-    let params = SynthParams {
+    let mut params = SynthParams {
         motor_rms: args.motor_rms,
         ambient_rms: args.ambient_rms,
         reverb: args.reverb,
         ..SynthParams::default()
     };
+    if let Some(robot) = args.robot {
+        let recorder = Variation {
+            snr: false,
+            ..Variation::ALL
+        };
+        params = params.vary(recorder, &mut ChaCha8Rng::seed_from_u64(robot));
+    }
+    let vary = args
+        .vary
+        .iter()
+        .fold(Variation::default(), |a, b| Variation {
+            mic: a.mic || b.mic,
+            room: a.room || b.room,
+            excitation: a.excitation || b.excitation,
+            snr: a.snr || b.snr,
+        });
     for (class, material) in Material::ALL.into_iter().enumerate() {
         let folder = args.out.join(material.name());
         std::fs::create_dir_all(&folder)
@@ -74,6 +113,9 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
                 let factor = rng.gen_range(-spread_ln..=spread_ln).exp();
                 clip_params.motor_rms *= factor;
                 clip_params.ambient_rms *= factor;
+            }
+            if !vary.is_none() {
+                clip_params = clip_params.vary(vary, &mut rng);
             }
             let recording = synthesise(scene, clip_params, rng.gen());
             let path = folder.join(format!("{}_{i:04}.wav", material.name()));

@@ -19,7 +19,7 @@ pub mod wav;
 pub use mfcc::{Features, Mfcc, MfccError, MfccSettings};
 pub use nlms::{Denoised, Nlms, NlmsError, NlmsParams};
 pub use recording::{read_audio, read_tap_recording, ChannelPick, Fitting, TapRecording};
-pub use synth::{synthesise, Recording, SynthParams, TapScene};
+pub use synth::{synthesise, Excitation, MicResponse, Recording, SynthParams, TapScene, Variation};
 pub use tapmap_schemas::Material;
 pub use wav::{read_wav, write_wav, Clip, WavError};
 

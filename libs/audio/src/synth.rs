@@ -130,6 +130,14 @@ pub struct SynthParams {
     pub reverb: f32,
     /// Onset of the impact in the clip, seconds.
     pub onset_s: f32,
+    /// What strikes the surface.
+    pub excitation: Excitation,
+    /// The front microphone's frequency response.
+    pub mic: MicResponse,
+    /// The room: its reverberation time relative to the default room's (1.0), and its size
+    /// (the reverberator's delays) relative to it.
+    pub room_decay: f32,
+    pub room_size: f32,
 }
 
 impl Default for SynthParams {
@@ -139,7 +147,150 @@ impl Default for SynthParams {
             ambient_rms: 0.005,
             reverb: 0.15,
             onset_s: 0.1,
+            excitation: Excitation::Solenoid,
+            mic: MicResponse::FLAT,
+            room_decay: 1.0,
+            room_size: 1.0,
         }
+    }
+}
+
+/// What strikes the surface.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Excitation {
+    /// The robot's solenoid: a sharp impact and the plunger's click, and its return 60 ms on.
+    #[default]
+    Solenoid,
+    /// A knuckle: a soft, longer contact (the higher modes barely excited), no click.
+    Knuckle,
+    /// A hammer: a hard, bright impact with its own sharp click, no plunger return.
+    Hammer,
+}
+
+impl Excitation {
+    pub const ALL: [Excitation; 3] = [Self::Solenoid, Self::Knuckle, Self::Hammer];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Solenoid => "solenoid",
+            Self::Knuckle => "knuckle",
+            Self::Hammer => "hammer",
+        }
+    }
+
+    /// The contact's corner frequency: modes above it are excited less (a longer contact is a
+    /// lower corner). `None`: an ideal impulse.
+    fn contact_hz(self) -> Option<f32> {
+        match self {
+            Self::Solenoid => None,
+            Self::Knuckle => Some(700.0),
+            Self::Hammer => Some(6000.0),
+        }
+    }
+}
+
+/// A microphone's frequency response: a low shelf at 250 Hz, a high shelf at 4 kHz and one
+/// peak, each in dB (all zero: flat).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MicResponse {
+    pub low_shelf_db: f32,
+    pub high_shelf_db: f32,
+    pub peak_hz: f32,
+    pub peak_db: f32,
+}
+
+impl MicResponse {
+    pub const FLAT: Self = Self {
+        low_shelf_db: 0.0,
+        high_shelf_db: 0.0,
+        peak_hz: 1000.0,
+        peak_db: 0.0,
+    };
+
+    /// `signal` as this microphone hears it.
+    pub fn apply(&self, signal: &[f32]) -> Vec<f32> {
+        use biquad::{Biquad, Coefficients, DirectForm2Transposed, ToHertz, Type};
+        let rate = (CLIP_SAMPLE_RATE_HZ as f32).hz();
+        let nyquist_safe = |hz: f32| hz.clamp(20.0, 0.45 * CLIP_SAMPLE_RATE_HZ as f32);
+        let sections = [
+            (Type::LowShelf(self.low_shelf_db), 250.0, 0.707),
+            (Type::HighShelf(self.high_shelf_db), 4000.0, 0.707),
+            (Type::PeakingEQ(self.peak_db), self.peak_hz, 1.2),
+        ];
+        let mut out = signal.to_vec();
+        for (kind, hz, q) in sections {
+            let gain_db = match kind {
+                Type::LowShelf(g) | Type::HighShelf(g) | Type::PeakingEQ(g) => g,
+                _ => 0.0,
+            };
+            if gain_db == 0.0 || !gain_db.is_finite() {
+                continue;
+            }
+            let Ok(coefficients) =
+                Coefficients::<f32>::from_params(kind, rate, nyquist_safe(hz).hz(), q)
+            else {
+                continue;
+            };
+            let mut filter = DirectForm2Transposed::<f32>::new(coefficients);
+            for sample in &mut out {
+                *sample = filter.run(*sample);
+            }
+        }
+        out
+    }
+}
+
+/// Which parts of a recording `SynthParams::vary` draws anew.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Variation {
+    pub mic: bool,
+    pub room: bool,
+    pub excitation: bool,
+    /// The noise level (the SNR).
+    pub snr: bool,
+}
+
+impl Variation {
+    pub const ALL: Self = Self {
+        mic: true,
+        room: true,
+        excitation: true,
+        snr: true,
+    };
+
+    pub fn is_none(&self) -> bool {
+        *self == Self::default()
+    }
+}
+
+impl SynthParams {
+    /// These parameters with the parts `variation` names drawn at random: a microphone
+    /// (shelves of ±6 and ±9 dB, a peak of ±8 dB at 0.5–5 kHz), a room (reverberation 0.4–2.5×
+    /// as long, 0.6–1.6× as big, mixed 0.05–0.5), an excitation (solenoid, knuckle or
+    /// hammer) and the noise (scaled 0.25–4×, log-uniformly).
+    pub fn vary(mut self, variation: Variation, rng: &mut impl Rng) -> Self {
+        if variation.mic {
+            self.mic = MicResponse {
+                low_shelf_db: rng.gen_range(-6.0..6.0),
+                high_shelf_db: rng.gen_range(-9.0..9.0),
+                peak_hz: (rng.gen_range(500f32.ln()..5000f32.ln())).exp(),
+                peak_db: rng.gen_range(-8.0..8.0),
+            };
+        }
+        if variation.room {
+            self.room_decay = rng.gen_range(0.4..2.5);
+            self.room_size = rng.gen_range(0.6..1.6);
+            self.reverb = rng.gen_range(0.05..0.5);
+        }
+        if variation.excitation {
+            self.excitation = Excitation::ALL[rng.gen_range(0..Excitation::ALL.len())];
+        }
+        if variation.snr {
+            let factor = rng.gen_range(0.25f32.ln()..4f32.ln()).exp();
+            self.motor_rms *= factor;
+            self.ambient_rms *= factor;
+        }
+        self
     }
 }
 
@@ -175,7 +326,12 @@ pub fn synthesise(scene: TapScene, params: SynthParams, seed: u64) -> Recording 
             let shape = (std::f32::consts::PI * (k + 1) as f32 * position)
                 .sin()
                 .abs();
-            let amplitude = model.gain * model.brightness.powi(k as i32) * (0.2 + 0.8 * shape);
+            let contact = params
+                .excitation
+                .contact_hz()
+                .map_or(1.0, |corner| 1.0 / (1.0 + (hz / corner).powi(2)));
+            let amplitude =
+                model.gain * model.brightness.powi(k as i32) * (0.2 + 0.8 * shape) * contact;
             let tau = decay_s / (1.0 + 0.5 * k as f32);
             let phase = rng.gen_range(0.0..std::f32::consts::TAU);
             for (n, out) in dry[onset..].iter_mut().enumerate() {
@@ -200,24 +356,61 @@ pub fn synthesise(scene: TapScene, params: SynthParams, seed: u64) -> Recording 
             *out += model.roughness * 0.4 * envelope * low;
         }
     }
-    // The solenoid: a sharp click at the onset (every tap), and its plunger's return later.
-    for (at, gain) in [(onset, 0.12f32), (onset + (0.06 * rate) as usize, 0.04)] {
+    // The solenoid: a sharp click at the onset (every tap), and its plunger's return later; a
+    // hammer's own click is sharper and louder; a knuckle makes none.
+    let clicks: &[(usize, f32, f32)] = match params.excitation {
+        Excitation::Solenoid => &[
+            (onset, 0.12, 0.0006),
+            (onset + (0.06 * rate) as usize, 0.04, 0.0006),
+        ],
+        Excitation::Hammer => &[(onset, 0.2, 0.0003)],
+        Excitation::Knuckle => &[],
+    };
+    for &(at, gain, tau_s) in clicks {
         for n in 0..(0.003 * rate) as usize {
             if at + n >= len {
                 break;
             }
-            let envelope = (-(n as f32) / (0.0006 * rate)).exp();
+            let envelope = (-(n as f32) / (tau_s * rate)).exp();
             dry[at + n] += gain * envelope * rng.gen_range(-1.0f32..1.0);
         }
     }
-    let room = schroeder_reverb(&dry);
+    let room = schroeder_reverb(&dry, params.room_decay, params.room_size);
     let clean_front: Vec<f32> = dry
         .iter()
         .zip(&room)
         .map(|(d, r)| d + params.reverb * r)
         .collect();
+    let clean_front = if params.mic == MicResponse::FLAT {
+        clean_front
+    } else {
+        params.mic.apply(&clean_front)
+    };
 
     // Noise sources, and their paths to the two microphones.
+    let source = robot_noise(len, params.motor_rms, params.ambient_rms, &mut rng);
+    let noise_front = fir(&source, &NOISE_TO_FRONT);
+    let noise_rear = fir(&source, &NOISE_TO_REAR);
+    let leak: Vec<f32> = fir(&clean_front, &[0.0, 0.0, 0.0, 0.05]);
+    let front = clean_front
+        .iter()
+        .zip(&noise_front)
+        .map(|(c, n)| c + n)
+        .collect();
+    let rear = noise_rear.iter().zip(&leak).map(|(n, l)| n + l).collect();
+    Recording {
+        clip: Clip {
+            sample_rate_hz: CLIP_SAMPLE_RATE_HZ,
+            channels: vec![front, rear],
+        },
+        clean_front,
+    }
+}
+
+/// Robot noise at its source: the motor (six harmonics of a speed drawn from 80–150 Hz) at
+/// `motor_rms` plus low-passed broadband noise at `ambient_rms`, `len` samples at 22 050 Hz.
+pub fn robot_noise(len: usize, motor_rms: f32, ambient_rms: f32, rng: &mut impl Rng) -> Vec<f32> {
+    let rate = CLIP_SAMPLE_RATE_HZ as f32;
     let motor_hz = rng.gen_range(80.0f32..150.0);
     let motor_phase: Vec<f32> = (0..6)
         .map(|_| rng.gen_range(0.0..std::f32::consts::TAU))
@@ -240,27 +433,11 @@ pub fn synthesise(scene: TapScene, params: SynthParams, seed: u64) -> Recording 
             low + 0.2 * rng.gen_range(-1.0f32..1.0)
         })
         .collect();
-    let source: Vec<f32> = scale_to_rms(&motor, params.motor_rms)
+    scale_to_rms(&motor, motor_rms)
         .iter()
-        .zip(scale_to_rms(&ambient, params.ambient_rms))
+        .zip(scale_to_rms(&ambient, ambient_rms))
         .map(|(m, a)| m + a)
-        .collect();
-    let noise_front = fir(&source, &NOISE_TO_FRONT);
-    let noise_rear = fir(&source, &NOISE_TO_REAR);
-    let leak: Vec<f32> = fir(&clean_front, &[0.0, 0.0, 0.0, 0.05]);
-    let front = clean_front
-        .iter()
-        .zip(&noise_front)
-        .map(|(c, n)| c + n)
-        .collect();
-    let rear = noise_rear.iter().zip(&leak).map(|(n, l)| n + l).collect();
-    Recording {
-        clip: Clip {
-            sample_rate_hz: CLIP_SAMPLE_RATE_HZ,
-            channels: vec![front, rear],
-        },
-        clean_front,
-    }
+        .collect()
 }
 
 fn scale_to_rms(signal: &[f32], rms: f32) -> Vec<f32> {
@@ -288,16 +465,30 @@ fn fir(signal: &[f32], path: &[f32]) -> Vec<f32> {
 }
 
 /// Schroeder's reverberator: four parallel feedback combs, then two all-passes (a room of
-/// RT60 about 0.3 s at 22 050 Hz).
-fn schroeder_reverb(input: &[f32]) -> Vec<f32> {
+/// RT60 about 0.3 s at 22 050 Hz), its reverberation `decay` times as long and its delays
+/// `size` times as long.
+fn schroeder_reverb(input: &[f32], decay: f32, size: f32) -> Vec<f32> {
     let combs = [
         (1116usize, 0.77f32),
         (1188, 0.76),
         (1277, 0.75),
         (1356, 0.74),
     ];
+    let default_room = decay == 1.0 && size == 1.0;
     let mut wet = vec![0.0f32; input.len()];
     for (delay, feedback) in combs {
+        // A comb's feedback g over a delay of d samples decays 60 dB in -3 d / log10(g)
+        // samples: scaling both the delay and the time keeps g^(size / decay).
+        let (delay, feedback) = if default_room {
+            (delay, feedback)
+        } else {
+            let decay = decay.clamp(0.05, 20.0);
+            let size = size.clamp(0.1, 10.0);
+            (
+                ((delay as f32 * size).round() as usize).max(1),
+                feedback.powf(size / decay).min(0.98),
+            )
+        };
         let mut line = vec![0.0f32; input.len()];
         for n in 0..input.len() {
             let back = if n >= delay { line[n - delay] } else { 0.0 };
@@ -381,6 +572,7 @@ mod tests {
                     ambient_rms: 0.0,
                     reverb: 0.0,
                     onset_s: 0.1,
+                    ..SynthParams::default()
                 },
                 5,
             );
@@ -392,5 +584,102 @@ mod tests {
                 .count()
         };
         assert!(crossings(2.0) < crossings(0.5));
+    }
+
+    /// Energy of `signal` above `hz` (by a first-difference high-pass, crude but monotone).
+    fn high_energy(signal: &[f32]) -> f32 {
+        signal.windows(2).map(|w| (w[1] - w[0]).powi(2)).sum()
+    }
+
+    fn quiet(params: SynthParams) -> SynthParams {
+        SynthParams {
+            motor_rms: 0.0,
+            ambient_rms: 0.0,
+            ..params
+        }
+    }
+
+    #[test]
+    fn a_microphone_a_room_and_an_excitation_each_change_the_sound() {
+        let base = quiet(SynthParams::default());
+        let front =
+            |params: SynthParams| synthesise(scene(Material::Glass), params, 11).clean_front;
+        let plain = front(base);
+        let total = |s: &[f32]| s.iter().map(|v| v * v).sum::<f32>();
+        // A bright microphone boosts the highs.
+        let bright = front(SynthParams {
+            mic: MicResponse {
+                high_shelf_db: 9.0,
+                ..MicResponse::FLAT
+            },
+            ..base
+        });
+        assert!(high_energy(&bright) > 2.0 * high_energy(&plain));
+        // A knuckle excites the high modes far less than a hammer.
+        let knuckle = front(SynthParams {
+            excitation: Excitation::Knuckle,
+            ..base
+        });
+        let hammer = front(SynthParams {
+            excitation: Excitation::Hammer,
+            ..base
+        });
+        assert!(high_energy(&hammer) > 4.0 * high_energy(&knuckle));
+        // A longer room rings on after the tap.
+        let late = |s: &[f32]| total(&s[(0.6 * 22_050.0) as usize..]);
+        let cardboard =
+            |params: SynthParams| synthesise(scene(Material::Cardboard), params, 11).clean_front;
+        let long_room = cardboard(SynthParams {
+            room_decay: 2.5,
+            reverb: 0.3,
+            ..base
+        });
+        let short_room = cardboard(SynthParams {
+            room_decay: 0.4,
+            reverb: 0.3,
+            ..base
+        });
+        assert!(
+            late(&long_room) > 3.0 * late(&short_room),
+            "{} vs {}",
+            late(&long_room),
+            late(&short_room)
+        );
+        assert!(plain.iter().chain(&long_room).all(|s| s.is_finite()));
+    }
+
+    #[test]
+    fn vary_draws_only_the_parts_it_is_asked_to_under_a_seed() {
+        let base = SynthParams::default();
+        let mut rng = ChaCha8Rng::seed_from_u64(1);
+        let mic_only = base.vary(
+            Variation {
+                mic: true,
+                ..Variation::default()
+            },
+            &mut rng,
+        );
+        assert_ne!(mic_only.mic, base.mic);
+        assert_eq!(
+            (
+                mic_only.room_decay,
+                mic_only.reverb,
+                mic_only.excitation,
+                mic_only.motor_rms
+            ),
+            (
+                base.room_decay,
+                base.reverb,
+                base.excitation,
+                base.motor_rms
+            )
+        );
+        let all = |seed| base.vary(Variation::ALL, &mut ChaCha8Rng::seed_from_u64(seed));
+        assert_eq!(all(3), all(3));
+        assert_ne!(all(3), all(4));
+        assert_eq!(base.vary(Variation::default(), &mut rng), base);
+        let excitations: std::collections::BTreeSet<&str> =
+            (0..30).map(|seed| all(seed).excitation.name()).collect();
+        assert_eq!(excitations.len(), 3);
     }
 }

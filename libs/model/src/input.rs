@@ -8,7 +8,9 @@ use std::{
     path::{Path, PathBuf},
 };
 
-use tapmap_audio::{read_tap_recording, wav::check_clip, ChannelPick, Clip, Fitting, WavError};
+use tapmap_audio::{
+    read_tap_recording, wav::check_clip, ChannelPick, Clip, Fitting, TapRecording, WavError,
+};
 use tapmap_audio::{Nlms, NlmsParams};
 
 use crate::{metadata::FeatureSettings, Features, Mfcc, MfccError};
@@ -141,9 +143,15 @@ impl FeatureExtractor {
     /// The features of the recording in `path`, read and fitted the one way every command
     /// reads files, and what fitting it did.
     pub fn from_file(&self, path: &Path) -> Result<(Features, Fitting), InputError> {
-        let recording = read_tap_recording(path, self.channels)?;
+        let recording = self.read(path)?;
         let features = self.from_clip(path, &recording.clip)?;
         Ok((features, recording.fitting))
+    }
+
+    /// The recording in `path` read and fitted to one tap clip (front, and rear if any), as
+    /// [`FeatureExtractor::from_file`] reads it.
+    pub fn read(&self, path: &Path) -> Result<TapRecording, InputError> {
+        Ok(read_tap_recording(path, self.channels)?)
     }
 
     pub fn settings(&self) -> &FeatureSettings {

@@ -94,10 +94,24 @@ pub struct TrainingSummary {
     pub batch_size: usize,
     pub learning_rate: f64,
     pub seed: u64,
-    /// Accuracy on the held-out split at the end of training.
+    /// Accuracy on the held-out split of the model as written (the best epoch's).
     pub test_accuracy: f64,
     /// The tapmap version that trained it.
     pub trainer: String,
+    /// Augmented copies trained on besides the clips (0 for models from before augmentation).
+    #[serde(default)]
+    pub augmented_clips: usize,
+    /// Clips per class set aside from training to pick the best epoch (empty: none).
+    #[serde(default)]
+    pub validation_clips: Vec<usize>,
+    /// The epoch written (the best on the validation clips; the last without them).
+    #[serde(default)]
+    pub best_epoch: Option<usize>,
+    #[serde(default)]
+    pub validation_accuracy: Option<f64>,
+    /// The model it was fine-tuned from (its id), if any.
+    #[serde(default)]
+    pub init: Option<String>,
 }
 
 /// Everything a tapmap model file says about itself.
@@ -237,6 +251,11 @@ mod tests {
                 seed: 9,
                 test_accuracy: 0.5,
                 trainer: "test".into(),
+                augmented_clips: 28,
+                validation_clips: vec![1, 1],
+                best_epoch: Some(2),
+                validation_accuracy: Some(1.0),
+                init: None,
             },
         }
     }

@@ -110,3 +110,146 @@ impl TapCnn {
         self.dense.forward(x.reshape([batch, channels]))
     }
 }
+
+/// A model to start training from: its layers read out of its ONNX file, and its classes.
+#[derive(Debug, Clone)]
+pub struct InitModel {
+    /// Names the model in the new model's metadata (its id).
+    pub id: String,
+    pub classes: Vec<String>,
+    pub weights: tapmap_model::native::weights::SequentialWeights,
+}
+
+impl InitModel {
+    /// The standardisation the model was trained with (its input constants).
+    pub fn standardisation(&self, n_mfcc: usize) -> Result<Standardisation, String> {
+        let shift = self
+            .weights
+            .input_shift
+            .clone()
+            .ok_or("the model has no input standardisation (not a tapmap CNN)")?;
+        let scale = self
+            .weights
+            .input_scale
+            .clone()
+            .ok_or("the model has no input standardisation (not a tapmap CNN)")?;
+        if shift.len() != n_mfcc || scale.len() != n_mfcc {
+            return Err(format!(
+                "its standardisation has {} coefficients, the features {n_mfcc}",
+                shift.len()
+            ));
+        }
+        Ok(Standardisation {
+            mean: shift,
+            std: scale.iter().map(|s| 1.0 / s).collect(),
+        })
+    }
+}
+
+impl TapCnn {
+    /// The network of `init` with its convolutions as trained; the dense layer keeps the rows
+    /// of the classes both models have (by name) and starts fresh for the new ones.
+    pub fn from_init(
+        init: &InitModel,
+        classes: &[String],
+        n_mfcc: usize,
+        device: &Device,
+    ) -> Result<Self, String> {
+        let standardisation = init.standardisation(n_mfcc)?;
+        let mut model = Self::new(classes.len(), &standardisation, device);
+        let convs = [
+            &mut model.conv1,
+            &mut model.conv2,
+            &mut model.conv3,
+            &mut model.conv4,
+        ];
+        if init.weights.convs.len() != convs.len() {
+            return Err(format!(
+                "{} convolutions, the paper's CNN has {}",
+                init.weights.convs.len(),
+                convs.len()
+            ));
+        }
+        for (k, (conv, weights)) in convs.into_iter().zip(&init.weights.convs).enumerate() {
+            let shape = conv.weight.val().dims();
+            if shape != weights.shape {
+                return Err(format!(
+                    "convolution {} is {:?}, the paper's CNN has {shape:?}",
+                    k + 1,
+                    weights.shape
+                ));
+            }
+            conv.weight = Param::from_tensor(Tensor::<4>::from_data(
+                TensorData::new(weights.weight.clone(), shape),
+                device,
+            ));
+            if let (Some(bias), Some(values)) = (conv.bias.as_mut(), &weights.bias) {
+                *bias = Param::from_tensor(Tensor::<1>::from_data(
+                    TensorData::new(values.clone(), [values.len()]),
+                    device,
+                ));
+            }
+        }
+        let [dense] = &init.weights.dense[..] else {
+            return Err(format!(
+                "{} dense layers, the paper's CNN has one",
+                init.weights.dense.len()
+            ));
+        };
+        if dense.inputs != 128 || dense.outputs != init.classes.len() {
+            return Err(format!(
+                "a dense layer of {} × {} for {} classes",
+                dense.inputs,
+                dense.outputs,
+                init.classes.len()
+            ));
+        }
+        // Columns of the dense weights (one per class): the init model's where the class is
+        // one it knows, the fresh initialisation's otherwise.
+        let fresh_weight: Vec<f32> = model
+            .dense
+            .weight
+            .val()
+            .into_data()
+            .try_to_vec::<f32>()
+            .map_err(|e| format!("{e:?}"))?;
+        let fresh_bias: Vec<f32> = match &model.dense.bias {
+            Some(b) => b
+                .val()
+                .into_data()
+                .try_to_vec::<f32>()
+                .map_err(|e| format!("{e:?}"))?,
+            None => vec![0.0; classes.len()],
+        };
+        let n = classes.len();
+        let mut weight = fresh_weight;
+        let mut bias = fresh_bias;
+        for (new, class) in classes.iter().enumerate() {
+            if let Some(old) = init.classes.iter().position(|c| c == class) {
+                for i in 0..dense.inputs {
+                    weight[i * n + new] = dense.weight[i * dense.outputs + old];
+                }
+                if let Some(old_bias) = &dense.bias {
+                    bias[new] = old_bias[old];
+                }
+            }
+        }
+        model.dense.weight = Param::from_tensor(Tensor::<2>::from_data(
+            TensorData::new(weight, [dense.inputs, n]),
+            device,
+        ));
+        if let Some(b) = model.dense.bias.as_mut() {
+            *b = Param::from_tensor(Tensor::<1>::from_data(TensorData::new(bias, [n]), device));
+        }
+        Ok(model)
+    }
+
+    /// The input standardisation's fill value per coefficient (the training mean).
+    pub fn input_mean(&self) -> Vec<f32> {
+        self.mean
+            .val()
+            .into_data()
+            .try_to_vec::<f32>()
+            .unwrap_or_default()
+    }
+}

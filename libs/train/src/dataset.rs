@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 
 use rand::{seq::SliceRandom, SeedableRng};
 use rand_chacha::ChaCha8Rng;
+use tapmap_audio::Clip;
 use tapmap_model::{
     input::{FeatureExtractor, ReadingNotes},
     Features,
@@ -167,23 +168,116 @@ pub fn features_of(
 pub fn features_and_notes_of(
     extractor: &FeatureExtractor,
     examples: &[Example],
-    mut progress: impl FnMut(),
+    progress: impl FnMut(),
 ) -> Result<(FeatureSet, ReadingNotes), TrainError> {
-    // Every core reads and featurises its share of the files; the results come back in the
-    // examples' order, and the first unusable file (in that order) is the error.
+    let results = parallel_map(
+        examples,
+        |_, example| extractor.from_file(&example.path).map_err(TrainError::from),
+        progress,
+    );
+    let mut features = Vec::with_capacity(examples.len());
+    let mut notes = ReadingNotes::default();
+    for (result, example) in results.into_iter().zip(examples) {
+        let (one, fitting) = result?;
+        notes.add(&example.path, &fitting);
+        features.push(one);
+    }
+    let labels = examples.iter().map(|example| example.class).collect();
+    Ok((FeatureSet { features, labels }, notes))
+}
+
+/// The recordings of `examples`, read and fitted to one tap clip each (what augmentation
+/// starts from), with what reading them did.
+pub fn clips_of(
+    extractor: &FeatureExtractor,
+    examples: &[Example],
+    progress: impl FnMut(),
+) -> Result<(Vec<Clip>, ReadingNotes), TrainError> {
+    let results = parallel_map(
+        examples,
+        |_, example| extractor.read(&example.path).map_err(TrainError::from),
+        progress,
+    );
+    let mut clips = Vec::with_capacity(examples.len());
+    let mut notes = ReadingNotes::default();
+    for (result, example) in results.into_iter().zip(examples) {
+        let recording = result?;
+        notes.add(&example.path, &recording.fitting);
+        clips.push(recording.clip);
+    }
+    Ok((clips, notes))
+}
+
+/// The features of fitted clips; `names` (one per clip) name them in errors.
+pub fn features_of_clips(
+    extractor: &FeatureExtractor,
+    clips: &[(Clip, usize)],
+    names: impl Fn(usize) -> PathBuf + Sync,
+    progress: impl FnMut(),
+) -> Result<FeatureSet, TrainError> {
+    let results = parallel_map(
+        clips,
+        |i, (clip, _)| {
+            extractor
+                .from_clip(&names(i), clip)
+                .map_err(TrainError::from)
+        },
+        progress,
+    );
+    let features = results.into_iter().collect::<Result<Vec<_>, _>>()?;
+    let labels = clips.iter().map(|(_, label)| *label).collect();
+    Ok(FeatureSet { features, labels })
+}
+
+/// Splits `examples` into training and validation examples: `share` of each class (rounded)
+/// by `seed`, but never a class's last two, so a class of two clips trains on both.
+pub fn split_validation(
+    examples: &[Example],
+    share: f64,
+    seed: u64,
+) -> (Vec<Example>, Vec<Example>) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ 0x7661_6c69);
+    let classes = examples.iter().map(|e| e.class).max().map_or(0, |c| c + 1);
+    let mut train = Vec::new();
+    let mut validation = Vec::new();
+    for class in 0..classes {
+        let mut of_class: Vec<Example> = examples
+            .iter()
+            .filter(|e| e.class == class)
+            .cloned()
+            .collect();
+        let wanted = (of_class.len() as f64 * share.clamp(0.0, 1.0)).round() as usize;
+        let n_validation = if of_class.len() >= 3 {
+            wanted.min(of_class.len() - 2)
+        } else {
+            0
+        };
+        of_class.shuffle(&mut rng);
+        validation.extend(of_class.drain(..n_validation));
+        train.extend(of_class);
+    }
+    (train, validation)
+}
+
+/// `f` over every item on every core, results in the items' order; `progress` is called as
+/// each one finishes.
+pub fn parallel_map<T: Sync, R: Send>(
+    items: &[T],
+    f: impl Fn(usize, &T) -> R + Sync,
+    mut progress: impl FnMut(),
+) -> Vec<R> {
     let workers = std::thread::available_parallelism()
         .map_or(1, |n| n.get())
-        .min(examples.len().max(1));
-    let mut results: Vec<Option<Result<(Features, tapmap_audio::Fitting), TrainError>>> =
-        (0..examples.len()).map(|_| None).collect();
+        .min(items.len().max(1));
+    let mut results: Vec<Option<R>> = (0..items.len()).map(|_| None).collect();
     std::thread::scope(|scope| {
         let (sender, receiver) = std::sync::mpsc::channel();
         for worker in 0..workers {
             let sender = sender.clone();
+            let f = &f;
             scope.spawn(move || {
-                for (index, example) in examples.iter().enumerate().skip(worker).step_by(workers) {
-                    let result = extractor.from_file(&example.path).map_err(TrainError::from);
-                    if sender.send((index, result)).is_err() {
+                for (index, item) in items.iter().enumerate().skip(worker).step_by(workers) {
+                    if sender.send((index, f(index, item))).is_err() {
                         return;
                     }
                 }
@@ -195,18 +289,37 @@ pub fn features_and_notes_of(
             progress();
         }
     });
-    let mut features = Vec::with_capacity(examples.len());
-    let mut notes = ReadingNotes::default();
-    for (result, example) in results.into_iter().zip(examples) {
-        match result {
-            Some(result) => {
-                let (one, fitting) = result?;
-                notes.add(&example.path, &fitting);
-                features.push(one);
-            }
-            None => unreachable!("every example is featurised by one worker"),
-        }
+    results
+        .into_iter()
+        .map(|r| r.expect("every item is mapped by one worker"))
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn validation_takes_its_share_of_each_class_but_never_a_class_s_last_two() {
+        let examples: Vec<Example> = [(0, 10), (1, 3), (2, 2), (3, 1)]
+            .iter()
+            .flat_map(|&(class, n)| {
+                (0..n).map(move |i| Example {
+                    path: format!("{class}/{i}.wav").into(),
+                    class,
+                })
+            })
+            .collect();
+        let (train, validation) = split_validation(&examples, 0.2, 1);
+        let count = |set: &[Example], class| set.iter().filter(|e| e.class == class).count();
+        assert_eq!(
+            [0, 1, 2, 3].map(|c| count(&validation, c)),
+            [2, 1, 0, 0],
+            "{validation:?}"
+        );
+        assert_eq!(train.len() + validation.len(), examples.len());
+        assert_eq!(split_validation(&examples, 0.2, 1), (train, validation));
+        let (all, none) = split_validation(&examples, 0.0, 1);
+        assert_eq!((all.len(), none.len()), (examples.len(), 0));
     }
-    let labels = examples.iter().map(|example| example.class).collect();
-    Ok((FeatureSet { features, labels }, notes))
 }

@@ -2,15 +2,17 @@
 //! recordings: [`dataset`] (a folder of `<class>/*.wav`), the paper's CNN ([`cnn`], trained by
 //! [`train`] and exported to ONNX), the SVM baseline ([`svm`]) and the scores ([`eval`]).
 
+pub mod augment;
 pub mod cnn;
 pub mod dataset;
 pub mod eval;
 pub mod svm;
 pub mod train;
 
+pub use cnn::InitModel;
 pub use dataset::{DataSet, Example, FeatureSet};
 pub use eval::Evaluation;
-pub use train::{train, EpochReport, TrainParams, Trained};
+pub use train::{train, EpochReport, TrainParams, Trained, TrainingSets, FINE_TUNE_LEARNING_RATE};
 
 #[derive(Debug, thiserror::Error)]
 pub enum TrainError {

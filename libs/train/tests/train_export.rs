@@ -12,7 +12,7 @@ use tapmap_model::{
     inference::softmax, input::FeatureExtractor, metadata::read_metadata, Backend, CnnModel,
     FeatureSettings,
 };
-use tapmap_train::{dataset, svm::SvmClassifier, DataSet, TrainParams};
+use tapmap_train::{dataset, svm::SvmClassifier, DataSet, FeatureSet, TrainParams, TrainingSets};
 
 const CLASSES: [Material; 3] = [Material::Metal, Material::Cardboard, Material::Empty];
 
@@ -54,13 +54,24 @@ fn a_small_cnn_trains_exports_and_runs_the_same_on_every_engine() {
         batch_size: 8,
         learning_rate: 2e-3,
         seed: 11,
+        ..TrainParams::default()
+    };
+    let none = FeatureSet {
+        features: Vec::new(),
+        labels: Vec::new(),
+    };
+    let sets = TrainingSets {
+        train: &train,
+        augmented: &none,
+        validation: &none,
+        test: &test,
     };
     let mut epochs = Vec::new();
     let trained = tapmap_train::train(
         &data.classes,
         settings,
-        &train,
-        &test,
+        sets,
+        None,
         &params,
         "small",
         || {},
@@ -112,8 +123,8 @@ fn a_small_cnn_trains_exports_and_runs_the_same_on_every_engine() {
     let again = tapmap_train::train(
         &data.classes,
         settings,
-        &train,
-        &test,
+        sets,
+        None,
         &params,
         "small",
         || {},

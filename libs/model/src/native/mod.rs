@@ -15,6 +15,7 @@
 //! model and on random networks; `tools/tap_speed.py` checks it against ONNX Runtime.
 
 mod onnx;
+pub mod weights;
 
 use std::collections::HashMap;
 
@@ -679,42 +680,11 @@ impl Compiler {
         if x.shape.len() != 2 {
             return Err(format!("{} of a {}-D input", node.op_type, x.shape.len()));
         }
-        if gemm && int_attribute(node, "transA", 0) != 0 {
-            return Err("Gemm with transA".into());
-        }
-        let b = self.constant(self.input_of(node, 1)?)?.clone();
-        let [b_rows, b_cols] = match b.shape[..] {
-            [r, c] => [r, c],
-            _ => return Err(format!("weights of shape {:?}", b.shape)),
-        };
-        let trans_b = gemm && int_attribute(node, "transB", 0) != 0;
-        let (k, n) = if trans_b {
-            (b_cols, b_rows)
-        } else {
-            (b_rows, b_cols)
-        };
+        let b = self.constant(self.input_of(node, 1)?)?;
+        let (k, n, weights) = dense_matrix(node, b)?;
         let m = x.shape[0];
-        if k == 0 || n == 0 {
-            return Err(format!("weights of shape {:?}", b.shape));
-        }
         if x.shape[1] != k {
             return Err(format!("{:?} × {:?}", x.shape, b.shape));
-        }
-        let alpha = if gemm {
-            float_attribute(node, "alpha", 1.0)
-        } else {
-            1.0
-        };
-        let mut weights = vec![0.0f32; k * n];
-        for row in 0..k {
-            for col in 0..n {
-                let value = if trans_b {
-                    b.data[col * k + row]
-                } else {
-                    b.data[row * n + col]
-                };
-                weights[row * n + col] = alpha * value;
-            }
         }
         let bias = match node.input.get(2).filter(|name| gemm && !name.is_empty()) {
             Some(name) => {
@@ -740,6 +710,44 @@ impl Compiler {
         };
         self.push(node, op, x.value, vec![m, n])
     }
+}
+
+/// MatMul's or Gemm's constant B as `[k, n]` row-major (`transB` undone, `alpha` applied).
+fn dense_matrix(node: &NodeProto, b: &Tensor) -> Result<(usize, usize, Vec<f32>), String> {
+    let gemm = node.op_type == "Gemm";
+    if gemm && int_attribute(node, "transA", 0) != 0 {
+        return Err("Gemm with transA".into());
+    }
+    let [b_rows, b_cols] = match b.shape[..] {
+        [r, c] => [r, c],
+        _ => return Err(format!("weights of shape {:?}", b.shape)),
+    };
+    let trans_b = gemm && int_attribute(node, "transB", 0) != 0;
+    let (k, n) = if trans_b {
+        (b_cols, b_rows)
+    } else {
+        (b_rows, b_cols)
+    };
+    if k == 0 || n == 0 {
+        return Err(format!("weights of shape {:?}", b.shape));
+    }
+    let alpha = if gemm {
+        float_attribute(node, "alpha", 1.0)
+    } else {
+        1.0
+    };
+    let mut weights = vec![0.0f32; k * n];
+    for row in 0..k {
+        for col in 0..n {
+            let value = if trans_b {
+                b.data[col * k + row]
+            } else {
+                b.data[row * n + col]
+            };
+            weights[row * n + col] = alpha * value;
+        }
+    }
+    Ok((k, n, weights))
 }
 
 fn four(shape: &[usize]) -> Result<[usize; 4], String> {
