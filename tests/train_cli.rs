@@ -447,6 +447,8 @@ fn collect_records_a_labelled_set_and_fine_tuning_starts_from_the_shipped_model(
         "--data",
         s(&set.join("test")),
         "--json",
+        "--png",
+        s(&dir.path().join("tuned-test.png")),
     ]);
     let report: serde_json::Value = serde_json::from_str(&json).unwrap();
     // Three materials the shipped model knows: starting from it, a few epochs keep them apart.
