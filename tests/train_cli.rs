@@ -57,6 +57,8 @@ fn train_eval_and_classify_work_end_to_end_with_json_for_scripts() {
         "3",
         "--batch-size",
         "8",
+        "--init",
+        "none",
     ]);
     assert!(out.contains("epoch   3/3"), "{out}");
     assert!(model.is_file());
@@ -64,7 +66,8 @@ fn train_eval_and_classify_work_end_to_end_with_json_for_scripts() {
     let card = std::fs::read_to_string(dir.path().join("small.card.md")).unwrap();
     for needle in [
         "| metal |",
-        "3 epochs, batch 8",
+        "3 epochs, batch 8, learning rate 0.001",
+        "started from: random weights",
         "### The SVM baseline",
         "precision  recall",
         "![confusion](small.confusion.png)",
@@ -421,8 +424,7 @@ fn collect_records_a_labelled_set_and_fine_tuning_starts_from_the_shipped_model(
         s(&set),
         "--out",
         s(&model),
-        "--init",
-        "default",
+        // Fine-tuning from the built-in model is the default.
         "--epochs",
         "3",
         "--augment",

@@ -40,6 +40,10 @@ pub struct SynthArgs {
     /// (what --vary names is still drawn per clip).
     #[arg(long)]
     pub robot: Option<u64>,
+    /// Share of the clips written mono (the front microphone only, as a phone records), so
+    /// a model learns taps without the denoiser too.
+    #[arg(long, default_value_t = 0.0)]
+    pub mono_share: f64,
 }
 
 fn parse_variation(text: &str) -> Result<Variation, String> {
@@ -66,6 +70,9 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
         if !(value.is_finite() && value >= 0.0) {
             bail!("{name} must be a non-negative number, not {value}");
         }
+    }
+    if !(0.0..=1.0).contains(&args.mono_share) {
+        bail!("--mono-share must lie in 0..=1, not {}", args.mono_share);
     }
     if !(args.noise_spread.is_finite() && args.noise_spread >= 1.0) {
         bail!(
@@ -117,7 +124,10 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
             if !vary.is_none() {
                 clip_params = clip_params.vary(vary, &mut rng);
             }
-            let recording = synthesise(scene, clip_params, rng.gen());
+            let mut recording = synthesise(scene, clip_params, rng.gen());
+            if args.mono_share > 0.0 && rng.gen_bool(args.mono_share) {
+                recording.clip.channels.truncate(1);
+            }
             let path = folder.join(format!("{}_{i:04}.wav", material.name()));
             write_wav(&path, &recording.clip)?;
         }

@@ -25,7 +25,7 @@ pub struct TrainArgs {
     pub epochs: usize,
     #[arg(long, default_value_t = TrainParams::default().batch_size)]
     pub batch_size: usize,
-    /// Adam's initial learning rate (default 1e-3; 3e-4 with --init).
+    /// Adam's initial learning rate (default 3e-4 when fine-tuning, 1e-3 from `--init none`).
     #[arg(long)]
     pub learning_rate: Option<f64>,
     /// Seed of the split, the initial weights and the batch order.
@@ -36,10 +36,12 @@ pub struct TrainArgs {
     pub no_denoise: bool,
     #[command(flatten)]
     pub channels: crate::channels::ChannelArgs,
-    /// Start from a trained model's weights (fine-tuning): an .onnx file, or `default` for
-    /// the built-in model. Classes it knows keep their outputs; new ones start fresh.
-    #[arg(long)]
-    pub init: Option<String>,
+    /// The weights to start from: `default` (the built-in model: fine-tuning, which small
+    /// sets of real recordings need), another .onnx file, or `none` (random weights, as the
+    /// shipped model was trained). Classes the model knows keep their outputs; new ones start
+    /// fresh.
+    #[arg(long, default_value = "default")]
+    pub init: String,
     /// Augmented copies of each training clip (gain, shift, speed, noise): a number, or
     /// `auto` (about 2 000 examples an epoch, at most 8 copies; 0: none).
     #[arg(long, default_value = "auto", value_parser = parse_copies)]
@@ -146,7 +148,10 @@ fn noise_bank(paths: &[PathBuf]) -> anyhow::Result<NoiseBank> {
 
 pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
     let data = DataSet::open(&args.data, args.seed)?;
-    let init = args.init.as_deref().map(init_model).transpose()?;
+    let init = match args.init.as_str() {
+        "none" => None,
+        name => Some(init_model(name)?),
+    };
     let paper = FeatureSettings {
         denoise: !args.no_denoise,
         ..FeatureSettings::paper()
@@ -161,7 +166,7 @@ pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
             {
                 anyhow::bail!(
                     "--init {}: its features ({} MFCC × {} frames) are not the ones tapmap trains on",
-                    args.init.as_deref().unwrap_or_default(),
+                    args.init,
                     init_settings.mfcc.n_mfcc,
                     init_settings.frames
                 );
