@@ -468,3 +468,40 @@ fn collect_records_a_labelled_set_and_fine_tuning_starts_from_the_shipped_model(
     ]);
     assert!(error.contains("wood_0007.wav"), "{error}");
 }
+
+#[test]
+fn the_shipped_model_holds_on_another_robots_mono_recordings() {
+    // Another microphone, room and excitation (robot 11), mono, so no denoiser: the model
+    // before the wider synthesis got 39 % of these, the shipped one 80 %.
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("robot11");
+    let out = ok(&[
+        "synth",
+        "--out",
+        s(&data),
+        "--per-class",
+        "8",
+        "--seed",
+        "32",
+        "--robot",
+        "11",
+        "--mono-share",
+        "1",
+        "--noise-spread",
+        "2",
+    ]);
+    assert!(out.contains("robot 11: "), "{out}");
+    let clip = tapmap_audio::read_wav(&data.join("wood/wood_0000.wav")).unwrap();
+    assert_eq!(clip.channels.len(), 1);
+    let json = ok(&[
+        "eval",
+        "--data",
+        s(&data),
+        "--json",
+        "--png",
+        s(&dir.path().join("c.png")),
+    ]);
+    let report: serde_json::Value = serde_json::from_str(&json).unwrap();
+    let accuracy = report["accuracy"].as_f64().unwrap();
+    assert!(accuracy >= 0.65, "{report:#}");
+}

@@ -64,8 +64,7 @@ pub(crate) fn verdict(cnn: &Evaluation, svm: &Evaluation) -> (&'static str, Stri
         (
             "svm",
             format!(
-                "The SVM baseline is better on these clips: {s:.1} % against the CNN's {c:.1} % \
-                 (with few clips per class it often is; more clips help the CNN)."
+                "The SVM baseline is better on these clips: {s:.1} % against the CNN's {c:.1} %."
             ),
         )
     }

@@ -93,6 +93,18 @@ pub fn run(args: &SynthArgs) -> anyhow::Result<()> {
             ..Variation::ALL
         };
         params = params.vary(recorder, &mut ChaCha8Rng::seed_from_u64(robot));
+        let mic = params.mic;
+        println!(
+            "robot {robot}: {} excitation; microphone low shelf {:+.1} dB, high shelf {:+.1} dB, peak {:+.1} dB at {:.0} Hz; room {:.2}× as long, {:.2}× as big, mix {:.2}",
+            params.excitation.name(),
+            mic.low_shelf_db,
+            mic.high_shelf_db,
+            mic.peak_db,
+            mic.peak_hz,
+            params.room_decay,
+            params.room_size,
+            params.reverb
+        );
     }
     let vary = args
         .vary
