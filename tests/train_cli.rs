@@ -429,8 +429,12 @@ fn collect_records_a_labelled_set_and_fine_tuning_starts_from_the_shipped_model(
         "3",
         "--augment",
         "2",
+        // Recorded noise to mix in: any recordings will do.
+        "--noise",
+        s(&extra.join("wood")),
     ]);
     assert!(out.contains("augmented: 2 copies"), "{out}");
+    assert!(out.contains("noise: recorded"), "{out}");
     assert!(out.contains("(best)"), "{out}");
     let card = std::fs::read_to_string(dir.path().join("tuned.card.md")).unwrap();
     for needle in [
