@@ -272,3 +272,48 @@ async fn without_access_control_the_same_commands_would_arrive() {
     assert_eq!(reached.goals, 1);
     assert_eq!(reached.tap_requests, 2);
 }
+
+/// `tapmap status` against `endpoint` with `extra` arguments: (success, stderr).
+async fn status(endpoint: &str, extra: &[String]) -> (bool, String) {
+    let mut command = std::process::Command::new(env!("CARGO_BIN_EXE_tapmap"));
+    command
+        .args(["status", "--connect", endpoint])
+        .args(extra)
+        .env_remove("RUST_LOG");
+    let output = tokio::task::spawn_blocking(move || command.output())
+        .await
+        .unwrap()
+        .expect("cannot run tapmap");
+    (
+        output.status.success(),
+        String::from_utf8_lossy(&output.stderr).into_owned(),
+    )
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_refused_login_is_told_apart_from_a_missing_router() {
+    let net = topology(true).await;
+    // No login at all against the base station's router, which requires one.
+    let (ok, stderr) = status(&net.base_endpoint, &[]).await;
+    assert!(!ok);
+    assert!(
+        stderr.contains("is running but refused this session") && stderr.contains("--zenoh-config"),
+        "{stderr}"
+    );
+    assert!(!stderr.contains("is `tapmap up` running"), "{stderr}");
+    // One line, not a screen of transport warnings.
+    assert_eq!(stderr.trim().lines().count(), 1, "{stderr}");
+    // With the operator's config (and this test's endpoint on top) it logs in.
+    let operator = [
+        "--zenoh-config".to_string(),
+        deploy_file("operator.json5").display().to_string(),
+    ];
+    let (ok, stderr) = status(&net.base_endpoint, &operator).await;
+    assert!(ok, "{stderr}");
+    // Nobody listening is the other error.
+    let nobody = format!("tcp/127.0.0.1:{}", free_loopback_port());
+    let (ok, stderr) = status(&nobody, &[]).await;
+    assert!(!ok);
+    assert!(stderr.contains("nothing listens there"), "{stderr}");
+    assert!(stderr.contains("is `tapmap up` running"), "{stderr}");
+}

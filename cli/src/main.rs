@@ -8,7 +8,10 @@ use tapmap::cli::{Cli, Command, MapCommand};
 
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
-    tapmap_runtime::init_tracing();
+    match cli.command {
+        Command::Status { .. } | Command::Map { .. } => tapmap_runtime::init_tracing_for_command(),
+        _ => tapmap_runtime::init_tracing(),
+    }
     let runtime = match tokio::runtime::Runtime::new() {
         Ok(runtime) => runtime,
         Err(err) => {

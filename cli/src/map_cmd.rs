@@ -12,9 +12,8 @@ const TIMEOUT: Duration = Duration::from_secs(10);
 
 async fn connect(common: &CommonArgs) -> anyhow::Result<(Session, Keys)> {
     let keys = common.keys()?;
-    let session = tapmap_runtime::open_session(common)
-        .await
-        .context("cannot reach the tapmap router (is `tapmap up` running?)")?;
+    // Its error says whether no router listens or a router refused the login.
+    let session = tapmap_runtime::open_session(common).await?;
     Ok((session, keys))
 }
 

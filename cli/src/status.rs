@@ -2,7 +2,6 @@
 
 use std::time::Duration;
 
-use anyhow::Context;
 use serde::Serialize;
 use tapmap_runtime::{typed, CommonArgs};
 use tapmap_schemas::{Keys, ServiceStatus};
@@ -78,9 +77,8 @@ pub async fn collect(
 
 pub async fn print(common: &CommonArgs, json: bool) -> anyhow::Result<()> {
     let keys = common.keys()?;
-    let session = tapmap_runtime::open_session(common)
-        .await
-        .context("cannot reach the tapmap router (is `tapmap up` running?)")?;
+    // Its error says whether no router listens or a router refused the login.
+    let session = tapmap_runtime::open_session(common).await?;
     let report = collect(&session, &keys, &common.robot_id).await?;
     session.close().await.ok();
     if json {

@@ -7,6 +7,14 @@ pub enum RuntimeError {
     Zenoh(#[source] zenoh::Error),
     #[error("zenoh configuration: {0}")]
     Config(String),
+    #[error("cannot reach the tapmap router at {endpoints}: nothing listens there (is `tapmap up` running?) [{reason}]")]
+    NoRouter { endpoints: String, reason: String },
+    #[error("the router at {endpoints} is running but refused this session (--zenoh-config: {config}): the login (user and password) or TLS setting is wrong or missing; pass the client config the deployment gave you, e.g. `--zenoh-config deploy/zenoh/operator.json5` with its user and password [{reason}]")]
+    RouterRefused {
+        endpoints: String,
+        config: String,
+        reason: String,
+    },
     #[error(transparent)]
     Key(#[from] KeyError),
     /// (The decode error is part of the message, not a `source`, so that a refusal sent back

@@ -24,7 +24,7 @@ pub use service::{deliver_until_acked, RetryPolicy, StatusReporter};
 pub use session::{open_session, zenoh_config};
 pub use shutdown::shutdown_on_signals;
 pub use stage::{run_stage, Stage, Work};
-pub use telemetry::init_tracing;
+pub use telemetry::{init_tracing, init_tracing_for_command};
 
 pub use tokio_util::sync::CancellationToken;
 pub use zenoh::Session;
