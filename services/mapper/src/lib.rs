@@ -108,6 +108,10 @@ struct Mapper {
     updates: TypedPublisher<MaterialMapUpdate>,
     duplicates: u64,
     clips: u64,
+    /// Why the database cannot be written now (disk full, read-only), while it cannot.
+    write_failure: Option<String>,
+    /// What the start's integrity check found wrong (empty: nothing).
+    integrity_problems: Vec<String>,
 }
 
 /// Serves the material map until `shutdown` fires.
@@ -125,6 +129,17 @@ pub async fn run(
         return replica::run(session, keys, args, site, store, shutdown).await;
     }
     let (map, grid, clips) = load(&store, args.fusion_tolerance_m).await?;
+    let integrity_problems = with_store(&store, |store| store.integrity_problems()).await?;
+    if integrity_problems.is_empty() {
+        tracing::info!("database integrity check of {}: ok", args.db.display());
+    } else {
+        tracing::error!(
+            "database integrity check of {}: {} problem(s), first: {}",
+            args.db.display(),
+            integrity_problems.len(),
+            integrity_problems[0]
+        );
+    }
     tracing::info!(
         "material map at {}: {} observations, {} segments, {} clips, grid {}",
         args.db.display(),
@@ -156,9 +171,12 @@ pub async fn run(
         updates,
         duplicates: 0,
         clips,
+        write_failure: None,
+        integrity_problems,
     };
     let status = StatusReporter::start(&session, &keys, SERVICE).await?;
     mapper.report(&status);
+    mapper.report_health(&status).await;
     status.publish().await;
 
     let mut flush =
@@ -167,8 +185,13 @@ pub async fn run(
         tokio::select! {
             _ = shutdown.cancelled() => break,
             Some(query) = observation_queries.recv() => {
+                let failing = mapper.write_failure.is_some();
                 mapper.on_observation(query).await;
                 mapper.report(&status);
+                if failing != mapper.write_failure.is_some() {
+                    mapper.report_health(&status).await;
+                    status.publish().await;
+                }
             }
             Some(query) = map_queries.recv() => {
                 if let Err(err) = query.reply(mapper.map.map()).await {
@@ -201,6 +224,35 @@ pub async fn run(
 }
 
 impl Mapper {
+    /// `Degraded` with the reason while the database cannot be written or failed its check at
+    /// start; `Ready` otherwise.
+    async fn report_health(&self, status: &StatusReporter) {
+        match (&self.write_failure, self.integrity_problems.first()) {
+            (Some(reason), _) => {
+                status
+                    .set_state(
+                        ServiceState::Degraded,
+                        format!(
+                            "cannot write the database ({reason}): observations are not acknowledged, so their senders retry"
+                        ),
+                    )
+                    .await
+            }
+            (None, Some(first)) => {
+                status
+                    .set_state(
+                        ServiceState::Degraded,
+                        format!(
+                            "the database failed its integrity check at start ({} problem(s), first: {first})",
+                            self.integrity_problems.len()
+                        ),
+                    )
+                    .await
+            }
+            (None, None) => status.set_state(ServiceState::Ready, "").await,
+        }
+    }
+
     fn report(&self, status: &StatusReporter) {
         let map = self.map.map();
         status.set_counter("observations", map.observations.len() as u64);
@@ -240,11 +292,22 @@ impl Mapper {
         {
             Ok(stored) => stored,
             Err(err) => {
-                // No reply: the sender times out and retries, by which time the disk may be back.
-                tracing::error!("cannot store observation {}: {err}", observation.tap_id());
+                // No reply (a refusal would be final for the sender): it times out and
+                // retries, by which time the disk may be back. Said once per failing spell.
+                let reason = err.to_string();
+                if self.write_failure.as_deref() != Some(reason.as_str()) {
+                    tracing::error!(
+                        "cannot store observation {}: {reason}; not acknowledging observations until the database can be written",
+                        observation.tap_id()
+                    );
+                }
+                self.write_failure = Some(reason);
                 return;
             }
         };
+        if let Some(reason) = self.write_failure.take() {
+            tracing::info!("the database can be written again (it could not: {reason})");
+        }
         if stored.duplicate {
             self.duplicates += 1;
             tracing::debug!(

@@ -85,6 +85,20 @@ impl Store {
         Ok(Self { connection })
     }
 
+    /// SQLite's `quick_check`: the problems it finds in the database file (none: it is sound).
+    pub fn integrity_problems(&self) -> Result<Vec<String>, StoreError> {
+        let mut statement = self.connection.prepare("PRAGMA quick_check")?;
+        let rows = statement.query_map([], |row| row.get::<_, String>(0))?;
+        let mut problems = Vec::new();
+        for row in rows {
+            let row = row?;
+            if row != "ok" {
+                problems.push(row);
+            }
+        }
+        Ok(problems)
+    }
+
     /// Stores an observation once per tap id; a repeat returns the first one's sequence number.
     pub fn insert_observation(
         &mut self,

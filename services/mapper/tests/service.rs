@@ -382,3 +382,121 @@ async fn a_follower_catches_up_when_the_mapper_comes_back_and_gets_each_update_a
     );
     mapper.stop().await;
 }
+
+/// A tmpfs of `size` at `path` (needs root, as CI has); None where mounting is not allowed.
+fn small_filesystem(path: &std::path::Path, size: &str) -> Option<Unmount> {
+    std::fs::create_dir_all(path).unwrap();
+    let status = std::process::Command::new("mount")
+        .args(["-t", "tmpfs", "-o", &format!("size={size}"), "tmpfs"])
+        .arg(path)
+        .status()
+        .ok()?;
+    status.success().then(|| Unmount(path.to_path_buf()))
+}
+
+struct Unmount(std::path::PathBuf);
+
+impl Drop for Unmount {
+    fn drop(&mut self) {
+        let _ = std::process::Command::new("umount")
+            .arg("-l")
+            .arg(&self.0)
+            .status();
+    }
+}
+
+async fn mapper_state(client: &Session, keys: &Keys) -> Option<ServiceStatus> {
+    typed::get::<ServiceStatus>(client, &keys.status("mapper").unwrap(), WAIT)
+        .await
+        .ok()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_full_disk_loses_nothing_and_the_status_says_why() {
+    let dir = tempfile::tempdir().unwrap();
+    let small = dir.path().join("small");
+    let Some(_mounted) = small_filesystem(&small, "512k") else {
+        eprintln!("skipped: cannot mount a tmpfs here (needs root, as CI has)");
+        return;
+    };
+    let (router, endpoint) = loopback_router().await.unwrap();
+    let client = loopback_client(&endpoint).await.unwrap();
+    let keys = Keys::new("full").unwrap();
+    let mapper = start_mapper(&router, &keys, small.join("m.sqlite")).await;
+    let shutdown = CancellationToken::new();
+    let policy = RetryPolicy {
+        attempt_timeout: Duration::from_millis(400),
+        ..RetryPolicy::default()
+    };
+    let first = send_observation(
+        &client,
+        &keys,
+        &observation(1, 1.0, Material::Metal),
+        policy,
+        &shutdown,
+    )
+    .await
+    .unwrap();
+    assert_eq!(first.seq, 1);
+
+    // Fill the disk to the last byte.
+    let filler = small.join("filler");
+    {
+        use std::io::Write;
+        let mut file = std::fs::File::create(&filler).unwrap();
+        let block = vec![0u8; 4096];
+        while file.write_all(&block).is_ok() {}
+        let _ = file.sync_all();
+    }
+    let sending = tokio::spawn({
+        let (client, keys, shutdown) = (client.clone(), keys.clone(), shutdown.clone());
+        async move {
+            let mut acks = Vec::new();
+            for n in 2..=4 {
+                let x = n as f64;
+                acks.push(
+                    send_observation(
+                        &client,
+                        &keys,
+                        &observation(n, x, Material::Wood),
+                        policy,
+                        &shutdown,
+                    )
+                    .await,
+                );
+            }
+            acks
+        }
+    });
+    // The mapper says it cannot write, and why; nothing is acknowledged meanwhile.
+    let deadline = tokio::time::Instant::now() + WAIT;
+    let degraded = loop {
+        match mapper_state(&client, &keys).await {
+            Some(status) if status.state == ServiceState::Degraded => break status,
+            _ if tokio::time::Instant::now() > deadline => panic!("the mapper never said Degraded"),
+            _ => tokio::time::sleep(Duration::from_millis(100)).await,
+        }
+    };
+    assert!(
+        degraded.detail.contains("cannot write the database"),
+        "{degraded:?}"
+    );
+    assert!(!sending.is_finished());
+
+    // Space comes back: every observation is stored, once, in order.
+    std::fs::remove_file(&filler).unwrap();
+    let acks = tokio::time::timeout(WAIT, sending).await.unwrap().unwrap();
+    let seqs: Vec<u64> = acks.into_iter().map(|ack| ack.unwrap().seq).collect();
+    assert_eq!(seqs, vec![2, 3, 4]);
+    let map = fetch_map(&client, &keys, WAIT).await.unwrap();
+    assert_eq!(map.observations.len(), 4);
+    let deadline = tokio::time::Instant::now() + WAIT;
+    while mapper_state(&client, &keys).await.map(|s| s.state) != Some(ServiceState::Ready) {
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "the mapper stayed Degraded"
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    mapper.stop().await;
+}
