@@ -57,12 +57,36 @@ impl Message for PlanRequest {
         for point in &self.blacklist {
             point.validate("blacklist")?;
         }
-        finite("gamma_m", self.params.gamma_m)?;
-        if self.params.gamma_m <= 0.0 {
+        self.params.validate()
+    }
+}
+
+impl PlanParams {
+    /// Every number finite and in its range (a NaN γ would plan nothing, forever).
+    pub(crate) fn validate(&self) -> Result<(), InvalidMessage> {
+        for (name, value) in [
+            ("gamma_m", self.gamma_m),
+            ("corner_quality_level", self.corner_quality_level),
+            ("corner_min_distance_m", self.corner_min_distance_m),
+            ("standoff_m", self.standoff_m),
+            ("robot_radius_m", self.robot_radius_m),
+        ] {
+            finite(name, value)?;
+        }
+        if self.gamma_m <= 0.0 {
             return Err(InvalidMessage::new("gamma_m must be positive"));
         }
-        finite("robot_radius_m", self.params.robot_radius_m)?;
-        if !(0.0..=5.0).contains(&self.params.robot_radius_m) {
+        if !(self.corner_quality_level > 0.0 && self.corner_quality_level <= 1.0) {
+            return Err(InvalidMessage::new(
+                "corner_quality_level must be in (0, 1]",
+            ));
+        }
+        if self.corner_min_distance_m < 0.0 || self.standoff_m < 0.0 {
+            return Err(InvalidMessage::new(
+                "corner_min_distance_m and standoff_m must not be negative",
+            ));
+        }
+        if !(0.0..=5.0).contains(&self.robot_radius_m) {
             return Err(InvalidMessage::new(
                 "robot_radius_m must be between 0 and 5 metres",
             ));
@@ -106,6 +130,21 @@ impl Message for TapPlan {
     const KIND: MessageKind = MessageKind::TapPlan;
 
     fn validate(&self) -> Result<(), InvalidMessage> {
+        self.params.validate()?;
+        for tap in &self.taps {
+            tap.tap_point.validate("taps.tap_point")?;
+            finite("taps.tap_yaw_rad", tap.tap_yaw_rad)?;
+            tap.approach.validate("taps.approach")?;
+            tap.segment.start.validate("taps.segment.start")?;
+            tap.segment.end.validate("taps.segment.end")?;
+        }
+        finite("tour_length_m", self.tour_length_m)?;
+        if let Some(goal) = &self.frontier_goal {
+            goal.validate("frontier_goal")?;
+        }
+        for point in &self.frontiers_left {
+            point.validate("frontiers_left")?;
+        }
         if let Some(bad) = self.tour.iter().find(|i| **i as usize >= self.taps.len()) {
             return Err(InvalidMessage::new(format!(
                 "tour index {bad} is past the {} taps",

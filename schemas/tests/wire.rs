@@ -440,3 +440,21 @@ fn mission_progress_keeps_its_flat_layout() {
     assert_eq!(json["frontiers_blacklisted"], 9);
     assert!(json.get("counters").is_none());
 }
+
+/// Found by `fuzz/run.sh` (target `wire`): a tap plan whose γ is NaN decoded as valid.
+#[test]
+fn fuzz_regression_a_plan_with_a_nan_gamma_is_refused() {
+    let crash: [u8; 62] = [
+        // the fuzzer's input and one byte more
+        2, 14, 0, 0, 8, 255, 255, 255, 255, 255, 255, 255, 255, 255, 0, 0, 0, 2, 4, 0, 2, 9, 42, 2,
+        9, 42, 7, 109, 49, 45, 48, 48, 48, 51, 0, 0, 0, 0, 0, 0, 255, 42, 255, 255, 255, 255, 191,
+        0, 0, 0, 0, 0, 0, 240, 63, 0, 0, 0, 0, 0, 0, 0,
+    ];
+    // The fuzzer's 61 bytes decode whole, and are refused for the NaN.
+    match decode::<TapPlan>(&crash[..61]) {
+        Err(DecodeError::Invalid { source, .. }) => {
+            assert!(source.to_string().contains("gamma_m"), "{source}")
+        }
+        other => panic!("{other:?}"),
+    }
+}
