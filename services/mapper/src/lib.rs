@@ -305,8 +305,11 @@ impl Mapper {
                 return;
             }
         };
-        if let Some(reason) = self.write_failure.take() {
-            tracing::info!("the database can be written again (it could not: {reason})");
+        // A duplicate wrote nothing, so only a new row says the disk takes writes again.
+        if !stored.duplicate {
+            if let Some(reason) = self.write_failure.take() {
+                tracing::info!("the database can be written again (it could not: {reason})");
+            }
         }
         if stored.duplicate {
             self.duplicates += 1;
