@@ -33,6 +33,13 @@ fn s(path: &Path) -> &str {
     path.to_str().unwrap()
 }
 
+/// `tapmap eval --data DATA --json --png PNG EXTRA...`, its JSON report.
+fn eval_json(data: &Path, png: &Path, extra: &[&str]) -> serde_json::Value {
+    let mut args = vec!["eval", "--data", s(data), "--json", "--png", s(png)];
+    args.extend_from_slice(extra);
+    serde_json::from_str(&ok(&args)).unwrap()
+}
+
 #[test]
 fn train_eval_and_classify_work_end_to_end_with_json_for_scripts() {
     let dir = tempfile::tempdir().unwrap();
@@ -77,19 +84,11 @@ fn train_eval_and_classify_work_end_to_end_with_json_for_scripts() {
     assert!(dir.path().join("small.confusion.png").is_file());
 
     let png = dir.path().join("confusion.png");
-    let json = ok(&[
-        "eval",
-        "--model",
-        s(&model),
-        "--data",
-        s(&data),
-        "--json",
-        "--png",
-        s(&png),
-        "--svm-train",
-        s(&data),
-    ]);
-    let report: serde_json::Value = serde_json::from_str(&json).unwrap();
+    let report = eval_json(
+        &data,
+        &png,
+        &["--model", s(&model), "--svm-train", s(&data)],
+    );
     assert_eq!(report["classes"].as_array().unwrap().len(), 8);
     let confusion = report["confusion"].as_array().unwrap();
     assert_eq!(confusion.len(), 8);
@@ -299,17 +298,11 @@ fn a_folder_of_44k_mono_one_second_wavs_trains_and_evals_as_it_is() {
         "{stderr}"
     );
     assert!(stderr.contains("mono: no rear microphone"), "{stderr}");
-    let json = ok(&[
-        "eval",
-        "--model",
-        s(&model),
-        "--data",
-        s(&data.join("test")),
-        "--json",
-        "--png",
-        s(&dir.path().join("c.png")),
-    ]);
-    let report: serde_json::Value = serde_json::from_str(&json).unwrap();
+    let report = eval_json(
+        &data.join("test"),
+        &dir.path().join("c.png"),
+        &["--model", s(&model)],
+    );
     let accuracy = report["accuracy"].as_f64().unwrap();
     assert_eq!(report["classes"].as_array().unwrap().len(), classes.len());
     assert!(
@@ -446,17 +439,11 @@ fn collect_records_a_labelled_set_and_fine_tuning_starts_from_the_shipped_model(
     ] {
         assert!(card.contains(needle), "{needle:?} not in the card:\n{card}");
     }
-    let json = ok(&[
-        "eval",
-        "--model",
-        s(&model),
-        "--data",
-        s(&set.join("test")),
-        "--json",
-        "--png",
-        s(&dir.path().join("tuned-test.png")),
-    ]);
-    let report: serde_json::Value = serde_json::from_str(&json).unwrap();
+    let report = eval_json(
+        &set.join("test"),
+        &dir.path().join("tuned-test.png"),
+        &["--model", s(&model)],
+    );
     // Three materials the shipped model knows: starting from it, a few epochs keep them apart.
     let accuracy = report["accuracy"].as_f64().unwrap();
     assert!(accuracy >= 0.66, "{report:#}");
@@ -497,15 +484,7 @@ fn the_shipped_model_holds_on_another_robots_mono_recordings() {
     assert!(out.contains("robot 11: "), "{out}");
     let clip = tapmap_audio::read_wav(&data.join("wood/wood_0000.wav")).unwrap();
     assert_eq!(clip.channels.len(), 1);
-    let json = ok(&[
-        "eval",
-        "--data",
-        s(&data),
-        "--json",
-        "--png",
-        s(&dir.path().join("c.png")),
-    ]);
-    let report: serde_json::Value = serde_json::from_str(&json).unwrap();
+    let report = eval_json(&data, &dir.path().join("c.png"), &[]);
     let accuracy = report["accuracy"].as_f64().unwrap();
     assert!(accuracy >= 0.65, "{report:#}");
 }

@@ -184,8 +184,10 @@ pub fn train(
             model = optimiser.step(learning_rate, model, gradients);
             on_batch();
         }
+        // The epoch's model without autodiff, made once for scoring (and kept if it is best).
+        let valid = model.valid();
         let score = |set: &FeatureSet| {
-            (!set.features.is_empty()).then(|| scores(&model.valid(), set, n_mfcc, frames))
+            (!set.features.is_empty()).then(|| scores(&valid, set, n_mfcc, frames))
         };
         let validation_scores = score(validation);
         // The best epoch: the highest validation accuracy, then the lowest validation loss.
@@ -196,8 +198,9 @@ pub fn train(
                 accuracy > *best_accuracy || (accuracy == *best_accuracy && loss < *best_loss)
             }
         };
+        let test_accuracy = score(test).map(|(a, _)| a);
         if let (true, Some((accuracy, loss))) = (is_best, validation_scores) {
-            best = Some((accuracy, loss, epoch, model.valid()));
+            best = Some((accuracy, loss, epoch, valid));
         }
         on_epoch(&EpochReport {
             epoch,
@@ -205,7 +208,7 @@ pub fn train(
             train_loss: loss_sum / batches.max(1) as f64,
             validation_accuracy: validation_scores.map(|(a, _)| a),
             best: is_best,
-            test_accuracy: score(test).map(|(a, _)| a),
+            test_accuracy,
         });
     }
 
