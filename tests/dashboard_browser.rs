@@ -30,7 +30,7 @@ fn chromedriver() -> PathBuf {
 }
 
 /// A WebDriver session of one headless Chromium.
-struct Browser {
+pub(crate) struct Browser {
     base: String,
     session: String,
     _driver: Stopped,
@@ -38,7 +38,7 @@ struct Browser {
 }
 
 impl Browser {
-    fn start() -> Self {
+    pub(crate) fn start() -> Self {
         let port = free_loopback_port();
         let driver = Command::new(chromedriver())
             .arg(format!("--port={port}"))
@@ -87,11 +87,11 @@ impl Browser {
         format!("{}/session/{}{path}", self.base, self.session)
     }
 
-    fn open(&self, page: &str) {
+    pub(crate) fn open(&self, page: &str) {
         post(&self.url("/url"), &json!({ "url": page }));
     }
 
-    fn eval(&self, script: &str) -> Value {
+    pub(crate) fn eval(&self, script: &str) -> Value {
         post(
             &self.url("/execute/sync"),
             &json!({ "script": script, "args": [] }),
@@ -115,7 +115,7 @@ impl Browser {
         );
     }
 
-    fn screenshot(&self, name: &str) -> PathBuf {
+    pub(crate) fn screenshot(&self, name: &str) -> PathBuf {
         let mut response = ureq::get(&self.url("/screenshot"))
             .call()
             .expect("screenshot");
@@ -143,7 +143,11 @@ fn post(url: &str, body: &Value) -> Value {
     response.body_mut().read_json().unwrap()
 }
 
-fn wait_until<T>(what: &str, timeout: Duration, mut probe: impl FnMut() -> Option<T>) -> T {
+pub(crate) fn wait_until<T>(
+    what: &str,
+    timeout: Duration,
+    mut probe: impl FnMut() -> Option<T>,
+) -> T {
     let deadline = Instant::now() + timeout;
     loop {
         if let Some(value) = probe() {

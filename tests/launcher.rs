@@ -52,9 +52,9 @@ fn write_profile(dir: &Path, endpoint: &str) -> PathBuf {
 }
 
 fn observation(n: u32) -> MaterialObservation {
-    let label = Material::from_index(n as usize % 7).unwrap();
+    let label = Material::ALL[n as usize % 7];
     let mut probabilities = vec![0.01f32; Material::COUNT];
-    probabilities[label.index()] = 0.93;
+    probabilities[label.paper_index().unwrap()] = 0.93;
     MaterialObservation {
         stamp_ns: n as u64,
         context: TapContext {
@@ -65,6 +65,7 @@ fn observation(n: u32) -> MaterialObservation {
             segment: None,
             ground_truth: Some(label),
         },
+        classes: Material::ALL.to_vec(),
         probabilities,
         label,
         model_id: "e2e".into(),

@@ -7,6 +7,8 @@
 mod common;
 
 mod access_control;
+#[cfg(feature = "train")]
+mod custom_classes;
 mod dashboard_browser;
 mod features_cli;
 mod foxglove_live;

@@ -98,6 +98,7 @@ async fn plans_come_from_the_live_grid_and_skip_what_was_tapped() {
             segment: Some(tapped.segment),
             ground_truth: None,
         },
+        classes: Material::ALL.to_vec(),
         probabilities: vec![0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0],
         label: Material::Concrete,
         model_id: "test".into(),

@@ -6,14 +6,14 @@ use std::{path::Path, process::Command};
 
 use tapmap_audio::{write_wav, Clip};
 
-fn tapmap(args: &[&str]) -> std::process::Output {
+pub(crate) fn tapmap(args: &[&str]) -> std::process::Output {
     Command::new(env!("CARGO_BIN_EXE_tapmap"))
         .args(args)
         .output()
         .expect("cannot run tapmap")
 }
 
-fn ok(args: &[&str]) -> String {
+pub(crate) fn ok(args: &[&str]) -> String {
     let output = tapmap(args);
     assert!(
         output.status.success(),
@@ -29,7 +29,7 @@ fn fails(args: &[&str]) -> String {
     String::from_utf8_lossy(&output.stderr).into_owned()
 }
 
-fn s(path: &Path) -> &str {
+pub(crate) fn s(path: &Path) -> &str {
     path.to_str().unwrap()
 }
 

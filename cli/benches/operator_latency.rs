@@ -40,7 +40,7 @@ fn config(file: &str, edits: &[(&str, String)]) -> zenoh::Config {
 fn observation(n: usize) -> MaterialObservation {
     let label = Material::ALL[n % Material::COUNT];
     let mut probabilities = vec![0.01f32; Material::COUNT];
-    probabilities[label.index()] = 1.0 - 0.01 * (Material::COUNT - 1) as f32;
+    probabilities[label.paper_index().unwrap()] = 1.0 - 0.01 * (Material::COUNT - 1) as f32;
     MaterialObservation {
         stamp_ns: n as u64,
         context: TapContext {
@@ -55,6 +55,7 @@ fn observation(n: usize) -> MaterialObservation {
             segment: None,
             ground_truth: None,
         },
+        classes: Material::ALL.to_vec(),
         probabilities,
         label,
         model_id: "bench".into(),

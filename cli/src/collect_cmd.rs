@@ -74,7 +74,7 @@ pub fn run(args: &CollectArgs) -> anyhow::Result<()> {
     }
     let simulated = args.capture.backend == tapmap_audio_capture::service::BackendKind::Simulated;
     let played = args.sim_material.as_deref().unwrap_or(&args.label);
-    let ground_truth = match (simulated, Material::from_name(played)) {
+    let ground_truth = match (simulated, Material::paper_class(played)) {
         (true, None) => bail!(
             "the simulated head plays the paper's materials only; {played:?} is not one (pass --sim-material, e.g. --sim-material wood)"
         ),

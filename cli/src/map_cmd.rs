@@ -6,7 +6,7 @@ use anyhow::{bail, Context};
 use serde_json::Value;
 use tapmap_mapper_client::fetch_map;
 use tapmap_runtime::{typed, CommonArgs, RuntimeError, Session};
-use tapmap_schemas::{Keys, Material, MaterialMap, Message, OccupancyGrid};
+use tapmap_schemas::{Keys, MaterialMap, Message, OccupancyGrid};
 
 const TIMEOUT: Duration = Duration::from_secs(10);
 
@@ -39,14 +39,9 @@ pub async fn get(common: &CommonArgs, json: bool) -> anyhow::Result<()> {
         map.seq,
         map.observations.len()
     );
-    let counts = map.counts();
-    for material in Material::ALL {
-        if counts[material.index()] > 0 {
-            println!(
-                "  {:<10} {:>5} taps",
-                material.name(),
-                counts[material.index()]
-            );
+    for (material, count) in map.counts() {
+        if count > 0 {
+            println!("  {:<10} {count:>5} taps", material.name());
         }
     }
     for segment in &map.segments {

@@ -82,6 +82,10 @@ pub struct MissionArgs {
     /// Serve nothing to Foxglove live (mission.mcap is written all the same).
     #[arg(long)]
     pub no_foxglove: bool,
+    /// The classifier's model (an ONNX file from `tapmap train`, with any class names); default:
+    /// the shipped model of the paper's eight classes.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
 }
 
 /// Files that mark a folder as a previous run folder (safe to replace).
@@ -108,6 +112,23 @@ fn prepare_out(out: &Path) -> anyhow::Result<()> {
             .with_context(|| format!("cannot create {}", out.join(sub).display()))?;
     }
     Ok(())
+}
+
+/// The model's absolute path, once it has loaded and its classes are usable, so that a bad
+/// model is told before the mission starts rather than in the classifier's log.
+fn check_model(model: &Path) -> anyhow::Result<PathBuf> {
+    let model = std::fs::canonicalize(model)
+        .with_context(|| format!("cannot find the model {}", model.display()))?;
+    let loaded = tapmap_classifier::ClassifierArgs {
+        model: Some(model.clone()),
+        ..Default::default()
+    }
+    .load_model()
+    .with_context(|| format!("cannot load the model {}", model.display()))?;
+    tapmap_classifier::material_order(loaded.classes())
+        .map_err(anyhow::Error::msg)
+        .with_context(|| format!("the model {} cannot classify taps", model.display()))?;
+    Ok(model)
 }
 
 /// `wanted` if it can be bound now, else (or for port 0) a free port on the same address.
@@ -195,7 +216,13 @@ pub fn mission_profile(
             ],
         ),
         service(tapmap_denoiser::SERVICE, vec![]),
-        service(tapmap_classifier::SERVICE, vec![]),
+        service(
+            tapmap_classifier::SERVICE,
+            args.model
+                .iter()
+                .flat_map(|model| ["--model".to_string(), path(model)])
+                .collect(),
+        ),
         service(
             tapmap_executor::SERVICE,
             vec![
@@ -288,6 +315,11 @@ pub async fn run(args: &MissionArgs, common: &CommonArgs) -> anyhow::Result<()> 
             false => Some(serve_address(args.foxglove, "Foxglove's WebSocket")?),
         },
     };
+    let mut args = args.clone();
+    if let Some(model) = &args.model {
+        args.model = Some(check_model(model)?);
+    }
+    let args = &args;
     let profile = mission_profile(args, &world_path, &out, &robot_id, &endpoint, served);
     profile.check().context("the mission's own profile")?;
     eprintln!(

@@ -50,6 +50,10 @@ pub struct Report {
     pub accuracy: f64,
     /// Correct and total taps per ground-truth class (every class, empty included).
     pub per_material: BTreeMap<String, Score>,
+    /// Taps per label the model gave, by class name (a model of other classes than the
+    /// paper's shows its own names here; its `accuracy` against the sim's truth is then 0).
+    #[serde(default)]
+    pub labels: BTreeMap<String, u32>,
     pub sim_time_s: f64,
     pub wall_time_s: f64,
     pub distance_m: f64,
@@ -116,7 +120,7 @@ impl Report {
     pub fn new(map: &MaterialMap, facts: &RunFacts) -> Self {
         let mut per_material: BTreeMap<String, Score> = BTreeMap::new();
         let (mut total, mut correct, mut empty) = (0u32, 0u32, 0u32);
-        let mut found = [false; Material::COUNT];
+        let mut found: Vec<Material> = Vec::new();
         for stored in &map.observations {
             let observation = &stored.observation;
             let Some(truth) = observation.context.ground_truth else {
@@ -131,15 +135,12 @@ impl Report {
             if observation.label == truth {
                 score.correct += 1;
                 correct += 1;
-                if truth.is_material() {
-                    found[truth.index()] = true;
+                if truth.is_material() && !found.contains(&truth) {
+                    found.push(truth);
                 }
             }
         }
-        let found: Vec<Material> = Material::ALL
-            .into_iter()
-            .filter(|m| found[m.index()])
-            .collect();
+        found.sort();
         let model_id = map
             .observations
             .first()
@@ -178,6 +179,12 @@ impl Report {
                 correct as f64 / total as f64
             },
             per_material,
+            labels: map
+                .counts()
+                .into_iter()
+                .filter(|(_, count)| *count > 0)
+                .map(|(m, count)| (m.name().to_string(), count))
+                .collect(),
             sim_time_s: facts.sim_time_s,
             wall_time_s: facts.wall_time_s,
             distance_m: facts.distance_m,
@@ -242,7 +249,7 @@ impl Report {
         text.push_str(&table(std::slice::from_ref(self)));
         text.push_str(&format!(
             "\n- Exploration complete: {}\n- Materials present: {}\n- Materials reachable: {}\n\
-             - Materials found (a tap labelled correctly): {}\n- Taps: {} ({} correct, {} empty \
+             - Materials found (a tap labelled correctly): {}\n- Labels heard: {}\n- Taps: {} ({} correct, {} empty \
              taps, {} retried, {} added by bisection, {} points given up)\n- Distance driven: {:.1} m, turned {:.0} rad; \
              simulated mission time {:.0} s; wall time {:.1} s\n- Rounds: {}; frontiers visited {}, given \
              up {}; failed drives {}\n- Against the known map (the plan on the world's true \
@@ -257,6 +264,11 @@ impl Report {
             self.materials_present.join(", "),
             self.materials_reachable.join(", "),
             self.materials_found.join(", "),
+            self.labels
+                .iter()
+                .map(|(name, count)| format!("{name} {count}"))
+                .collect::<Vec<_>>()
+                .join(", "),
             self.taps_total,
             self.taps_correct,
             self.taps_empty,
@@ -344,7 +356,7 @@ mod tests {
 
     fn stored(seq: u64, truth: Material, label: Material) -> StoredObservation {
         let mut probabilities = vec![0.0; Material::COUNT];
-        probabilities[label.index()] = 1.0;
+        probabilities[label.paper_index().unwrap()] = 1.0;
         StoredObservation {
             seq,
             observation: MaterialObservation {
@@ -357,6 +369,7 @@ mod tests {
                     segment: None,
                     ground_truth: Some(truth),
                 },
+                classes: Material::ALL.to_vec(),
                 probabilities,
                 label,
                 model_id: "m".into(),

@@ -82,7 +82,7 @@ function draw() {
     const [sx, sy] = toScreen(v, m.x_m, m.y_m);
     ctx.beginPath();
     ctx.arc(sx, sy, m.tap_id === page.selected ? 8 : 5.5, 0, 2 * Math.PI);
-    ctx.fillStyle = page.legend.get(m.label) || "#fff";
+    ctx.fillStyle = m.color || page.legend.get(m.label) || "#fff";
     ctx.fill();
     ctx.lineWidth = m.tap_id === page.selected ? 2.5 : 1;
     ctx.strokeStyle = m.tap_id === page.selected ? "#fff" : "#000";
@@ -222,6 +222,7 @@ function connect() {
     seen();
     const d = JSON.parse(e.data);
     if (!fresh(d)) return;
+    if (d.legend) showLegend(d.legend);
     if (d.reset) page.markers.clear();
     for (const m of d.markers) page.markers.set(m.tap_id, m);
     page.mapSeq = d.map_seq;

@@ -11,7 +11,36 @@ use serde::{de::DeserializeOwned, Serialize};
 use crate::InvalidMessage;
 
 /// Bump on any change to the bytes of any message (the golden vectors in the tests will fail).
-pub const WIRE_VERSION: u8 = 2;
+pub const WIRE_VERSION: u8 = 3;
+/// The oldest wire version this build still reads. Version 2 carried classes as the paper's
+/// eight only (an enum index, observations without class names); see [`Message::decode_legacy`].
+pub const OLDEST_READABLE_WIRE_VERSION: u8 = 2;
+
+thread_local! {
+    static READING_LEGACY: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
+}
+
+/// True while [`decode`] reads a body of wire version 2 on this thread: the class type reads
+/// its old enum index then.
+pub(crate) fn reading_legacy() -> bool {
+    READING_LEGACY.with(std::cell::Cell::get)
+}
+
+/// Sets [`reading_legacy`] for as long as it lives, even if decoding panics.
+struct LegacyGuard;
+
+impl LegacyGuard {
+    fn new() -> Self {
+        READING_LEGACY.with(|flag| flag.set(true));
+        Self
+    }
+}
+
+impl Drop for LegacyGuard {
+    fn drop(&mut self) {
+        READING_LEGACY.with(|flag| flag.set(false));
+    }
+}
 
 const HEADER_LEN: usize = 2;
 
@@ -80,6 +109,14 @@ pub trait Message: Serialize + DeserializeOwned {
     /// The message as JSON, for clients in other languages (a query with `?format=json`): its
     /// fields as serde names them, unless the type gives a friendlier view
     /// ([`MaterialMap`](crate::MaterialMap) gives the one `tapmap map get --json` prints).
+    /// Reads the body of an older wire `version` whose layout differs from this one, with the
+    /// number of bytes it took; `None` where the layout is the same (the body is then read as
+    /// this version's, with classes as the old enum index).
+    fn decode_legacy(version: u8, body: &[u8]) -> Option<Result<(Self, usize), postcard::Error>> {
+        let _ = (version, body);
+        None
+    }
+
     fn to_json(&self) -> serde_json::Value {
         // Serialising a tapmap message cannot fail: every map key is a string.
         serde_json::to_value(self).unwrap_or(serde_json::Value::Null)
@@ -91,7 +128,7 @@ pub trait Message: Serialize + DeserializeOwned {
 pub enum DecodeError {
     #[error("message truncated: {0}")]
     Truncated(&'static str),
-    #[error("unknown wire version {found} (this build speaks version {WIRE_VERSION})")]
+    #[error("unknown wire version {found} (this build speaks version {WIRE_VERSION} and reads {OLDEST_READABLE_WIRE_VERSION} to {WIRE_VERSION})")]
     UnknownVersion { found: u8 },
     #[error("unknown message kind {found}")]
     UnknownKind { found: u8 },
@@ -138,8 +175,9 @@ pub fn decode<M: Message>(bytes: &[u8]) -> Result<M, DecodeError> {
         }
     };
     debug_assert_eq!(header.len(), HEADER_LEN);
-    if header[0] != WIRE_VERSION {
-        return Err(DecodeError::UnknownVersion { found: header[0] });
+    let version = header[0];
+    if !(OLDEST_READABLE_WIRE_VERSION..=WIRE_VERSION).contains(&version) {
+        return Err(DecodeError::UnknownVersion { found: version });
     }
     let found =
         MessageKind::from_byte(header[1]).ok_or(DecodeError::UnknownKind { found: header[1] })?;
@@ -149,7 +187,18 @@ pub fn decode<M: Message>(bytes: &[u8]) -> Result<M, DecodeError> {
             found,
         });
     }
-    let (message, rest) = postcard::take_from_bytes::<M>(body).map_err(|err| match err {
+    let taken = if version == WIRE_VERSION {
+        postcard::take_from_bytes::<M>(body).map(|(message, rest)| (message, rest.len()))
+    } else {
+        let _legacy = LegacyGuard::new();
+        match M::decode_legacy(version, body) {
+            Some(taken) => taken.map(|(message, used)| (message, body.len() - used)),
+            None => {
+                postcard::take_from_bytes::<M>(body).map(|(message, rest)| (message, rest.len()))
+            }
+        }
+    };
+    let (message, rest) = taken.map_err(|err| match err {
         postcard::Error::DeserializeUnexpectedEnd => {
             DecodeError::Truncated("input ended inside the message")
         }
@@ -158,10 +207,10 @@ pub fn decode<M: Message>(bytes: &[u8]) -> Result<M, DecodeError> {
             reason: other.to_string(),
         },
     })?;
-    if !rest.is_empty() {
+    if rest != 0 {
         return Err(DecodeError::TrailingBytes {
             kind: M::KIND,
-            count: rest.len(),
+            count: rest,
         });
     }
     message.validate().map_err(|source| DecodeError::Invalid {

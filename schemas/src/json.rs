@@ -15,9 +15,9 @@ pub fn material_map_json(map: &MaterialMap) -> Value {
         .map(|stored| {
             let o = &stored.observation;
             let c = &o.context;
-            let probabilities: Map<String, Value> = Material::ALL
-                .iter()
-                .map(|m| (m.name().to_string(), json!(o.probability(*m))))
+            let probabilities: Map<String, Value> = o
+                .class_probabilities()
+                .map(|(m, p)| (m.name().to_string(), json!(p)))
                 .collect();
             json!({
                 "seq": stored.seq,
@@ -53,12 +53,29 @@ pub fn material_map_json(map: &MaterialMap) -> Value {
             })
         })
         .collect();
-    let counts = map.counts();
-    let counts: Map<String, Value> = Material::ALL
-        .iter()
-        .map(|m| (m.name().to_string(), json!(counts[m.index()])))
+    let counts: Map<String, Value> = map
+        .counts()
+        .into_iter()
+        .map(|(m, count)| (m.name().to_string(), json!(count)))
         .collect();
-    json!({ "seq": map.seq, "counts": counts, "observations": observations, "segments": segments })
+    let classes: Vec<Value> = map
+        .classes()
+        .into_iter()
+        .map(|m| json!({ "name": m.name(), "color": hex_color(m) }))
+        .collect();
+    json!({
+        "seq": map.seq,
+        "counts": counts,
+        "classes": classes,
+        "observations": observations,
+        "segments": segments,
+    })
+}
+
+/// A class's colour as `#rrggbb`.
+pub fn hex_color(material: Material) -> String {
+    let [r, g, b] = material.color_rgb();
+    format!("#{r:02x}{g:02x}{b:02x}")
 }
 
 #[cfg(test)]

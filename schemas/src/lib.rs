@@ -27,13 +27,15 @@ mod status;
 mod tap;
 
 pub use audio::{CleanClip, RawClip, Samples};
-pub use codec::{decode, encode, DecodeError, Message, MessageKind, WIRE_VERSION};
+pub use codec::{
+    decode, encode, DecodeError, Message, MessageKind, OLDEST_READABLE_WIRE_VERSION, WIRE_VERSION,
+};
 pub use geometry::{wrap_angle_rad, Point2, Pose2D};
 pub use grid::{OccupancyGrid, RobotPose, CELL_UNKNOWN};
 pub use keys::{KeyError, Keys};
 pub use material::{
-    FusedSegment, Material, MaterialMap, MaterialMapUpdate, MaterialObservation, MaterialSpan,
-    ObservationAck, StoredObservation,
+    ClassNameError, FusedSegment, Material, MaterialMap, MaterialMapUpdate, MaterialObservation,
+    MaterialSpan, ObservationAck, StoredObservation,
 };
 pub use mission::{MissionCounters, MissionPhase, MissionProgress};
 pub use nav::{NavCancel, NavGoal, NavState, NavStatus};

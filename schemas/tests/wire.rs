@@ -26,6 +26,7 @@ fn sample_observation() -> MaterialObservation {
     MaterialObservation {
         stamp_ns: 42,
         context: sample_context(),
+        classes: Material::ALL.to_vec(),
         probabilities: vec![0.0, 0.75, 0.0, 0.125, 0.0, 0.0, 0.125, 0.0],
         label: Material::Wood,
         model_id: "cnn-1".into(),
@@ -98,14 +99,136 @@ fn golden_bytes() {
     );
 }
 
-const GOLDEN_GRID: &str =
+/// Version 2's bytes of the same messages (before observations named their classes): still read,
+/// and read as the same messages.
+#[test]
+fn version_2_bytes_still_read() {
+    let bytes = |hex: &str| -> Vec<u8> {
+        (0..hex.len())
+            .step_by(2)
+            .map(|i| u8::from_str_radix(&hex[i..i + 2], 16).unwrap())
+            .collect()
+    };
+    assert_eq!(
+        decode::<OccupancyGrid>(&bytes(V2_GRID)).unwrap(),
+        sample_grid()
+    );
+    assert_eq!(
+        decode::<MaterialObservation>(&bytes(V2_OBSERVATION)).unwrap(),
+        sample_observation()
+    );
+    assert_eq!(
+        decode::<NavStatus>(&bytes(V2_NAV_STATUS)).unwrap(),
+        decode::<NavStatus>(&bytes(GOLDEN_NAV_STATUS)).unwrap()
+    );
+    let clip = decode::<RawClip>(&bytes(V2_RAW_CLIP)).unwrap();
+    assert_eq!(clip.context.ground_truth, Some(Material::Wood));
+    assert_eq!(clip, decode::<RawClip>(&bytes(GOLDEN_RAW_CLIP)).unwrap());
+    assert_eq!(
+        decode::<ObservationAck>(&bytes(V2_ACK)).unwrap(),
+        decode::<ObservationAck>(&bytes(GOLDEN_ACK)).unwrap()
+    );
+    // A version-2 map and update (as an old mapper stored and sent them) read with the paper's
+    // eight classes.
+    let mut v2_map = vec![2u8, MessageKind::MaterialMap as u8, 5, 1, 5];
+    v2_map.extend_from_slice(&bytes(V2_OBSERVATION)[2..]);
+    v2_map.push(0);
+    let map = decode::<MaterialMap>(&v2_map).unwrap();
+    assert_eq!(map.seq, 5);
+    assert_eq!(map.observations[0].observation, sample_observation());
+    let mut v2_update = vec![2u8, MessageKind::MaterialMapUpdate as u8, 5];
+    v2_update.extend_from_slice(&bytes(V2_OBSERVATION)[2..]);
+    v2_update.push(0);
+    let update = decode::<MaterialMapUpdate>(&v2_update).unwrap();
+    assert_eq!(update.observation.classes, Material::ALL.to_vec());
+    // Version 2 with this version's layout is refused, not misread.
+    let mut mixed = encode(&sample_observation());
+    mixed[0] = 2;
+    assert!(decode::<MaterialObservation>(&mixed).is_err());
+}
+
+#[test]
+fn observations_of_a_model_with_its_own_classes_round_trip() {
+    let ceramic = Material::named("ceramic").unwrap();
+    let marble = Material::named("marble").unwrap();
+    let observation = MaterialObservation {
+        stamp_ns: 5,
+        context: sample_context(),
+        classes: vec![ceramic, marble, Material::Wood],
+        probabilities: vec![0.7, 0.2, 0.1],
+        label: ceramic,
+        model_id: "custom".into(),
+    };
+    let back = decode::<MaterialObservation>(&encode(&observation)).unwrap();
+    assert_eq!(back, observation);
+    assert_eq!(back.label.name(), "ceramic");
+    assert!((back.probability(marble) - 0.2).abs() < 1e-6);
+    assert_eq!(back.probability(Material::Metal), 0.0);
+    // The label must be one of the classes; classes are listed once.
+    let mut bad = observation.clone();
+    bad.label = Material::Glass;
+    assert!(matches!(
+        decode::<MaterialObservation>(&encode(&bad)),
+        Err(DecodeError::Invalid { .. })
+    ));
+    let mut twice = observation.clone();
+    twice.classes[1] = ceramic;
+    assert!(decode::<MaterialObservation>(&encode(&twice)).is_err());
+    // Colours: the paper's palette, and a stable one of its own for another class.
+    assert_eq!(Material::Metal.color_rgb(), [135, 206, 235]);
+    assert_eq!(
+        ceramic.color_rgb(),
+        [54, 217, 96],
+        "a class's colour must not change between versions: exports and pages rely on it"
+    );
+    assert_ne!(ceramic.color_rgb(), marble.color_rgb());
+    // Hues spread out: twenty names take at least ten clearly different colours.
+    let mut hues: Vec<[u8; 3]> = (0..20)
+        .map(|k| Material::named(&format!("class{k}")).unwrap().color_rgb())
+        .collect();
+    hues.sort();
+    hues.dedup_by(|a, b| a.iter().zip(b.iter()).all(|(x, y)| x.abs_diff(*y) < 24));
+    assert!(hues.len() >= 10, "{hues:?}");
+    // Names: the paper's eight in any case, others as given; nonsense refused.
+    assert_eq!(Material::named("Metal").unwrap(), Material::Metal);
+    assert!(Material::named("").is_err());
+    assert!(Material::named(" tile").is_err());
+    assert!(Material::named(&"x".repeat(65)).is_err());
+    // The map counts and lists them after the paper's eight.
+    let mut map = MaterialMap::default();
+    assert!(map.apply(&MaterialMapUpdate {
+        seq: 1,
+        observation,
+        segments: vec![],
+    }));
+    let counts = map.counts();
+    assert_eq!(counts.len(), Material::COUNT + 1);
+    assert_eq!(counts[Material::COUNT], (ceramic, 1));
+    let classes = map.classes();
+    assert_eq!(&classes[Material::COUNT..], &[ceramic, marble]);
+    let json = map.to_json();
+    assert_eq!(json["counts"]["ceramic"], 1);
+    assert_eq!(json["observations"][0]["label"], "ceramic");
+    assert!(json["observations"][0]["probabilities"]["marble"].is_number());
+}
+
+const V2_GRID: &str =
     "020105cdcc4c3d0302000000000000f0bf0000000000000040000000000000000006ff00643200ff";
-const GOLDEN_OBSERVATION: &str =
+const V2_OBSERVATION: &str =
     "02092a076d312d30303033000000000000f83f000000000000d0bf000000000000f03f000000000000f83f000000000000e8bf000000000000f03f01070000000000000000000000000000000000000000000000400000000000000000010108000000000000403f000000000000003e00000000000000000000003e000000000105636e6e2d31";
-const GOLDEN_NAV_STATUS: &str = "0204ac02010307626c6f636b6564";
-const GOLDEN_RAW_CLIP: &str =
+const V2_NAV_STATUS: &str = "0204ac02010307626c6f636b6564";
+const V2_RAW_CLIP: &str =
     "020709076d312d30303033000000000000f83f000000000000d0bf000000000000f03f000000000000f83f000000000000e8bf000000000000f03f010700000000000000000000000000000000000000000000004000000000000000000101a2ac01080000003f000080bf08000000000000803e";
-const GOLDEN_ACK: &str = "020a027431800101";
+const V2_ACK: &str = "020a027431800101";
+
+const GOLDEN_GRID: &str =
+    "030105cdcc4c3d0302000000000000f0bf0000000000000040000000000000000006ff00643200ff";
+const GOLDEN_OBSERVATION: &str =
+    "03092a076d312d30303033000000000000f83f000000000000d0bf000000000000f03f000000000000f83f000000000000e8bf000000000000f03f010700000000000000000000000000000000000000000000004000000000000000000104776f6f6408056d6574616c04776f6f6405676c61737307706c61737469630963617264626f61726408636f6e63726574650477616c6c05656d70747908000000000000403f000000000000003e00000000000000000000003e0000000004776f6f6405636e6e2d31";
+const GOLDEN_NAV_STATUS: &str = "0304ac02010307626c6f636b6564";
+const GOLDEN_RAW_CLIP: &str =
+    "030709076d312d30303033000000000000f83f000000000000d0bf000000000000f03f000000000000f83f000000000000e8bf000000000000f03f010700000000000000000000000000000000000000000000004000000000000000000104776f6f64a2ac01080000003f000080bf08000000000000803e";
+const GOLDEN_ACK: &str = "030a027431800101";
 
 #[test]
 fn envelope_starts_with_version_and_kind() {
@@ -158,6 +281,11 @@ fn other_versions_are_refused() {
             found: WIRE_VERSION + 1
         })
     );
+    bytes[0] = OLDEST_READABLE_WIRE_VERSION - 1;
+    assert!(matches!(
+        decode::<OccupancyGrid>(&bytes),
+        Err(DecodeError::UnknownVersion { .. })
+    ));
 }
 
 #[test]
@@ -235,7 +363,11 @@ fn material_map_applies_updates_in_order_and_reports_gaps() {
     assert!(!map.apply(&update(3)), "a gap must be reported");
     assert_eq!(map.seq, 1);
     assert!(map.apply(&update(2)));
-    assert_eq!(map.counts()[Material::Wood.index()], 2);
+    assert_eq!(map.count_of(Material::Wood), 2);
+    assert_eq!(
+        map.counts()[Material::Wood.paper_index().unwrap()],
+        (Material::Wood, 2)
+    );
 }
 
 fn arb_pose() -> impl Strategy<Value = Pose2D> {
@@ -243,7 +375,7 @@ fn arb_pose() -> impl Strategy<Value = Pose2D> {
 }
 
 fn arb_material() -> impl Strategy<Value = Material> {
-    (0usize..Material::COUNT).prop_map(|i| Material::from_index(i).unwrap())
+    (0usize..Material::COUNT).prop_map(|i| Material::ALL[i])
 }
 
 fn arb_context() -> impl Strategy<Value = TapContext> {
@@ -294,7 +426,7 @@ proptest! {
         model in "[ -~]{0,40}",
     ) {
         let observation = MaterialObservation {
-            stamp_ns: stamp, context, probabilities: probs, label, model_id: model,
+            stamp_ns: stamp, context, classes: Material::ALL.to_vec(), probabilities: probs, label, model_id: model,
         };
         prop_assert_eq!(decode::<MaterialObservation>(&encode(&observation)).unwrap(), observation);
     }
@@ -325,7 +457,7 @@ proptest! {
     #[test]
     fn corrupted_encodings_never_panic(context in arb_context(), flip in any::<usize>(), value in any::<u8>()) {
         let observation = MaterialObservation {
-            stamp_ns: 3, context, probabilities: vec![0.125; 8], label: Material::Metal, model_id: "m".into(),
+            stamp_ns: 3, context, classes: Material::ALL.to_vec(), probabilities: vec![0.125; 8], label: Material::Metal, model_id: "m".into(),
         };
         let mut bytes = encode(&observation);
         let at = flip % bytes.len();
@@ -431,7 +563,7 @@ fn mission_progress_keeps_its_flat_layout() {
     };
     assert_eq!(
         hex(&encode(&progress)),
-        "0213050201020304050607080900016401000000000000f03f000000000000004001000000000000084000\
+        "0313050201020304050607080900016401000000000000f03f000000000000004001000000000000084000\
          00000000001040010000000000001440000000000000184000"
     );
     let json = serde_json::to_value(&progress).unwrap();

@@ -17,7 +17,9 @@ use tapmap_schemas::Material;
 
 use crate::{Clip, CLIP_SAMPLES, CLIP_SAMPLE_RATE_HZ};
 
-/// The modal model of each class; `None` for the empty tap (nothing is hit).
+/// The modal model of each class; `None` for the empty tap (nothing is hit) and for a class
+/// that is not one of the paper's eight (the synthesiser has no model of it: the tip hears
+/// nothing, and the caller is told, see [`can_synthesise`]).
 fn modal_model(material: Material) -> Option<ModalModel> {
     let model = |ratios: &'static [f32], base_hz, decay_s, brightness, roughness, gain| {
         Some(ModalModel {
@@ -93,8 +95,13 @@ fn modal_model(material: Material) -> Option<ModalModel> {
             0.35,
             0.7,
         ),
-        Material::Empty => None,
+        _ => None,
     }
+}
+
+/// True for the classes the synthesiser has a sound for: the paper's eight.
+pub fn can_synthesise(material: Material) -> bool {
+    material.is_paper_class()
 }
 
 #[derive(Debug, Clone, Copy)]

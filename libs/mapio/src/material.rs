@@ -10,8 +10,22 @@ use crate::{
 /// Index 0 of the material layer: no material known in that cell.
 const NONE_INDEX: u8 = 0;
 
-fn index_of(material: Material) -> u8 {
-    material.index() as u8 + 1
+/// The most classes a layer holds: palette indices 1 to 255.
+pub const MAX_LAYER_CLASSES: usize = 255;
+
+/// The classes of the material layer, in palette order from index 1: the paper's eight, then the
+/// map's other classes by name ([`MaterialMap::classes`]), at most [`MAX_LAYER_CLASSES`].
+pub fn layer_classes(map: &MaterialMap) -> Vec<Material> {
+    let mut classes = map.classes();
+    classes.truncate(MAX_LAYER_CLASSES);
+    classes
+}
+
+fn index_of(classes: &[Material], material: Material) -> Option<u8> {
+    classes
+        .iter()
+        .position(|class| *class == material)
+        .map(|index| index as u8 + 1)
 }
 
 /// Grid cell of a map-frame point, if it lies on the grid.
@@ -38,13 +52,15 @@ const OCCUPIED_MIN: i8 = 65;
 const FREE_BELOW: i8 = 20;
 
 /// The material layer on the grid's cells (row-major, row 0 at the bottom like the grid):
-/// 0 where nothing is known, `1 + Material::index()` along each fused span, and at each tap.
+/// 0 where nothing is known, 1 + the class's place in [`layer_classes`] along each fused span,
+/// and at each tap.
 ///
 /// Spans are drawn on the map's boundary cells (occupied, with a free 8-neighbour): each point
 /// along a span's straight line is moved to the boundary cell nearest it within `SNAP_M`, and
 /// points with none are left out. A segment whose ends lie on different walls (its line crosses
 /// a room) is so drawn on its walls, not across the room.
 pub fn material_layer(grid: &OccupancyGrid, map: &MaterialMap) -> Vec<u8> {
+    let classes = layer_classes(map);
     let width = grid.width as usize;
     let mut layer = vec![NONE_INDEX; width * grid.height as usize];
     let value_at = |column: i64, row: i64| -> Option<i8> {
@@ -93,6 +109,9 @@ pub fn material_layer(grid: &OccupancyGrid, map: &MaterialMap) -> Vec<u8> {
             (segment.end.y_m - segment.start.y_m) / length_m,
         );
         for span in segment.spans.iter().filter(|s| s.material.is_material()) {
+            let Some(index) = index_of(&classes, span.material) else {
+                continue;
+            };
             let steps = ((span.to_m - span.from_m).max(0.0) / step_m).ceil() as usize;
             for step in 0..=steps {
                 let along = (span.from_m + step as f64 * step_m).min(span.to_m);
@@ -101,17 +120,21 @@ pub fn material_layer(grid: &OccupancyGrid, map: &MaterialMap) -> Vec<u8> {
                     segment.start.y_m + direction.y_m * along,
                 );
                 if let Some((column, row)) = snap(point) {
-                    layer[row as usize * width + column as usize] = index_of(span.material);
+                    layer[row as usize * width + column as usize] = index;
                 }
             }
         }
     }
     for stored in &map.observations {
         let observation = &stored.observation;
-        if observation.label.is_material() {
-            if let Some((column, row)) = cell_of(grid, observation.context.tap_point) {
-                layer[row as usize * width + column as usize] = index_of(observation.label);
-            }
+        if !observation.label.is_material() {
+            continue;
+        }
+        let index = index_of(&classes, observation.label);
+        if let (Some(index), Some((column, row))) =
+            (index, cell_of(grid, observation.context.tap_point))
+        {
+            layer[row as usize * width + column as usize] = index;
         }
     }
     layer
@@ -125,10 +148,20 @@ pub fn save_material_layer(
     yaml_path: &Path,
 ) -> Result<(), MapIoError> {
     let (png_name, png_path) = image_beside(yaml_path, "png")?;
+    let classes = map.classes();
+    if classes.len() > MAX_LAYER_CLASSES {
+        return Err(MapIoError::invalid(
+            yaml_path,
+            format!(
+                "the map holds {} classes; a material layer has room for {MAX_LAYER_CLASSES}",
+                classes.len()
+            ),
+        ));
+    }
     let layer = material_layer(grid, map);
     let flipped = flip_rows(&layer, grid.width as usize, grid.height as usize);
     let mut palette = vec![255u8, 255, 255];
-    for material in Material::ALL {
+    for material in &classes {
         palette.extend_from_slice(&material.color_rgb());
     }
     let mut bytes = Vec::new();
@@ -151,22 +184,17 @@ pub fn save_material_layer(
         "# tapmap material layer: each pixel's palette index names its material (0: none).\nimage: {png_name}\nresolution: {:.6}\norigin: [{:.6}, {:.6}, {:.6}]\nmode: raw\nclasses:\n  - {{index: 0, name: none, color: [255, 255, 255]}}\n",
         grid.resolution_m, grid.origin.x_m, grid.origin.y_m, grid.origin.yaw_rad
     );
-    for material in Material::ALL {
+    for (index, material) in classes.iter().enumerate() {
         let [r, g, b] = material.color_rgb();
         yaml.push_str(&format!(
             "  - {{index: {}, name: {}, color: [{r}, {g}, {b}]}}\n",
-            index_of(material),
-            material.name()
+            index + 1,
+            yaml_string(material.name())
         ));
     }
-    let counts = map.counts();
     yaml.push_str("taps:\n");
-    for material in Material::ALL {
-        yaml.push_str(&format!(
-            "  {}: {}\n",
-            material.name(),
-            counts[material.index()]
-        ));
+    for (material, count) in map.counts() {
+        yaml.push_str(&format!("  {}: {count}\n", yaml_string(material.name())));
     }
     write_file(yaml_path, yaml.as_bytes())
 }
@@ -181,13 +209,17 @@ pub fn save_overlay(
 ) -> Result<(), MapIoError> {
     let mut canvas = Canvas::new(grid);
     let scale = canvas.scale();
+    let classes = layer_classes(map);
     let layer = material_layer(grid, map);
     for (index, value) in layer.iter().enumerate() {
-        if *value != NONE_INDEX {
-            let (column, row) = (index as u32 % grid.width, index as u32 / grid.width);
-            let color = Material::ALL[*value as usize - 1].color_rgb();
-            canvas.fill_cell(column, row, scale, color);
-        }
+        let Some(material) = (*value as usize)
+            .checked_sub(1)
+            .and_then(|i| classes.get(i))
+        else {
+            continue;
+        };
+        let (column, row) = (index as u32 % grid.width, index as u32 / grid.width);
+        canvas.fill_cell(column, row, scale, material.color_rgb());
     }
     let marker = (3 * scale).max(3);
     for stored in &map.observations {
@@ -201,4 +233,11 @@ pub fn save_overlay(
         );
     }
     canvas.save(png_path)
+}
+
+/// A class name as a YAML scalar that reads back as the same string (quoted where needed).
+fn yaml_string(name: &str) -> String {
+    serde_yaml_ng::to_string(name)
+        .map(|text| text.trim_end().to_string())
+        .unwrap_or_else(|_| format!("{name:?}"))
 }

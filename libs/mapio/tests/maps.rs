@@ -195,7 +195,7 @@ fn spans_are_drawn_on_boundary_cells_not_across_rooms() {
     let layer = material_layer(&grid, &map);
     // Points in the middle of cells (the f32 resolution puts cell edges a hair off 0.05 k).
     let at = |x: f64, y: f64| layer[(y / 0.05) as usize * width as usize + (x / 0.05) as usize];
-    let code = |m: Material| m.index() as u8 + 1;
+    let code = |m: Material| m.paper_index().unwrap() as u8 + 1;
     assert_eq!(at(1.5, 0.075), code(Material::Wall));
     assert_eq!(at(2.5, 0.075), code(Material::Glass));
     assert_eq!(at(0.525, 1.925), code(Material::Metal), "the far wall");
@@ -213,7 +213,7 @@ fn the_material_layer_marks_spans_and_taps_in_palette_order() {
     let grid = load_map(&dir.join("tb3_world_gmapping.yaml")).unwrap();
     let tap = |n: u32, x: f64, y: f64, label: Material| {
         let mut probabilities = vec![0.0f32; Material::COUNT];
-        probabilities[label.index()] = 1.0;
+        probabilities[label.paper_index().unwrap()] = 1.0;
         StoredObservation {
             seq: n as u64,
             observation: MaterialObservation {
@@ -226,6 +226,7 @@ fn the_material_layer_marks_spans_and_taps_in_palette_order() {
                     segment: None,
                     ground_truth: None,
                 },
+                classes: Material::ALL.to_vec(),
                 probabilities,
                 label,
                 model_id: "t".into(),
@@ -271,8 +272,14 @@ fn the_material_layer_marks_spans_and_taps_in_palette_order() {
         );
         layer[r * grid.width as usize + c]
     };
-    assert_eq!(at(1.0, 0.5), Material::Wood.index() as u8 + 1);
-    assert_eq!(at(-1.0, -0.5), Material::Metal.index() as u8 + 1);
+    assert_eq!(
+        at(1.0, 0.5),
+        Material::Wood.paper_index().unwrap() as u8 + 1
+    );
+    assert_eq!(
+        at(-1.0, -0.5),
+        Material::Metal.paper_index().unwrap() as u8 + 1
+    );
     assert_eq!(at(0.0, 1.5), 0, "empty taps do not paint the layer");
     assert_eq!(at(5.0, 5.0), 0);
 

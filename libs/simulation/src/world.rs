@@ -209,7 +209,7 @@ impl World {
         };
         let other = match &file.other_material {
             None => Material::Concrete,
-            Some(name) => Material::from_name(name)
+            Some(name) => Material::paper_class(name)
                 .filter(|m| m.is_material())
                 .ok_or_else(|| invalid(format!("other_material {name:?} is not a material")))?,
         };
@@ -396,16 +396,16 @@ impl World {
 
     /// Materials that appear in the world.
     pub fn materials_present(&self) -> Vec<Material> {
-        let mut seen = [false; Material::COUNT];
+        let mut seen: Vec<Material> = Vec::new();
         for cell in &self.cells {
             if let Cell::Solid(material) = cell {
-                seen[material.index()] = true;
+                if !seen.contains(material) {
+                    seen.push(*material);
+                }
             }
         }
-        Material::ALL
-            .into_iter()
-            .filter(|m| seen[m.index()])
-            .collect()
+        seen.sort();
+        seen
     }
 
     /// Materials a robot of `robot_radius_m` starting at `start` can tap: from some pose it can
@@ -423,7 +423,7 @@ impl World {
             seen[(sy * w + sx) as usize] = true;
             stack.push((sx, sy));
         }
-        let mut found = [false; Material::COUNT];
+        let mut found: Vec<Material> = Vec::new();
         while let Some((x, y)) = stack.pop() {
             if clearance[(y * w + x) as usize] <= reach_m + self.resolution_m {
                 // What a tap from here could hit: the first solid cell along each direction
@@ -436,7 +436,9 @@ impl World {
                     let yaw = k as f64 * std::f64::consts::TAU / REACH_DIRECTIONS as f64;
                     if let Some((_, (hx, hy))) = self.cast(centre, yaw, reach_m) {
                         if let Some(Cell::Solid(material)) = self.cell(hx, hy) {
-                            found[material.index()] = true;
+                            if !found.contains(&material) {
+                                found.push(material);
+                            }
                         }
                     }
                 }
@@ -449,10 +451,8 @@ impl World {
                 }
             }
         }
-        Material::ALL
-            .into_iter()
-            .filter(|m| found[m.index()])
-            .collect()
+        found.sort();
+        found
     }
 
     /// Distance from each cell's centre to the nearest solid cell's centre, metres (a brute

@@ -147,7 +147,7 @@ pub struct ReplayHead {
     folder: PathBuf,
     all: Vec<(PathBuf, Option<Material>)>,
     next: usize,
-    next_of: [usize; Material::COUNT],
+    next_of: std::collections::HashMap<Material, usize>,
 }
 
 impl ReplayHead {
@@ -167,7 +167,7 @@ impl ReplayHead {
                 let material = path
                     .file_name()
                     .and_then(|n| n.to_str())
-                    .and_then(Material::from_name);
+                    .and_then(Material::paper_class);
                 let mut files = wav_files(&path).map_err(|e| replay_error(e.to_string()))?;
                 files.sort();
                 all.extend(files.into_iter().map(|f| (f, material)));
@@ -184,7 +184,7 @@ impl ReplayHead {
             folder: folder.to_owned(),
             all,
             next: 0,
-            next_of: [0; Material::COUNT],
+            next_of: std::collections::HashMap::new(),
         })
     }
 
@@ -196,8 +196,9 @@ impl ReplayHead {
                 .filter(|(_, m)| *m == Some(material))
                 .collect();
             if !of_material.is_empty() {
-                let index = self.next_of[material.index()] % of_material.len();
-                self.next_of[material.index()] += 1;
+                let next = self.next_of.entry(material).or_insert(0);
+                let index = *next % of_material.len();
+                *next += 1;
                 return of_material[index].clone();
             }
         }

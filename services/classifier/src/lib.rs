@@ -84,20 +84,26 @@ impl ClassifierArgs {
     }
 }
 
-/// Where each of the model's classes goes in a [`Material::ALL`]-ordered probability vector.
+/// The model's classes (from its metadata) as the classes of its observations, in its output
+/// order: the paper's eight by their names, any other name as it is.
 pub fn material_order(classes: &[String]) -> Result<Vec<Material>, String> {
-    classes
-        .iter()
-        .map(|class| {
-            Material::from_name(class).ok_or_else(|| {
-                format!(
-                    "the model's class {class:?} is not a tapmap material ({}); a model for the \
-                     classifier service must use those names",
-                    Material::ALL.map(Material::name).join(", ")
-                )
-            })
-        })
-        .collect()
+    if classes.is_empty() || classes.len() > MaterialObservation::MAX_CLASSES {
+        return Err(format!(
+            "the model has {} classes; an observation carries 1 to {}",
+            classes.len(),
+            MaterialObservation::MAX_CLASSES
+        ));
+    }
+    let mut materials = Vec::with_capacity(classes.len());
+    for class in classes {
+        let material = Material::named(class)
+            .map_err(|err| format!("the model's class {class:?} cannot be used: {err}"))?;
+        if materials.contains(&material) {
+            return Err(format!("the model names class {class:?} twice"));
+        }
+        materials.push(material);
+    }
+    Ok(materials)
 }
 
 /// Turns the model's prediction into an observation of `clip`.
@@ -118,15 +124,22 @@ pub fn observe(
         .from_samples(&clip.samples.to_f32())
         .map_err(|e| e.to_string())?;
     let prediction = model.predict(&features).map_err(|e| e.to_string())?;
-    let mut probabilities = vec![0.0f32; Material::COUNT];
-    for (material, p) in materials.iter().zip(&prediction.probabilities) {
-        probabilities[material.index()] += p;
+    if prediction.probabilities.len() != materials.len() {
+        return Err(format!(
+            "the model gave {} probabilities for {} classes",
+            prediction.probabilities.len(),
+            materials.len()
+        ));
     }
+    let label = *materials
+        .get(prediction.top)
+        .ok_or_else(|| format!("the model's top class {} is out of range", prediction.top))?;
     Ok(MaterialObservation {
         stamp_ns: wall_clock_ns(),
         context: clip.context.clone(),
-        probabilities,
-        label: materials[prediction.top],
+        classes: materials.to_vec(),
+        probabilities: prediction.probabilities.clone(),
+        label,
         model_id: model.model_id().to_string(),
     })
 }

@@ -9,8 +9,8 @@ use std::collections::{BTreeSet, HashMap};
 
 use serde::Serialize;
 use tapmap_schemas::{
-    Material, MaterialMap, MaterialMapUpdate, MaterialObservation, MissionProgress, OccupancyGrid,
-    RobotPose,
+    json::hex_color, Material, MaterialMap, MaterialMapUpdate, MaterialObservation,
+    MissionProgress, OccupancyGrid, RobotPose,
 };
 
 /// One tap on the map, as the page draws it.
@@ -21,6 +21,8 @@ pub struct Marker {
     pub x_m: f64,
     pub y_m: f64,
     pub label: &'static str,
+    /// The colour `label` is drawn in, `#rrggbb`.
+    pub color: String,
     /// The probability of `label`, 0..1.
     pub confidence: f32,
 }
@@ -83,6 +85,9 @@ struct MarkersEvent<'a> {
     /// When true, the page drops every marker it holds first (the map was replaced).
     reset: bool,
     markers: &'a [Marker],
+    /// The whole legend again, when these markers brought a class the page has not seen.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    legend: Option<Vec<LegendEntry>>,
 }
 
 #[derive(Serialize)]
@@ -126,6 +131,8 @@ pub struct DashboardState {
     pose: Option<PoseView>,
     progress: Option<MissionProgress>,
     alive: BTreeSet<String>,
+    /// The legend's classes: the paper's eight, then every other class an observation named.
+    classes: Vec<Material>,
 }
 
 fn marker(seq: u64, observation: &MaterialObservation) -> Marker {
@@ -135,19 +142,18 @@ fn marker(seq: u64, observation: &MaterialObservation) -> Marker {
         x_m: observation.context.tap_point.x_m,
         y_m: observation.context.tap_point.y_m,
         label: observation.label.name(),
+        color: hex_color(observation.label),
         confidence: observation.probability(observation.label),
     }
 }
 
-pub fn legend() -> Vec<LegendEntry> {
-    Material::ALL
+/// The legend of `classes`, in their order.
+pub fn legend(classes: &[Material]) -> Vec<LegendEntry> {
+    classes
         .iter()
-        .map(|m| {
-            let [r, g, b] = m.color_rgb();
-            LegendEntry {
-                name: m.name(),
-                color: format!("#{r:02x}{g:02x}{b:02x}"),
-            }
+        .map(|m| LegendEntry {
+            name: m.name(),
+            color: hex_color(*m),
         })
         .collect()
 }
@@ -171,6 +177,7 @@ impl DashboardState {
             pose: None,
             progress: None,
             alive: BTreeSet::new(),
+            classes: Material::ALL.to_vec(),
         }
     }
 
@@ -185,7 +192,7 @@ impl DashboardState {
             pose: self.pose.clone(),
             progress: self.progress.clone(),
             alive: self.alive.iter().cloned().collect(),
-            legend: legend(),
+            legend: legend(&self.classes),
         }
     }
 
@@ -210,9 +217,9 @@ impl DashboardState {
             tap_id: tap_id.to_string(),
             seq: *seq,
             label: observation.label.name(),
-            probabilities: Material::ALL
-                .iter()
-                .map(|m| (m.name(), observation.probability(*m)))
+            probabilities: observation
+                .class_probabilities()
+                .map(|(m, p)| (m.name(), p))
                 .collect(),
             x_m: observation.context.tap_point.x_m,
             y_m: observation.context.tap_point.y_m,
@@ -233,13 +240,14 @@ impl DashboardState {
             self.marker_index.clear();
             self.observations.clear();
         }
+        let classes_before = self.classes.len();
         let changed: Vec<Marker> = map
             .observations
             .iter()
             .filter_map(|stored| self.take(stored.seq, &stored.observation))
             .collect();
         self.map_seq = map.seq;
-        self.markers_event(reset, changed)
+        self.markers_event(reset, changed, classes_before)
     }
 
     /// Takes in one update of the map (the next after what it holds); returns its marker.
@@ -247,9 +255,10 @@ impl DashboardState {
         if update.seq <= self.map_seq {
             return None;
         }
+        let classes_before = self.classes.len();
         let changed = self.take(update.seq, &update.observation);
         self.map_seq = update.seq;
-        self.markers_event(false, changed.into_iter().collect())
+        self.markers_event(false, changed.into_iter().collect(), classes_before)
     }
 
     /// Holds one stored observation; its marker if it is new or changed.
@@ -257,6 +266,16 @@ impl DashboardState {
         let tap_id = observation.tap_id().as_str();
         if matches!(self.observations.get(tap_id), Some((held, _)) if *held == seq) {
             return None;
+        }
+        let mut new_classes = false;
+        for class in &observation.classes {
+            if !self.classes.contains(class) {
+                self.classes.push(*class);
+                new_classes = true;
+            }
+        }
+        if new_classes {
+            self.classes[Material::COUNT..].sort_by_key(|m| m.name());
         }
         let fresh = marker(seq, observation);
         match self.marker_index.get(tap_id) {
@@ -272,10 +291,16 @@ impl DashboardState {
         Some(fresh)
     }
 
-    fn markers_event(&mut self, reset: bool, changed: Vec<Marker>) -> Option<PageEvent> {
+    fn markers_event(
+        &mut self,
+        reset: bool,
+        changed: Vec<Marker>,
+        classes_before: usize,
+    ) -> Option<PageEvent> {
         if changed.is_empty() && !reset {
             return None;
         }
+        let legend = (self.classes.len() != classes_before).then(|| legend(&self.classes));
         self.version += 1;
         Some(PageEvent {
             name: "markers",
@@ -284,6 +309,7 @@ impl DashboardState {
                 map_seq: self.map_seq,
                 reset,
                 markers: if reset { &self.markers } else { &changed },
+                legend,
             }),
         })
     }
@@ -377,8 +403,8 @@ mod tests {
 
     fn stored(seq: u64, id: &str, label: Material) -> StoredObservation {
         let mut probabilities = vec![0.0; Material::COUNT];
-        probabilities[label.index()] = 0.9;
-        probabilities[Material::Empty.index()] += 0.1;
+        probabilities[label.paper_index().unwrap()] = 0.9;
+        probabilities[Material::Empty.paper_index().unwrap()] += 0.1;
         StoredObservation {
             seq,
             observation: MaterialObservation {
@@ -391,6 +417,7 @@ mod tests {
                     segment: None,
                     ground_truth: Some(label),
                 },
+                classes: Material::ALL.to_vec(),
                 probabilities,
                 label,
                 model_id: "test".into(),

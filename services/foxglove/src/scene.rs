@@ -409,7 +409,7 @@ mod tests {
 
     fn observation(tap: &str, label: Material) -> StoredObservation {
         let mut probabilities = vec![0.0; Material::COUNT];
-        probabilities[label.index()] = 0.9;
+        probabilities[label.paper_index().unwrap()] = 0.9;
         StoredObservation {
             seq: 4,
             observation: MaterialObservation {
@@ -422,6 +422,7 @@ mod tests {
                     segment: None,
                     ground_truth: Some(Material::Glass),
                 },
+                classes: Material::ALL.to_vec(),
                 probabilities,
                 label,
                 model_id: "m".into(),

@@ -40,7 +40,7 @@ fn observation(k: usize) -> MaterialObservation {
     let along = (k % TAPS_PER_WALL) as f64 + 0.5;
     let label = Material::ALL[(wall + k / 2) % 7];
     let mut probabilities = vec![0.01f32; Material::COUNT];
-    probabilities[label.index()] = 1.0 - 0.01 * (Material::COUNT - 1) as f32;
+    probabilities[label.paper_index().unwrap()] = 1.0 - 0.01 * (Material::COUNT - 1) as f32;
     MaterialObservation {
         stamp_ns: k as u64 + 1,
         context: TapContext {
@@ -55,6 +55,7 @@ fn observation(k: usize) -> MaterialObservation {
             }),
             ground_truth: Some(label),
         },
+        classes: Material::ALL.to_vec(),
         probabilities,
         label,
         model_id: "bench".into(),

@@ -294,7 +294,7 @@ mod tests {
         segment: ((f64, f64), (f64, f64)),
     ) -> StoredObservation {
         let mut probabilities = vec![0.02f32; Material::COUNT];
-        probabilities[label.index()] = 0.86;
+        probabilities[label.paper_index().unwrap()] = 0.86;
         StoredObservation {
             seq,
             observation: MaterialObservation {
@@ -311,6 +311,7 @@ mod tests {
                     }),
                     ground_truth: None,
                 },
+                classes: Material::ALL.to_vec(),
                 probabilities,
                 label,
                 model_id: "test".into(),

@@ -2,8 +2,10 @@
 //! observation survives `kill -9` and power loss alike. Every write is one transaction.
 //!
 //! Messages are stored as their wire encoding (with its version byte), plus the columns a
-//! person or a training script would query (`tap_id`, `label`, position). A wire-version bump
-//! needs a migration here.
+//! person or a training script would query (`tap_id`, `label`, position). Rows of an older wire
+//! version read through the schemas crate's decoder of that version (version 2, before
+//! observations named their classes, reads as the paper's eight); a version it cannot read
+//! would need a migration here.
 
 use std::path::Path;
 
@@ -267,6 +269,7 @@ mod tests {
                 segment: None,
                 ground_truth: None,
             },
+            classes: Material::ALL.to_vec(),
             probabilities: vec![0.125; Material::COUNT],
             label: Material::Glass,
             model_id: "m".into(),
@@ -318,5 +321,42 @@ mod tests {
         std::fs::write(&path, vec![0x42u8; 8192]).unwrap();
         let err = Store::open(&path).err().expect("junk opened as a database");
         assert!(err.to_string().contains("not a database"), "{err}");
+    }
+
+    #[test]
+    fn a_database_written_before_observations_named_their_classes_still_reads() {
+        // A row as wire version 2 stored it: the paper's eight as an enum index, no class list
+        // (tap m1-0003, wood at 0.75; the bytes of schemas' version-2 golden observation).
+        const V2_OBSERVATION: &str = "02092a076d312d30303033000000000000f83f000000000000d0bf000000000000f03f000000000000f83f000000000000e8bf000000000000f03f01070000000000000000000000000000000000000000000000400000000000000000010108000000000000403f000000000000003e00000000000000000000003e000000000105636e6e2d31";
+        let bytes: Vec<u8> = (0..V2_OBSERVATION.len())
+            .step_by(2)
+            .map(|i| u8::from_str_radix(&V2_OBSERVATION[i..i + 2], 16).unwrap())
+            .collect();
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("old.sqlite");
+        let mut store = Store::open(&path).unwrap();
+        store
+            .connection
+            .execute(
+                "INSERT INTO observations (seq, tap_id, label, x_m, y_m, model_id, stored_ns, \
+                 message) VALUES (1, 'm1-0003', 'wood', 1.5, -0.25, 'cnn-1', 1, ?1)",
+                [&bytes],
+            )
+            .unwrap();
+        // A new row beside it, with a class of another model.
+        let mut custom = observation("c");
+        let ceramic = Material::named("ceramic").unwrap();
+        custom.classes = vec![ceramic, Material::Empty];
+        custom.probabilities = vec![0.9, 0.1];
+        custom.label = ceramic;
+        store.insert_observation(&custom, 2).unwrap();
+        drop(store);
+        let stored = Store::open(&path).unwrap().observations().unwrap();
+        let old = &stored[0].observation;
+        assert_eq!(old.tap_id().as_str(), "m1-0003");
+        assert_eq!(old.classes, Material::ALL.to_vec());
+        assert_eq!(old.label, Material::Wood);
+        assert!((old.probability(Material::Wood) - 0.75).abs() < 1e-6);
+        assert_eq!(stored[1].observation, custom);
     }
 }

@@ -17,8 +17,8 @@ const WAIT: Duration = Duration::from_secs(20);
 
 fn observation(n: u32, x: f64, label: Material) -> MaterialObservation {
     let mut probabilities = vec![0.0f32; Material::COUNT];
-    probabilities[label.index()] = 0.9;
-    probabilities[Material::Empty.index()] = 0.1;
+    probabilities[label.paper_index().unwrap()] = 0.9;
+    probabilities[Material::Empty.paper_index().unwrap()] = 0.1;
     MaterialObservation {
         stamp_ns: n as u64,
         context: TapContext {
@@ -33,6 +33,7 @@ fn observation(n: u32, x: f64, label: Material) -> MaterialObservation {
             }),
             ground_truth: Some(label),
         },
+        classes: Material::ALL.to_vec(),
         probabilities,
         label,
         model_id: "test-model".into(),
