@@ -1,8 +1,9 @@
 //! The whole mission through real processes: `tapmap mission` starts the router, the sim, the
 //! mapper, the planner, the tap pipeline and the executor as child processes, explores a small
 //! world until no frontier is left, and writes its run folder. The report is checked against
-//! the world's ground truth; a second mission has its executor and then its classifier
-//! `kill -9`ed half-way and must still finish with every tap stored exactly once.
+//! the world's ground truth; a second mission has its executor, its classifier and then the
+//! sim (the robot) `kill -9`ed half-way and must still finish with every tap stored exactly
+//! once and the sim's counters exact.
 
 use std::{
     collections::BTreeSet,
@@ -14,7 +15,7 @@ use std::{
 use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
 use tapmap_runtime::{testing, typed};
-use tapmap_schemas::{Keys, MissionProgress, ServiceStatus};
+use tapmap_schemas::{Keys, MissionProgress, ServiceStatus, SimState};
 
 const ROBOT: &str = "robot1";
 const MISSION_TIMEOUT: Duration = Duration::from_secs(600);
@@ -230,6 +231,34 @@ async fn pid_of(session: &zenoh::Session, keys: &Keys, service: &str) -> Option<
     .map(|status| status.pid)
 }
 
+/// Waits for the mission to end; asserts it succeeded (`what` says what it went through) and
+/// returns its checked report.
+async fn finish(mission: MissionProcess, out: &Path, what: &str) -> serde_json::Value {
+    let ok = tokio::task::spawn_blocking(move || {
+        let mut mission = mission;
+        let ok = mission.wait_success(MISSION_TIMEOUT);
+        drop(mission);
+        ok
+    })
+    .await
+    .unwrap();
+    let log = std::fs::read_to_string(out.with_extension("log")).unwrap_or_default();
+    assert!(ok, "the mission failed {what}:\n{log}");
+    check_run_folder(out)
+}
+
+/// Waits until `service` reports a pid other than `old` (the launcher restarted it).
+async fn wait_restarted(session: &zenoh::Session, keys: &Keys, service: &str, old: u32) {
+    let deadline = Instant::now() + MISSION_TIMEOUT;
+    while pid_of(session, keys, service)
+        .await
+        .is_none_or(|pid| pid == old)
+    {
+        assert!(Instant::now() < deadline, "{service} was not restarted");
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    }
+}
+
 /// Waits until the mission has stored at least `taps` taps; returns the count.
 async fn wait_for_taps(session: &zenoh::Session, keys: &Keys, taps: u32) -> u32 {
     let deadline = Instant::now() + MISSION_TIMEOUT;
@@ -249,12 +278,12 @@ async fn wait_for_taps(session: &zenoh::Session, keys: &Keys, taps: u32) -> u32 
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn a_mission_survives_kill_9_of_its_executor_and_its_classifier() {
+async fn a_mission_survives_kill_9_of_its_executor_its_classifier_and_its_sim() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
     let endpoint = format!("tcp/127.0.0.1:{}", testing::free_loopback_port());
     // Paced at 20x real time, with taps every half metre: long enough to kill things mid-way.
-    let mut mission = start_mission(
+    let mission = start_mission(
         &out,
         &endpoint,
         &["--gamma", "0.5", "--real-time-factor", "20"],
@@ -279,39 +308,147 @@ async fn a_mission_survives_kill_9_of_its_executor_and_its_classifier() {
         .expect("executor pid");
     kill(Pid::from_raw(executor as i32), Signal::SIGKILL).unwrap();
     // The launcher restarts it; it resumes from the mapper and its state file.
-    let deadline = Instant::now() + MISSION_TIMEOUT;
-    loop {
-        if pid_of(&session, &keys, "executor")
-            .await
-            .is_some_and(|pid| pid != executor)
-        {
-            break;
-        }
-        assert!(Instant::now() < deadline, "the executor was not restarted");
-        tokio::time::sleep(Duration::from_millis(50)).await;
-    }
+    wait_restarted(&session, &keys, "executor", executor).await;
     let done = wait_for_taps(&session, &keys, done + 3).await;
     let classifier = pid_of(&session, &keys, "classifier")
         .await
         .expect("classifier pid");
     kill(Pid::from_raw(classifier as i32), Signal::SIGKILL).unwrap();
+    let done = wait_for_taps(&session, &keys, done + 3).await;
+    // The sim is the robot: killed, it comes back where it was, with its map, clock, odometry
+    // and solenoid count (the report's counters below would be wrong otherwise).
+    let sim = pid_of(&session, &keys, "sim").await.expect("sim pid");
+    let before: SimState = typed::get(&session, &keys.sim_state(), Duration::from_secs(5))
+        .await
+        .expect("sim state");
+    kill(Pid::from_raw(sim as i32), Signal::SIGKILL).unwrap();
+    wait_restarted(&session, &keys, "sim", sim).await;
+    let deadline = Instant::now() + MISSION_TIMEOUT;
+    let after: SimState = loop {
+        match typed::get::<SimState>(&session, &keys.sim_state(), Duration::from_secs(5)).await {
+            Ok(state) => break state,
+            Err(err) => assert!(Instant::now() < deadline, "no sim state: {err}"),
+        }
+        tokio::time::sleep(Duration::from_millis(50)).await;
+    };
+    // Every tap is on disk before it is answered; a drive loses at most its last leg (half a
+    // metre and a turn: a few simulated seconds).
+    assert!(
+        after.taps >= before.taps && after.sim_time_ns + 10_000_000_000 >= before.sim_time_ns,
+        "the sim came back with less than it had: {before:?} -> {after:?}"
+    );
     wait_for_taps(&session, &keys, done + 3).await;
     session.close().await.ok();
-
-    let ok = tokio::task::spawn_blocking(move || {
-        let ok = mission.wait_success(MISSION_TIMEOUT);
-        drop(mission);
-        ok
-    })
-    .await
-    .unwrap();
-    let log = std::fs::read_to_string(out.with_extension("log")).unwrap_or_default();
-    assert!(ok, "the mission failed:\n{log}");
-    let report = check_run_folder(&out);
+    let report = finish(mission, &out, "after its kills").await;
     let executor_log = std::fs::read_to_string(out.join("logs/executor.log")).unwrap();
     assert!(
         executor_log.matches("under way").count() >= 2,
         "the executor log shows no restart:\n{executor_log}"
     );
     assert!(report["accuracy"].as_f64().unwrap() >= 0.7, "{report:#}");
+    let sim_log = std::fs::read_to_string(out.join("logs/sim.log")).unwrap();
+    assert!(
+        sim_log.contains("resumed the robot from"),
+        "the sim log shows no resume:\n{sim_log}"
+    );
+    assert!(report["sim_time_s"].as_f64().unwrap() * 1e9 >= before.sim_time_ns as f64);
+}
+
+/// How many `kill -9`s the chaos test makes; `TAPMAP_CHAOS_KILLS` asks for more by hand.
+fn chaos_kills() -> usize {
+    std::env::var("TAPMAP_CHAOS_KILLS")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(20)
+}
+
+/// A seeded schedule `kill -9`s services of every kind while the mission runs (the sim, the
+/// tap pipeline, the mapper, the planner, the executor and the operator-facing services), each
+/// after a random wait, the next only once the last one is back. The mission must finish with
+/// every tap the solenoid fired stored once and the sim's counters exact.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_mission_survives_a_seeded_schedule_of_kill_9s_of_every_service() {
+    use rand::{Rng, SeedableRng};
+    const VICTIMS: [&str; 9] = [
+        "sim",
+        "audio-capture",
+        "denoiser",
+        "classifier",
+        "mapper",
+        "planner",
+        "executor",
+        "dashboard",
+        "foxglove",
+    ];
+    let kills_wanted = chaos_kills();
+    let seed = std::env::var("TAPMAP_CHAOS_SEED")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(20u64);
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("run");
+    let endpoint = format!("tcp/127.0.0.1:{}", testing::free_loopback_port());
+    // Paced at 4x real time with taps every half metre (slower for more kills), so that the
+    // kills land mid-mission: mid-drive, mid-tap, mid-plan.
+    let real_time_factor = (80.0 / kills_wanted as f64).clamp(0.25, 4.0).to_string();
+    let mission = start_mission(
+        &out,
+        &endpoint,
+        &[
+            "--gamma",
+            "0.5",
+            "--real-time-factor",
+            &real_time_factor,
+            "--dashboard",
+            "127.0.0.1:0",
+            "--foxglove",
+            "127.0.0.1:0",
+        ],
+    );
+    let keys = Keys::new(ROBOT).unwrap();
+    let session = common::connect(&endpoint, Duration::from_secs(120)).await;
+    wait_for_taps(&session, &keys, 1).await;
+    let mut killed: Vec<&str> = Vec::new();
+    while killed.len() < kills_wanted {
+        let wait_ms = rng.gen_range(200..1200);
+        tokio::time::sleep(Duration::from_millis(wait_ms)).await;
+        // Every kind at least once, in a seeded order, then any.
+        let victim = if killed.len() < VICTIMS.len() {
+            let left: Vec<&str> = VICTIMS
+                .iter()
+                .copied()
+                .filter(|v| !killed.contains(v))
+                .collect();
+            left[rng.gen_range(0..left.len())]
+        } else {
+            VICTIMS[rng.gen_range(0..VICTIMS.len())]
+        };
+        if let Some(progress) = progress(&session, &keys).await {
+            assert!(
+                !progress.phase.is_final(),
+                "the mission ended after {} of {kills_wanted} kills ({killed:?}): make it longer",
+                killed.len()
+            );
+        }
+        let Some(pid) = pid_of(&session, &keys, victim).await else {
+            // Between a kill and its restart a service has no status: try another.
+            continue;
+        };
+        kill(Pid::from_raw(pid as i32), Signal::SIGKILL).unwrap();
+        killed.push(victim);
+        wait_restarted(&session, &keys, victim, pid).await;
+    }
+    session.close().await.ok();
+    // Every tap once, fired once, stored once, and the sim's counters through its restarts.
+    let report = finish(mission, &out, &format!("after kills {killed:?}")).await;
+    eprintln!(
+        "chaos: {} kills ({killed:?}), {} taps, sim time {:.0} s",
+        killed.len(),
+        report["taps_total"],
+        report["sim_time_s"].as_f64().unwrap()
+    );
+    for kind in VICTIMS {
+        assert!(killed.contains(&kind), "{kind} was never killed");
+    }
 }

@@ -200,6 +200,9 @@ pub fn mission_profile(
                 s(&args.noise),
                 "--real-time-factor".into(),
                 s(&args.real_time_factor),
+                // The robot survives a restart of its sim: pose, map, clock, odometry, taps.
+                "--state".into(),
+                path(&out.join("sim.state")),
             ],
         ),
         service(

@@ -97,6 +97,8 @@ const RELOCALISE_AFTER_M: f64 = 0.5;
 /// Drive this far on one plan before planning again on the grown map.
 pub const REPLAN_EVERY_M: f64 = 0.5;
 
+pub mod snapshot;
+
 pub struct Simulation {
     pub world: World,
     pub robot: RobotParams,
@@ -114,6 +116,8 @@ pub struct Simulation {
     goals: u64,
     contacts: HashMap<TapId, TapContact>,
     world_clearance_m: Vec<f64>,
+    /// [`snapshot::world_fingerprint`] of `world`, checked when a snapshot is resumed.
+    world_fingerprint: u64,
     rng: ChaCha8Rng,
     since_scan_m: f64,
     since_scan_rad: f64,
@@ -121,6 +125,13 @@ pub struct Simulation {
 
 impl Simulation {
     pub fn new(world: World, robot: RobotParams, noise: NoiseParams, seed: u64) -> Self {
+        let mut sim = Self::without_first_look(world, robot, noise, seed);
+        // The robot's first look around (a 360° LiDAR sees the whole circle at once).
+        let _ = sim.sense();
+        sim
+    }
+
+    fn without_first_look(world: World, robot: RobotParams, noise: NoiseParams, seed: u64) -> Self {
         let lidar = LidarParams {
             noise_m: noise.lidar_m,
             ..LidarParams::default()
@@ -128,7 +139,8 @@ impl Simulation {
         let mapper =
             OccupancyMapper::new(world.resolution_m, world.origin, world.width, world.height);
         let world_clearance_m = world.clearance_m();
-        let mut sim = Self {
+        let world_fingerprint = snapshot::world_fingerprint(&world);
+        Self {
             estimate: world.start,
             error: Pose2D::default(),
             world,
@@ -146,13 +158,11 @@ impl Simulation {
             goals: 0,
             contacts: HashMap::new(),
             world_clearance_m,
+            world_fingerprint,
             rng: ChaCha8Rng::seed_from_u64(seed),
             since_scan_m: 0.0,
             since_scan_rad: 0.0,
-        };
-        // The robot's first look around (a 360° LiDAR sees the whole circle at once).
-        let _ = sim.sense();
-        sim
+        }
     }
 
     pub fn clock_ns(&self) -> u64 {
@@ -287,13 +297,13 @@ impl Simulation {
     }
 
     /// Drives to `goal` on the map built so far, replanning every [`REPLAN_EVERY_M`] as the map
-    /// grows. After each leg, `between(events, clock_ns)` may take the events so far (to
-    /// publish them, pace the clock); it returns true to cancel.
+    /// grows. After each leg, `between(events, sim)` may take the events so far (to publish
+    /// them, pace the clock, snapshot the robot); it returns true to cancel.
     pub fn navigate(
         &mut self,
         goal: &NavGoal,
         events: &mut Vec<SimEvent>,
-        mut between: impl FnMut(&mut Vec<SimEvent>, u64) -> bool,
+        mut between: impl FnMut(&mut Vec<SimEvent>, &Simulation) -> bool,
     ) -> NavOutcome {
         self.goals += 1;
         let start_distance = self.distance_m;
@@ -332,7 +342,7 @@ impl Simulation {
                     break;
                 }
             }
-            if between(events, self.clock_ns) {
+            if between(events, self) {
                 outcome = NavOutcome {
                     state: NavState::Preempted,
                     detail: "cancelled".into(),

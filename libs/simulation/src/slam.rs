@@ -53,6 +53,19 @@ impl OccupancyMapper {
         }
     }
 
+    /// The log-odds and seen flags of every cell (for a snapshot).
+    pub(crate) fn cells(&self) -> (&[f32], &[bool]) {
+        (&self.log_odds, &self.seen)
+    }
+
+    /// Puts back cells taken with [`cells`](Self::cells); the caller checks the lengths.
+    pub(crate) fn restore_cells(&mut self, log_odds: Vec<f32>, seen: Vec<bool>) {
+        if log_odds.len() == self.log_odds.len() && seen.len() == self.seen.len() {
+            self.log_odds = log_odds;
+            self.seen = seen;
+        }
+    }
+
     /// Inserts one sweep taken at `estimated` (the SLAM's pose of base_link).
     pub fn insert(&mut self, scan: &LaserScan, estimated: Pose2D) {
         let res = self.resolution_m;

@@ -1,6 +1,7 @@
 //! The denoiser service: raw clips in (delivered by the tap head on `pipeline/denoise/<tap_id>`),
-//! the NLMS-cleaned front channel out, published on `audio/clean/<tap_id>` (the mapper stores
-//! it) and delivered to the classifier on `pipeline/classify/<tap_id>`. The tap head's delivery
+//! the NLMS-cleaned front channel out, delivered to the mapper on `audio/clean/<tap_id>` (it
+//! answers once the clip is stored), published there for recorders, and delivered to the
+//! classifier on `pipeline/classify/<tap_id>`. The tap head's delivery
 //! is answered with the mapper's acknowledgement, so nothing is lost while a later stage is
 //! down: the tap head resends until the observation is stored.
 //!
@@ -10,7 +11,7 @@
 use tapmap_runtime::{
     run_stage, typed, CancellationToken, Inbox, RuntimeError, Session, Stage, StatusReporter, Work,
 };
-use tapmap_schemas::{CleanClip, Keys, RawClip, ServiceState};
+use tapmap_schemas::{CleanClip, Keys, ObservationAck, RawClip, ServiceState};
 
 use tapmap_audio::{Nlms, NlmsError, NlmsParams};
 
@@ -73,6 +74,9 @@ impl DenoiserArgs {
 }
 
 /// The denoiser as a pipeline stage: a raw clip in, its clean front channel out.
+/// How long the mapper has to store a clean clip before the tap is left to its sender's resend.
+const CLIP_DELIVERY_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(5);
+
 struct Denoise {
     session: Session,
     keys: Keys,
@@ -114,7 +118,30 @@ impl Stage for Denoise {
             denoised.double_talk_samples
         );
         let tap_id = &clean.context.tap_id;
-        if let Err(err) = typed::put(&self.session, &self.keys.audio_clean(tap_id), &clean).await {
+        // The mapper keeps every tap's clean audio: the clip is delivered to it (a query that it
+        // answers once the clip is stored) before the tap goes on, so a mapper that is down or
+        // restarting cannot miss it. No answer: the tap waits for the sender's resend.
+        let key = self.keys.audio_clean(tap_id);
+        match typed::query::<CleanClip, ObservationAck>(
+            &self.session,
+            &key,
+            Some(&clean),
+            CLIP_DELIVERY_TIMEOUT,
+        )
+        .await
+        {
+            Ok(_) => {}
+            Err(RuntimeError::Refused { reason, .. }) => {
+                // The observation matters more than its audio: it goes on without it.
+                tracing::warn!("clean clip {tap_id} refused by the mapper: {reason}");
+            }
+            Err(err) => {
+                tracing::info!("clean clip {tap_id} not stored yet ({err}); waiting for a resend");
+                return Work::Unanswered;
+            }
+        }
+        // And published, for recorders and replicas.
+        if let Err(err) = typed::put(&self.session, &key, &clean).await {
             tracing::warn!("clean clip {tap_id} not published: {err}");
         }
         Work::PassOn {

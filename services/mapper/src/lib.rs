@@ -418,8 +418,44 @@ impl Mapper {
         }
     }
 
-    async fn on_clip_query(&self, query: TypedQuery) {
-        answer_clip_query(&self.store, query).await;
+    /// A query on `audio/clean/<tap_id>`: with a clip as its payload, a delivery (answered once
+    /// the clip is stored; left unanswered when it cannot be, so the sender tries again);
+    /// without, a read.
+    async fn on_clip_query(&mut self, query: TypedQuery) {
+        if !query.has_payload() {
+            answer_clip_query(&self.store, query).await;
+            return;
+        }
+        let Some(clip) = query.payload_or_refuse::<CleanClip>("clean clip").await else {
+            return;
+        };
+        let tap_id = clip.context.tap_id.clone();
+        if Keys::last_segment(query.key()) != tap_id.as_str() {
+            query
+                .refuse_or_log(&format!(
+                    "the clip of tap {tap_id} was sent on {}",
+                    query.key()
+                ))
+                .await;
+            return;
+        }
+        match with_store(&self.store, move |store| store.store_clean_clip(&clip)).await {
+            Ok(stored) => {
+                if stored {
+                    self.clips += 1;
+                }
+                let ack = ObservationAck {
+                    tap_id,
+                    // A clip has no place in the map's sequence.
+                    seq: 0,
+                    duplicate: !stored,
+                };
+                if let Err(err) = query.reply(&ack).await {
+                    tracing::debug!("clip acknowledgement not sent: {err}");
+                }
+            }
+            Err(err) => tracing::error!("cannot store clean clip {tap_id}: {err}"),
+        }
     }
 }
 

@@ -7,15 +7,22 @@
 //! published in order before its final status, so whoever plans after a `Succeeded` sees the map
 //! it was reached with. A goal sent again with the same id is answered with its status, not
 //! driven twice.
+//!
+//! With `--state FILE` the robot survives a restart of this service (`kill -9` included): its
+//! true pose, the map it has built, its clock, odometry and solenoid count, and the goals
+//! finished and in flight are written atomically after every leg of a drive (half a metre; on a
+//! map so big that writing it takes long, no more than a fifth of the time), at every goal's
+//! start and end, and before every tap is answered; a restarted service resumes from the file
+//! and drives the goal in flight on.
 
 use std::{
-    collections::HashMap,
+    collections::{HashMap, VecDeque},
     path::PathBuf,
     sync::{
         atomic::{AtomicBool, Ordering},
         Arc, Mutex,
     },
-    time::Duration,
+    time::{Duration, Instant},
 };
 
 use tapmap_runtime::{
@@ -29,9 +36,16 @@ use tapmap_schemas::{
 use tokio::sync::mpsc;
 
 use tapmap_simulation::{
-    simulation::{NavOutcome, NoiseParams, RobotParams, SimEvent, Simulation},
+    simulation::{
+        snapshot::{SimSnapshot, FINISHED_GOALS_KEPT},
+        NavOutcome, NoiseParams, RobotParams, SimEvent, Simulation,
+    },
     world::{World, WorldError},
 };
+
+/// While driving, the wall time between two snapshots is at least this many times what the
+/// last one took to write (so saving costs at most a fifth of the drive).
+const SAVE_SPACING: u32 = 4;
 
 pub const SERVICE: &str = tapmap_schemas::services::SIM;
 
@@ -70,6 +84,10 @@ pub struct SimArgs {
     /// joiners).
     #[arg(long, default_value_t = 1000)]
     pub republish_ms: u64,
+    /// Keep the robot's state in this file and resume from it when the service starts again
+    /// (see the module's documentation); without it a restart starts the robot afresh.
+    #[arg(long)]
+    pub state: Option<PathBuf>,
 }
 
 impl SimArgs {
@@ -92,8 +110,119 @@ impl SimArgs {
 
 type Shared = Arc<Mutex<Simulation>>;
 
-fn lock(sim: &Shared) -> std::sync::MutexGuard<'_, Simulation> {
-    sim.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+fn lock<T>(shared: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    shared
+        .lock()
+        .unwrap_or_else(|poisoned| poisoned.into_inner())
+}
+
+/// Writes the robot's snapshot to `--state`, with the service's goals.
+struct Persister {
+    path: Option<PathBuf>,
+    finished: VecDeque<NavStatus>,
+    in_flight: Option<NavGoal>,
+    last_save: Option<Instant>,
+    /// How long the last write took.
+    last_save_took: Duration,
+    /// The last write failed (said once until one succeeds again).
+    failing: bool,
+}
+
+type SharedPersister = Arc<Mutex<Persister>>;
+
+impl Persister {
+    /// Saves now, or (unless `force`) only when the last save is [`SAVE_SPACING`] times its
+    /// own writing time old.
+    fn save(&mut self, sim: &Simulation, force: bool) {
+        let Some(path) = &self.path else { return };
+        if !force
+            && self
+                .last_save
+                .is_some_and(|at| at.elapsed() < self.last_save_took * SAVE_SPACING)
+        {
+            return;
+        }
+        let started = Instant::now();
+        let mut snapshot = sim.snapshot();
+        snapshot.finished_goals = self.finished.iter().cloned().collect();
+        snapshot.goal_in_flight = self.in_flight.clone();
+        match snapshot.save(path) {
+            Ok(()) => {
+                if self.failing {
+                    tracing::info!("the robot's state is written to {} again", path.display());
+                }
+                self.failing = false;
+                self.last_save = Some(Instant::now());
+                self.last_save_took = started.elapsed();
+            }
+            Err(err) if !self.failing => {
+                tracing::error!("cannot save the robot's state (a restart would lose it): {err}");
+                self.failing = true;
+            }
+            Err(_) => {}
+        }
+    }
+
+    fn finish(&mut self, status: NavStatus) {
+        self.in_flight = None;
+        self.finished
+            .retain(|known| known.goal_id != status.goal_id);
+        self.finished.push_back(status);
+        while self.finished.len() > FINISHED_GOALS_KEPT {
+            self.finished.pop_front();
+        }
+    }
+}
+
+/// The robot from `--state` if there is a usable snapshot there, else a fresh one.
+fn start_robot(
+    args: &SimArgs,
+    robot: RobotParams,
+    noise: NoiseParams,
+) -> Result<(Simulation, Option<SimSnapshot>), SimError> {
+    let world = World::load(&args.world)?;
+    let Some(path) = &args.state else {
+        return Ok((Simulation::new(world, robot, noise, args.seed), None));
+    };
+    let problem = match SimSnapshot::load(path) {
+        Ok(None) => None,
+        Ok(Some(snapshot)) => match Simulation::resume(world, robot, noise, &snapshot) {
+            Ok(sim) => {
+                tracing::info!(
+                    "resumed the robot from {}: sim time {:.1} s, {} taps fired, {} goals \
+                     finished{}",
+                    path.display(),
+                    snapshot.sim_time_ns() as f64 / 1e9,
+                    snapshot.taps(),
+                    snapshot.finished_goals.len(),
+                    match &snapshot.goal_in_flight {
+                        Some(goal) => format!(", goal {} in flight", goal.goal_id),
+                        None => String::new(),
+                    }
+                );
+                return Ok((sim, Some(snapshot)));
+            }
+            Err(err) => Some(err.to_string()),
+        },
+        Err(err) => Some(err.to_string()),
+    };
+    if let Some(problem) = problem {
+        // Kept aside for a look, never resumed: the robot starts afresh.
+        let mut aside = path.file_name().unwrap_or_default().to_os_string();
+        aside.push(".unusable");
+        let aside = path.with_file_name(aside);
+        let _ = std::fs::rename(path, &aside);
+        tracing::error!(
+            "the robot's state in {} cannot be resumed ({problem}); it is kept as {} and the \
+             robot starts afresh",
+            path.display(),
+            aside.display()
+        );
+    }
+    Ok((
+        Simulation::new(World::load(&args.world)?, robot, noise, args.seed),
+        None,
+    ))
 }
 
 struct Outputs {
@@ -148,12 +277,13 @@ pub async fn run(
     shutdown: CancellationToken,
 ) -> Result<(), SimError> {
     args.check()?;
-    let world = World::load(&args.world)?;
     let robot = RobotParams {
         speed_mps: args.speed_mps,
         tip_rest_m: args.tip_rest_m,
         ..RobotParams::default()
     };
+    let (simulation, resumed) = start_robot(&args, robot, NoiseParams::scaled(args.noise))?;
+    let world = &simulation.world;
     tracing::info!(
         "world {}: {:.1} m x {:.1} m at {} m, materials {:?}",
         world.name,
@@ -163,12 +293,25 @@ pub async fn run(
         world.materials_present()
     );
     let world_name = world.name.clone();
-    let sim: Shared = Arc::new(Mutex::new(Simulation::new(
-        world,
-        robot,
-        NoiseParams::scaled(args.noise),
-        args.seed,
-    )));
+    let persister: SharedPersister = Arc::new(Mutex::new(Persister {
+        path: args.state.clone(),
+        finished: resumed
+            .as_ref()
+            .map(|snapshot| snapshot.finished_goals.iter().cloned().collect())
+            .unwrap_or_default(),
+        in_flight: None,
+        last_save: None,
+        last_save_took: Duration::ZERO,
+        failing: false,
+    }));
+    let resumed_goal = resumed.and_then(|snapshot| snapshot.goal_in_flight);
+    let sim: Shared = Arc::new(Mutex::new(simulation));
+    // The first snapshot: a fresh robot's state is on disk before anyone drives it.
+    // Locks are taken sim first, then the persister, everywhere.
+    {
+        let sim = lock(&sim);
+        lock(&persister).save(&sim, true);
+    }
     let outputs = Outputs {
         grid: TypedPublisher::declare(&session, &keys.occupancy()).await?,
         pose: TypedPublisher::declare(&session, &keys.pose()).await?,
@@ -187,8 +330,26 @@ pub async fn run(
     outputs.snapshot(&sim).await;
 
     let (events_tx, mut events_rx) = mpsc::unbounded_channel::<SimEvent>();
-    let mut finished: HashMap<u64, NavStatus> = HashMap::new();
+    let mut finished: HashMap<u64, NavStatus> = lock(&persister)
+        .finished
+        .iter()
+        .map(|status| (status.goal_id, status.clone()))
+        .collect();
     let mut active: Option<ActiveGoal> = None;
+    if let Some(goal) = resumed_goal {
+        tracing::info!("driving goal {} on from where the robot was", goal.goal_id);
+        active = Some(
+            start_goal(
+                &sim,
+                &persister,
+                goal,
+                &events_tx,
+                &outputs,
+                args.real_time_factor,
+            )
+            .await,
+        );
+    }
     let mut pending: Option<NavGoal> = None;
     let mut republish = tokio::time::interval(Duration::from_millis(args.republish_ms.max(50)));
     let (mut succeeded, mut failed, mut taps) = (0u64, 0u64, 0u64);
@@ -235,9 +396,15 @@ pub async fn run(
                 if let Err(err) = outputs.state.put(&state).await {
                     tracing::warn!("sim state not published: {err}");
                 }
+                {
+                    let sim = lock(&sim);
+                    let mut persister = lock(&persister);
+                    persister.finish(final_status.clone());
+                    persister.save(&sim, true);
+                }
                 finished.insert(done.goal_id, final_status);
                 if let Some(next) = pending.take() {
-                    active = Some(start_goal(&sim, next, &events_tx, &outputs, args.real_time_factor).await);
+                    active = Some(start_goal(&sim, &persister, next, &events_tx, &outputs, args.real_time_factor).await);
                 }
             }
             Some(received) = goals.recv() => {
@@ -259,7 +426,7 @@ pub async fn run(
                     current.cancel.store(true, Ordering::Relaxed);
                     pending = Some(goal);
                 } else {
-                    active = Some(start_goal(&sim, goal, &events_tx, &outputs, args.real_time_factor).await);
+                    active = Some(start_goal(&sim, &persister, goal, &events_tx, &outputs, args.real_time_factor).await);
                 }
             }
             Some(received) = cancels.recv() => {
@@ -268,7 +435,7 @@ pub async fn run(
                 }
             }
             Some(query) = contacts.recv() => {
-                if answer_contact(&sim, &query, active.is_some()).await {
+                if answer_contact(&sim, &persister, &query, active.is_some()).await {
                     taps += 1;
                     status.set_counter("taps", taps);
                 }
@@ -297,6 +464,7 @@ pub async fn run(
 
 async fn start_goal(
     sim: &Shared,
+    persister: &SharedPersister,
     goal: NavGoal,
     events: &mpsc::UnboundedSender<SimEvent>,
     outputs: &Outputs,
@@ -310,15 +478,24 @@ async fn start_goal(
             detail: String::new(),
         })
         .await;
+    {
+        let sim = lock(sim);
+        let mut persister = lock(persister);
+        persister.in_flight = Some(goal.clone());
+        persister.save(&sim, true);
+    }
     let cancel = Arc::new(AtomicBool::new(false));
     let goal_id = goal.goal_id;
     let handle = {
         let (sim, events, cancel) = (Arc::clone(sim), events.clone(), Arc::clone(&cancel));
+        let persister = Arc::clone(persister);
         tokio::task::spawn_blocking(move || {
             let mut sim = lock(&sim);
             let mut buffer = Vec::new();
             let mut paced_to = sim.clock_ns();
-            let outcome = sim.navigate(&goal, &mut buffer, |buffer, clock_ns| {
+            let outcome = sim.navigate(&goal, &mut buffer, |buffer, sim| {
+                lock(&persister).save(sim, false);
+                let clock_ns = sim.clock_ns();
                 for event in buffer.drain(..) {
                     // The receiver lives as long as the service loop; a send after shutdown
                     // has no one to tell.
@@ -344,8 +521,14 @@ async fn start_goal(
     }
 }
 
-/// Answers one `sim/contact` query; true when a contact was sent.
-async fn answer_contact(sim: &Shared, query: &TypedQuery, driving: bool) -> bool {
+/// Answers one `sim/contact` query; true when a contact was sent. The tap is on disk before
+/// the answer leaves, so a restarted sim neither forgets it nor fires it twice.
+async fn answer_contact(
+    sim: &Shared,
+    persister: &SharedPersister,
+    query: &TypedQuery,
+    driving: bool,
+) -> bool {
     let Some(request) = query.payload_or_refuse::<TapRequest>("contact").await else {
         return false;
     };
@@ -355,7 +538,12 @@ async fn answer_contact(sim: &Shared, query: &TypedQuery, driving: bool) -> bool
         query.refuse_or_log(reason).await;
         return false;
     }
-    let contact = lock(sim).contact(&request.context.tap_id);
+    let contact = {
+        let mut sim = lock(sim);
+        let contact = sim.contact(&request.context.tap_id);
+        lock(persister).save(&sim, true);
+        contact
+    };
     match query.reply(&contact).await {
         Ok(()) => true,
         Err(err) => {
