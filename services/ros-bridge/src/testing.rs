@@ -92,13 +92,53 @@ pub fn start_ros(
     }
     let port = tapmap_runtime::testing::free_loopback_port();
     let master_uri = format!("http://127.0.0.1:{port}");
+    let master = start_master(port, &master_uri, log_dir, timeout)?;
+    let standin = start_standin(standin_args, &master_uri, log_dir, timeout)?;
+    Ok(RosGraph {
+        master_uri,
+        standin,
+        master,
+    })
+}
+
+impl RosGraph {
+    /// Kills the rosmaster and the stand-in and starts both again, the master on the same
+    /// port: a robot whose roscore was restarted (and its nodes respawned).
+    pub fn restart(
+        &mut self,
+        standin_args: &[&str],
+        log_dir: &Path,
+        timeout: Duration,
+    ) -> Result<(), GraphError> {
+        let port: u16 = self
+            .master_uri
+            .rsplit(':')
+            .next()
+            .and_then(|port| port.parse().ok())
+            .ok_or(GraphError::Timeout("rosmaster", timeout))?;
+        for running in [&mut self.standin, &mut self.master] {
+            let _ = running.child.kill();
+            let _ = running.child.wait();
+        }
+        self.master = start_master(port, &self.master_uri, log_dir, timeout)?;
+        self.standin = start_standin(standin_args, &self.master_uri, log_dir, timeout)?;
+        Ok(())
+    }
+}
+
+fn start_master(
+    port: u16,
+    master_uri: &str,
+    log_dir: &Path,
+    timeout: Duration,
+) -> Result<Running, GraphError> {
     let mut master_command = Command::new(PYTHON);
     master_command
         .args([ROSMASTER, "--core", "-p", &port.to_string(), "-w", "3"])
         .stdin(Stdio::null())
         .stdout(Stdio::null())
         .stderr(Stdio::null());
-    ros_env(&mut master_command, &master_uri, log_dir);
+    ros_env(&mut master_command, master_uri, log_dir);
     let master =
         spawn("rosmaster", &mut master_command).map_err(|e| GraphError::Spawn("rosmaster", e))?;
     let started = Instant::now();
@@ -108,6 +148,15 @@ pub fn start_ros(
         }
         std::thread::sleep(Duration::from_millis(50));
     }
+    Ok(master)
+}
+
+fn start_standin(
+    standin_args: &[&str],
+    master_uri: &str,
+    log_dir: &Path,
+    timeout: Duration,
+) -> Result<Running, GraphError> {
     let mut standin_command = Command::new(PYTHON);
     standin_command
         .arg(standin_script())
@@ -115,7 +164,7 @@ pub fn start_ros(
         .stdin(Stdio::piped())
         .stdout(Stdio::piped())
         .stderr(Stdio::inherit());
-    ros_env(&mut standin_command, &master_uri, log_dir);
+    ros_env(&mut standin_command, master_uri, log_dir);
     let mut standin =
         spawn("stand-in", &mut standin_command).map_err(|e| GraphError::Spawn("stand-in", e))?;
     let Some(stdout) = standin.child.stdout.take() else {
@@ -132,9 +181,5 @@ pub fn start_ros(
     ready_rx
         .recv_timeout(timeout)
         .map_err(|_| GraphError::Timeout("the GMapping / move_base stand-in", timeout))?;
-    Ok(RosGraph {
-        master_uri,
-        standin,
-        master,
-    })
+    Ok(standin)
 }

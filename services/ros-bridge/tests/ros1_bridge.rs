@@ -487,3 +487,74 @@ async fn a_gmapping_sized_map_arrives_intact_every_time() {
     bridged.stop().await;
     drop(ros);
 }
+
+/// roscore restarted under a running bridge (and its nodes respawned, as `respawn="true"`
+/// does): the bridge notices that the new rosmaster does not know it, registers its
+/// subscribers and publishers again, and goals and the map flow as before.
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_bridge_registers_again_after_the_rosmaster_restarts() {
+    let dir = tempfile::tempdir().expect("temp dir");
+    let dump = dir.path().join("map.bin");
+    let map_yaml = shared_map("tb3_world_gmapping.yaml");
+    let standin_args = [
+        "--map-yaml",
+        map_yaml.to_str().expect("utf-8 path"),
+        "--dump",
+        dump.to_str().expect("utf-8 path"),
+        "--start",
+        "-2.0",
+        "-0.5",
+        "0.3",
+        "--speed",
+        "1.0",
+    ];
+    let mut ros = start_ros(&standin_args, dir.path());
+    let dumped = read_dump(&dump);
+    let bridged = start_bridge(&ros.master_uri).await;
+    let mut driver = Driver::new(&bridged).await;
+    let (fx, fy) = dumped.nearest(-1.2, -0.9, |v| v == 0);
+    let before = driver.drive(&Driver::goal(1, fx, fy, 0.0)).await;
+    assert_eq!(before.state, NavState::Succeeded, "{before:?}");
+
+    ros.restart(&standin_args, dir.path(), TIMEOUT)
+        .unwrap_or_else(|err| panic!("{err}"));
+    // The bridge tells the operator what happened and comes back Ready, registered twice.
+    let status_key = bridged
+        .keys
+        .status(tapmap_ros_bridge::SERVICE)
+        .expect("key");
+    let started = Instant::now();
+    loop {
+        let status =
+            typed::get::<ServiceStatus>(&bridged.observer, &status_key, Duration::from_secs(5))
+                .await;
+        if let Ok(status) = status {
+            let registrations = status
+                .counters
+                .iter()
+                .find(|c| c.name == "registrations")
+                .map_or(1, |c| c.value);
+            if registrations >= 2 && status.state == tapmap_schemas::ServiceState::Ready {
+                break;
+            }
+        }
+        assert!(
+            started.elapsed() < TIMEOUT,
+            "the bridge did not register again with the new rosmaster"
+        );
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    // A goal after the restart reaches the new move_base and ends, and the new map arrives.
+    let (gx, gy) = dumped.nearest(-1.6, -0.4, |v| v == 0);
+    let after = driver.drive(&Driver::goal(2, gx, gy, 0.5)).await;
+    assert_eq!(after.state, NavState::Succeeded, "{after:?}");
+    let grids = TypedSubscriber::<OccupancyGrid>::declare_latest(
+        &bridged.observer,
+        &bridged.keys.occupancy(),
+    )
+    .await
+    .expect("grid subscriber");
+    assert_same_map(&next(&grids, "map after the restart").await, &dumped);
+    bridged.stop().await;
+    drop(ros);
+}

@@ -7,7 +7,7 @@ use std::{
     time::{Duration, Instant},
 };
 
-use roslibrust::ros1::NodeHandle;
+use roslibrust::ros1::{MasterClient, NodeHandle, RosMasterError};
 use tapmap_runtime::{
     typed::{TypedPublisher, TypedSubscriber},
     wall_clock_ns, CancellationToken, Session, StatusReporter,
@@ -60,6 +60,100 @@ fn ros_error(what: &str, err: impl Display) -> BridgeError {
     BridgeError::Ros(format!("{what}: {err}"))
 }
 
+/// The ROS side of one registration with the rosmaster: the node and its subscriptions (its
+/// publishers are the bridge's [`RosSide`]). A rosmaster that restarts forgets them all, so
+/// they are made again together.
+struct RosLink {
+    _node: NodeHandle,
+    maps: roslibrust::ros1::Subscriber<nav_msgs::OccupancyGrid>,
+    tfs: roslibrust::ros1::Subscriber<tf2_msgs::TFMessage>,
+    tf_statics: roslibrust::ros1::Subscriber<tf2_msgs::TFMessage>,
+    scans: roslibrust::ros1::Subscriber<sensor_msgs::LaserScan>,
+    goal_statuses: roslibrust::ros1::Subscriber<actionlib_msgs::GoalStatusArray>,
+    results: roslibrust::ros1::Subscriber<move_base_msgs::MoveBaseActionResult>,
+}
+
+impl RosLink {
+    async fn open(nh: NodeHandle, args: &RosBridgeArgs) -> Result<(Self, RosSide), BridgeError> {
+        let ns = &args.move_base_ns;
+        let subscribe_error =
+            |topic: &str, err| ros_error(&format!("cannot subscribe {topic}"), err);
+        let maps = nh
+            .subscribe::<nav_msgs::OccupancyGrid>(&args.map_topic, 2)
+            .await
+            .map_err(|e| subscribe_error(&args.map_topic, e))?;
+        let tfs = nh
+            .subscribe::<tf2_msgs::TFMessage>(&args.tf_topic, 256)
+            .await
+            .map_err(|e| subscribe_error(&args.tf_topic, e))?;
+        let tf_statics = nh
+            .subscribe::<tf2_msgs::TFMessage>(&args.tf_static_topic, 64)
+            .await
+            .map_err(|e| subscribe_error(&args.tf_static_topic, e))?;
+        let scans = nh
+            .subscribe::<sensor_msgs::LaserScan>(&args.scan_topic, 4)
+            .await
+            .map_err(|e| subscribe_error(&args.scan_topic, e))?;
+        let status_topic = topic(ns, "status");
+        let goal_statuses = nh
+            .subscribe::<actionlib_msgs::GoalStatusArray>(&status_topic, 64)
+            .await
+            .map_err(|e| subscribe_error(&status_topic, e))?;
+        let result_topic = topic(ns, "result");
+        let results = nh
+            .subscribe::<move_base_msgs::MoveBaseActionResult>(&result_topic, 64)
+            .await
+            .map_err(|e| subscribe_error(&result_topic, e))?;
+        let goal_topic = topic(ns, "goal");
+        let cancel_topic = topic(ns, "cancel");
+        let publishers = RosSide {
+            goal: nh
+                .advertise(&goal_topic, 64, false)
+                .await
+                .map_err(|e| ros_error(&format!("cannot advertise {goal_topic}"), e))?,
+            cancel: nh
+                .advertise(&cancel_topic, 64, false)
+                .await
+                .map_err(|e| ros_error(&format!("cannot advertise {cancel_topic}"), e))?,
+        };
+        let link = Self {
+            _node: nh,
+            maps,
+            tfs,
+            tf_statics,
+            scans,
+            goal_statuses,
+            results,
+        };
+        Ok((link, publishers))
+    }
+}
+
+/// How often the bridge asks the rosmaster whether it still knows this node.
+const MASTER_CHECK_EVERY: Duration = Duration::from_secs(1);
+/// How long one such question may take.
+const MASTER_CHECK_TIMEOUT: Duration = Duration::from_secs(2);
+
+/// What the rosmaster says of this node.
+enum MasterSays {
+    /// It knows the node: its registrations stand.
+    Registered,
+    /// It answers but does not know the node: it was restarted (and forgot every
+    /// registration), so the node must register again.
+    Forgotten,
+    /// It does not answer.
+    Unreachable(String),
+}
+
+async fn ask_master(master: &MasterClient, node: &str) -> MasterSays {
+    match tokio::time::timeout(MASTER_CHECK_TIMEOUT, master.lookup_node(node)).await {
+        Ok(Ok(_)) => MasterSays::Registered,
+        Ok(Err(RosMasterError::MasterError(_))) => MasterSays::Forgotten,
+        Ok(Err(err)) => MasterSays::Unreachable(err.to_string()),
+        Err(_) => MasterSays::Unreachable(format!("no answer within {MASTER_CHECK_TIMEOUT:?}")),
+    }
+}
+
 pub(crate) async fn run(
     session: Session,
     keys: Keys,
@@ -77,46 +171,7 @@ pub(crate) async fn run(
     let Some(nh) = connect(&args, &shutdown).await else {
         return Ok(());
     };
-    let ns = &args.move_base_ns;
-    let subscribe_error = |topic: &str, err| ros_error(&format!("cannot subscribe {topic}"), err);
-    let mut maps = nh
-        .subscribe::<nav_msgs::OccupancyGrid>(&args.map_topic, 2)
-        .await
-        .map_err(|e| subscribe_error(&args.map_topic, e))?;
-    let mut tfs = nh
-        .subscribe::<tf2_msgs::TFMessage>(&args.tf_topic, 256)
-        .await
-        .map_err(|e| subscribe_error(&args.tf_topic, e))?;
-    let mut tf_statics = nh
-        .subscribe::<tf2_msgs::TFMessage>(&args.tf_static_topic, 64)
-        .await
-        .map_err(|e| subscribe_error(&args.tf_static_topic, e))?;
-    let mut scans = nh
-        .subscribe::<sensor_msgs::LaserScan>(&args.scan_topic, 4)
-        .await
-        .map_err(|e| subscribe_error(&args.scan_topic, e))?;
-    let status_topic = topic(ns, "status");
-    let mut goal_statuses = nh
-        .subscribe::<actionlib_msgs::GoalStatusArray>(&status_topic, 64)
-        .await
-        .map_err(|e| subscribe_error(&status_topic, e))?;
-    let result_topic = topic(ns, "result");
-    let mut results = nh
-        .subscribe::<move_base_msgs::MoveBaseActionResult>(&result_topic, 64)
-        .await
-        .map_err(|e| subscribe_error(&result_topic, e))?;
-    let goal_topic = topic(ns, "goal");
-    let cancel_topic = topic(ns, "cancel");
-    let ros = RosSide {
-        goal: nh
-            .advertise(&goal_topic, 64, false)
-            .await
-            .map_err(|e| ros_error(&format!("cannot advertise {goal_topic}"), e))?,
-        cancel: nh
-            .advertise(&cancel_topic, 64, false)
-            .await
-            .map_err(|e| ros_error(&format!("cannot advertise {cancel_topic}"), e))?,
-    };
+    let (mut link, ros) = RosLink::open(nh, &args).await?;
     let tapmap = TapmapSide {
         grid: TypedPublisher::declare(&session, &keys.occupancy()).await?,
         pose: TypedPublisher::declare(&session, &keys.pose()).await?,
@@ -125,18 +180,19 @@ pub(crate) async fn run(
     };
     let nav_goals = TypedSubscriber::<NavGoal>::declare(&session, &keys.nav_goal()).await?;
     let nav_cancels = TypedSubscriber::<NavCancel>::declare(&session, &keys.nav_cancel()).await?;
-    status
-        .set_state(
-            ServiceState::Ready,
-            format!("ROS 1 at {} as /{}", args.ros_master_uri, args.node_name),
-        )
-        .await;
+    let node_name = format!("/{}", args.node_name.trim_start_matches('/'));
+    let master = MasterClient::new(&args.ros_master_uri, "http://127.0.0.1:0/", &node_name)
+        .await
+        .map_err(|e| ros_error("cannot ask the rosmaster", e))?;
+    let ready = format!("ROS 1 at {} as {node_name}", args.ros_master_uri);
+    status.set_state(ServiceState::Ready, ready.clone()).await;
     tracing::info!(
-        "bridging {} {} {} {} and {ns} at {}",
+        "bridging {} {} {} {} and {} at {}",
         args.map_topic,
         args.tf_topic,
         args.tf_static_topic,
         args.scan_topic,
+        args.move_base_ns,
         args.ros_master_uri
     );
 
@@ -163,6 +219,11 @@ pub(crate) async fn run(
     };
     let mut tick = tokio::time::interval(tick_every);
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut master_check = tokio::time::interval(MASTER_CHECK_EVERY);
+    master_check.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
+    let mut master_unreachable = false;
+    let mut registrations = 1u64;
+    bridge.status.set_counter("registrations", registrations);
     loop {
         tokio::select! {
             biased;
@@ -175,31 +236,78 @@ pub(crate) async fn run(
                 let actions = bridge.goals.cancel(received.message.goal_id, Instant::now());
                 bridge.carry_out(actions).await;
             }
-            Some(message) = goal_statuses.next() => match message {
+            Some(message) = link.goal_statuses.next() => match message {
                 Ok(array) => bridge.on_goal_statuses(array).await,
                 Err(err) => bridge.trouble.report("bad move_base status", err),
             },
-            Some(message) = results.next() => match message {
+            Some(message) = link.results.next() => match message {
                 Ok(result) => bridge.on_result(result).await,
                 Err(err) => bridge.trouble.report("bad move_base result", err),
             },
-            Some(message) = tfs.next() => match message {
+            Some(message) = link.tfs.next() => match message {
                 Ok(tf) => bridge.on_tf(tf, false).await,
                 Err(err) => bridge.trouble.report("bad tf message", err),
             },
-            Some(message) = tf_statics.next() => match message {
+            Some(message) = link.tf_statics.next() => match message {
                 Ok(tf) => bridge.on_tf(tf, true).await,
                 Err(err) => bridge.trouble.report("bad tf_static message", err),
             },
-            Some(message) = maps.next() => match message {
+            Some(message) = link.maps.next() => match message {
                 Ok(map) => bridge.on_map(map).await,
                 Err(err) => bridge.trouble.report("bad map", err),
             },
-            Some(message) = scans.next() => match message {
+            Some(message) = link.scans.next() => match message {
                 Ok(scan) => bridge.on_scan(scan).await,
                 Err(err) => bridge.trouble.report("bad scan", err),
             },
             _ = tick.tick() => bridge.on_tick().await,
+            _ = master_check.tick() => match ask_master(&master, &node_name).await {
+                MasterSays::Registered => {
+                    if master_unreachable {
+                        master_unreachable = false;
+                        tracing::info!("the rosmaster answers again");
+                        bridge.status.set_state(ServiceState::Ready, ready.clone()).await;
+                    }
+                }
+                MasterSays::Unreachable(reason) => {
+                    if !master_unreachable {
+                        master_unreachable = true;
+                        tracing::warn!("the rosmaster does not answer ({reason})");
+                        bridge
+                            .status
+                            .set_state(
+                                ServiceState::Degraded,
+                                format!("the rosmaster does not answer: {reason}"),
+                            )
+                            .await;
+                    }
+                }
+                MasterSays::Forgotten => {
+                    tracing::warn!(
+                        "the rosmaster at {} does not know {node_name} (it was restarted): \
+                         registering again",
+                        bridge.args.ros_master_uri
+                    );
+                    bridge
+                        .status
+                        .set_state(ServiceState::Degraded, "the rosmaster restarted: registering again")
+                        .await;
+                    // The old node goes first, so the new one takes its name cleanly.
+                    drop(link);
+                    let Some(nh) = connect(&bridge.args, &shutdown).await else { break };
+                    let (new_link, publishers) = RosLink::open(nh, &bridge.args).await?;
+                    link = new_link;
+                    bridge.ros = publishers;
+                    registrations += 1;
+                    master_unreachable = false;
+                    bridge.status.set_counter("registrations", registrations);
+                    bridge.status.set_state(ServiceState::Ready, ready.clone()).await;
+                    tracing::info!("registered again with the rosmaster ({registrations} registrations)");
+                    // Goals in flight are sent again until the new move_base lists them.
+                    let actions = bridge.goals.tick(wall_clock_ns(), Instant::now());
+                    bridge.carry_out(actions).await;
+                }
+            },
         }
     }
     bridge
