@@ -106,9 +106,6 @@ pub trait Message: Serialize + DeserializeOwned {
         Ok(())
     }
 
-    /// The message as JSON, for clients in other languages (a query with `?format=json`): its
-    /// fields as serde names them, unless the type gives a friendlier view
-    /// ([`MaterialMap`](crate::MaterialMap) gives the one `tapmap map get --json` prints).
     /// Reads the body of an older wire `version` whose layout differs from this one, with the
     /// number of bytes it took; `None` where the layout is the same (the body is then read as
     /// this version's, with classes as the old enum index).
@@ -117,6 +114,9 @@ pub trait Message: Serialize + DeserializeOwned {
         None
     }
 
+    /// The message as JSON, for clients in other languages (a query with `?format=json`): its
+    /// fields as serde names them, unless the type gives a friendlier view
+    /// ([`MaterialMap`](crate::MaterialMap) gives the one `tapmap map get --json` prints).
     fn to_json(&self) -> serde_json::Value {
         // Serialising a tapmap message cannot fail: every map key is a string.
         serde_json::to_value(self).unwrap_or(serde_json::Value::Null)

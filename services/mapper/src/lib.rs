@@ -207,7 +207,14 @@ pub async fn run(
                 mapper.on_clean_clip(received.message).await;
                 mapper.report(&status);
             }
-            Some(query) = clip_queries.recv() => mapper.on_clip_query(query).await,
+            Some(query) = clip_queries.recv() => {
+                let failing = mapper.write_failure.is_some();
+                mapper.on_clip_query(query).await;
+                if failing != mapper.write_failure.is_some() {
+                    mapper.report_health(&status).await;
+                    status.publish().await;
+                }
+            }
             _ = flush.tick() => {
                 mapper.flush_grid().await;
                 status.publish().await;
@@ -414,7 +421,16 @@ impl Mapper {
         match with_store(&self.store, move |store| store.store_clean_clip(&clip)).await {
             Ok(true) => self.clips += 1,
             Ok(false) => tracing::debug!("clean clip {tap_id} already stored"),
-            Err(err) => tracing::error!("cannot store clean clip {tap_id}: {err}"),
+            Err(err) => {
+                // Unanswered, so the denoiser sends it again; said once per failing spell.
+                let reason = err.to_string();
+                if self.write_failure.as_deref() != Some(reason.as_str()) {
+                    tracing::error!(
+                        "cannot store clean clip {tap_id}: {reason}; not acknowledging clips until the database can be written"
+                    );
+                }
+                self.write_failure = Some(reason);
+            }
         }
     }
 
@@ -443,6 +459,11 @@ impl Mapper {
             Ok(stored) => {
                 if stored {
                     self.clips += 1;
+                    if let Some(reason) = self.write_failure.take() {
+                        tracing::info!(
+                            "the database can be written again (it could not: {reason})"
+                        );
+                    }
                 }
                 let ack = ObservationAck {
                     tap_id,
@@ -454,7 +475,16 @@ impl Mapper {
                     tracing::debug!("clip acknowledgement not sent: {err}");
                 }
             }
-            Err(err) => tracing::error!("cannot store clean clip {tap_id}: {err}"),
+            Err(err) => {
+                // Unanswered, so the denoiser sends it again; said once per failing spell.
+                let reason = err.to_string();
+                if self.write_failure.as_deref() != Some(reason.as_str()) {
+                    tracing::error!(
+                        "cannot store clean clip {tap_id}: {reason}; not acknowledging clips until the database can be written"
+                    );
+                }
+                self.write_failure = Some(reason);
+            }
         }
     }
 }
