@@ -188,10 +188,7 @@ pub async fn run(
                 let failing = mapper.write_failure.is_some();
                 mapper.on_observation(query).await;
                 mapper.report(&status);
-                if failing != mapper.write_failure.is_some() {
-                    mapper.report_health(&status).await;
-                    status.publish().await;
-                }
+                mapper.health_if_changed(&status, failing).await;
             }
             Some(query) = map_queries.recv() => {
                 if let Err(err) = query.reply(mapper.map.map()).await {
@@ -204,16 +201,16 @@ pub async fn run(
             }
             Some(query) = grid_queries.recv() => mapper.on_grid_query(query).await,
             Some(received) = clean_clips.recv() => {
+                let failing = mapper.write_failure.is_some();
                 mapper.on_clean_clip(received.message).await;
                 mapper.report(&status);
+                mapper.health_if_changed(&status, failing).await;
             }
             Some(query) = clip_queries.recv() => {
                 let failing = mapper.write_failure.is_some();
                 mapper.on_clip_query(query).await;
-                if failing != mapper.write_failure.is_some() {
-                    mapper.report_health(&status).await;
-                    status.publish().await;
-                }
+                mapper.report(&status);
+                mapper.health_if_changed(&status, failing).await;
             }
             _ = flush.tick() => {
                 mapper.flush_grid().await;
@@ -231,6 +228,14 @@ pub async fn run(
 }
 
 impl Mapper {
+    /// Reports health again when a write began or stopped failing (`failing`: before it).
+    async fn health_if_changed(&self, status: &StatusReporter, failing: bool) {
+        if failing != self.write_failure.is_some() {
+            self.report_health(status).await;
+            status.publish().await;
+        }
+    }
+
     /// `Degraded` with the reason while the database cannot be written or failed its check at
     /// start; `Ready` otherwise.
     async fn report_health(&self, status: &StatusReporter) {
@@ -416,13 +421,29 @@ impl Mapper {
         }
     }
 
+    /// A clip published on `audio/clean/<tap_id>` (the denoiser delivers it first, so this is
+    /// usually a copy already stored).
     async fn on_clean_clip(&mut self, clip: CleanClip) {
+        let _ = self.store_clip(clip).await;
+    }
+
+    /// Stores a clean clip once: `Some(true)` when new, `Some(false)` when already held, `None`
+    /// when the database cannot be written (said once per failing spell, as for observations).
+    async fn store_clip(&mut self, clip: CleanClip) -> Option<bool> {
         let tap_id = clip.context.tap_id.clone();
         match with_store(&self.store, move |store| store.store_clean_clip(&clip)).await {
-            Ok(true) => self.clips += 1,
-            Ok(false) => tracing::debug!("clean clip {tap_id} already stored"),
+            Ok(true) => {
+                self.clips += 1;
+                if let Some(reason) = self.write_failure.take() {
+                    tracing::info!("the database can be written again (it could not: {reason})");
+                }
+                Some(true)
+            }
+            Ok(false) => {
+                tracing::debug!("clean clip {tap_id} already stored");
+                Some(false)
+            }
             Err(err) => {
-                // Unanswered, so the denoiser sends it again; said once per failing spell.
                 let reason = err.to_string();
                 if self.write_failure.as_deref() != Some(reason.as_str()) {
                     tracing::error!(
@@ -430,6 +451,7 @@ impl Mapper {
                     );
                 }
                 self.write_failure = Some(reason);
+                None
             }
         }
     }
@@ -455,36 +477,18 @@ impl Mapper {
                 .await;
             return;
         }
-        match with_store(&self.store, move |store| store.store_clean_clip(&clip)).await {
-            Ok(stored) => {
-                if stored {
-                    self.clips += 1;
-                    if let Some(reason) = self.write_failure.take() {
-                        tracing::info!(
-                            "the database can be written again (it could not: {reason})"
-                        );
-                    }
-                }
-                let ack = ObservationAck {
-                    tap_id,
-                    // A clip has no place in the map's sequence.
-                    seq: 0,
-                    duplicate: !stored,
-                };
-                if let Err(err) = query.reply(&ack).await {
-                    tracing::debug!("clip acknowledgement not sent: {err}");
-                }
-            }
-            Err(err) => {
-                // Unanswered, so the denoiser sends it again; said once per failing spell.
-                let reason = err.to_string();
-                if self.write_failure.as_deref() != Some(reason.as_str()) {
-                    tracing::error!(
-                        "cannot store clean clip {tap_id}: {reason}; not acknowledging clips until the database can be written"
-                    );
-                }
-                self.write_failure = Some(reason);
-            }
+        // Unanswered when it cannot be stored, so the denoiser sends it again.
+        let Some(stored) = self.store_clip(clip).await else {
+            return;
+        };
+        let ack = ObservationAck {
+            tap_id,
+            // A clip has no place in the map's sequence.
+            seq: 0,
+            duplicate: !stored,
+        };
+        if let Err(err) = query.reply(&ack).await {
+            tracing::debug!("clip acknowledgement not sent: {err}");
         }
     }
 }
