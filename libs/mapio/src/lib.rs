@@ -12,8 +12,10 @@ mod canvas;
 mod error;
 mod mapserver;
 mod material;
+mod picture;
 
 pub use canvas::Canvas;
 pub use error::MapIoError;
 pub use mapserver::{load_map, load_map_with, save_map, MapMetadata, MapMode, SaveThresholds};
 pub use material::{material_layer, save_material_layer, save_overlay};
+pub use picture::{read_picture, MAX_PICTURE_BYTES, MAX_PICTURE_PIXELS};

@@ -119,24 +119,10 @@ pub fn load_map_with(
         Some(dir) if metadata.image.is_relative() => dir.join(&metadata.image),
         _ => metadata.image.clone(),
     };
-    let picture = image::ImageReader::open(&image_path)
-        .map_err(|err| MapIoError::io(&image_path, err))?
-        .with_guessed_format()
-        .map_err(|err| MapIoError::io(&image_path, err))?
-        .decode()
-        .map_err(|source| MapIoError::Image {
-            path: image_path.clone(),
-            source,
-        })?;
-    let has_alpha = picture.color().has_alpha();
-    let rgba = picture.to_rgba8();
-    let (width, height) = rgba.dimensions();
+    let picture = crate::read_picture(&image_path)?;
+    let (width, height) = (picture.width(), picture.height());
     let mut cells = vec![CELL_UNKNOWN; width as usize * height as usize];
-    for (column, image_row, pixel) in rgba.enumerate_pixels() {
-        let [r, g, b, a] = pixel.0;
-        // map_server averages the colour channels (not alpha); grey images have r == g == b.
-        let average = (r as f64 + g as f64 + b as f64) / 3.0;
-        let alpha = if has_alpha { a as f64 / 255.0 } else { 1.0 };
+    let mut put = |column: u32, image_row: u32, average: f64, alpha: f64| {
         let value = pixel_to_cell(average, alpha, &metadata).ok_or_else(|| {
             MapIoError::invalid(
                 &image_path,
@@ -147,6 +133,24 @@ pub fn load_map_with(
         })?;
         let grid_row = height - 1 - image_row;
         cells[grid_row as usize * width as usize + column as usize] = value;
+        Ok::<(), MapIoError>(())
+    };
+    if let image::DynamicImage::ImageLuma8(grey) = &picture {
+        // The common case (map_saver's PGM, grey PNGs), without an RGBA copy.
+        for (column, image_row, pixel) in grey.enumerate_pixels() {
+            put(column, image_row, pixel.0[0] as f64, 1.0)?;
+        }
+    } else {
+        let has_alpha = picture.color().has_alpha();
+        let rgba = picture.to_rgba8();
+        drop(picture);
+        for (column, image_row, pixel) in rgba.enumerate_pixels() {
+            let [r, g, b, a] = pixel.0;
+            // map_server averages the colour channels (not alpha).
+            let average = (r as f64 + g as f64 + b as f64) / 3.0;
+            let alpha = if has_alpha { a as f64 / 255.0 } else { 1.0 };
+            put(column, image_row, average, alpha)?;
+        }
     }
     OccupancyGrid::new(0, metadata.resolution as f32, width, height, origin, cells)
         .map_err(|err| MapIoError::invalid(yaml_path, err.to_string()))

@@ -217,10 +217,14 @@ impl World {
             .parent()
             .unwrap_or(Path::new("."))
             .join(&file.image);
-        let picture = image::open(&image_path)
+        // Bounded: the header's size is checked before the picture is decoded.
+        let picture = tapmap_mapio::read_picture(&image_path)
             .map_err(|err| WorldError::Image {
                 path: image_path.clone(),
-                reason: err.to_string(),
+                reason: std::iter::successors(Some(&err as &dyn std::error::Error), |e| e.source())
+                    .map(|e| e.to_string())
+                    .collect::<Vec<_>>()
+                    .join(": "),
             })?
             .to_rgb8();
         let (width, height) = picture.dimensions();

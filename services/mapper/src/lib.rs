@@ -99,6 +99,89 @@ async fn with_store<T: Send + 'static>(
     Ok(result?)
 }
 
+/// How often a database that cannot be used is tried again.
+const REOPEN_EVERY: Duration = Duration::from_secs(2);
+
+async fn open_store(db: PathBuf) -> Result<SharedStore, MapperError> {
+    let store = tokio::task::spawn_blocking(move || Store::open(&db)).await??;
+    Ok(Arc::new(Mutex::new(store)))
+}
+
+/// An error and its causes, as one line.
+fn error_chain(err: &dyn std::error::Error) -> String {
+    std::iter::successors(Some(err), |e| e.source())
+        .map(|e| e.to_string())
+        .collect::<Vec<_>>()
+        .join(": ")
+}
+
+/// Runs `attempt` (open the database, read it) until it works. While it cannot (a file that is
+/// not a database or is damaged, a read-only disk, a folder it cannot create), the service is
+/// alive as `service` and `Degraded` with the reason, says it once, acknowledges nothing (so
+/// every sender keeps its observations and retries) and tries again every [`REOPEN_EVERY`]: a
+/// disk remounted writable, or a damaged file moved aside (a new database is then started; the
+/// old file is never touched), is picked up without a restart. Gives the value and the status
+/// reporter it started, if it had to (the service goes on with it); `None`: shut down meanwhile.
+async fn until_usable<T, F, Fut>(
+    session: &Session,
+    keys: &Keys,
+    service: &str,
+    db: &std::path::Path,
+    shutdown: &CancellationToken,
+    mut attempt: F,
+) -> Result<Option<(T, Option<StatusReporter>)>, MapperError>
+where
+    F: FnMut() -> Fut,
+    Fut: std::future::Future<Output = Result<T, MapperError>>,
+{
+    let mut degraded: Option<(StatusReporter, String)> = None;
+    loop {
+        let reason = match attempt().await {
+            Ok(value) => {
+                let Some((status, reason)) = degraded else {
+                    return Ok(Some((value, None)));
+                };
+                tracing::info!(
+                    "the database {} can be used now (it could not: {reason})",
+                    db.display()
+                );
+                return Ok(Some((value, Some(status))));
+            }
+            Err(MapperError::Store(err)) => error_chain(&err),
+            Err(other) => return Err(other),
+        };
+        let said = degraded.as_ref().map(|(_, said)| said.as_str());
+        if said != Some(reason.as_str()) {
+            tracing::error!(
+                "cannot use the database {}: {reason}; no observation is acknowledged until it \
+                 can be (their senders keep them and retry). Trying again every {} s; a damaged \
+                 file moved aside makes a new database start",
+                db.display(),
+                REOPEN_EVERY.as_secs()
+            );
+            let status = match degraded.take() {
+                Some((status, _)) => status,
+                None => StatusReporter::start(session, keys, service).await?,
+            };
+            status
+                .set_state(
+                    ServiceState::Degraded,
+                    format!(
+                        "cannot use the database {}: {reason}; observations are not acknowledged, so their senders retry",
+                        db.display()
+                    ),
+                )
+                .await;
+            status.publish().await;
+            degraded = Some((status, reason));
+        }
+        tokio::select! {
+            _ = shutdown.cancelled() => return Ok(None),
+            _ = tokio::time::sleep(REOPEN_EVERY) => {}
+        }
+    }
+}
+
 struct Mapper {
     args: MapperArgs,
     store: SharedStore,
@@ -121,14 +204,26 @@ pub async fn run(
     args: MapperArgs,
     shutdown: CancellationToken,
 ) -> Result<(), MapperError> {
-    let db = args.db.clone();
-    let store: SharedStore = Arc::new(Mutex::new(
-        tokio::task::spawn_blocking(move || Store::open(&db)).await??,
-    ));
     if let Some(site) = args.replica_site.clone() {
-        return replica::run(session, keys, args, site, store, shutdown).await;
+        let service = format!("replica-{site}");
+        let opened = until_usable(&session, &keys, &service, &args.db, &shutdown, || {
+            open_store(args.db.clone())
+        })
+        .await?;
+        let Some((store, status)) = opened else {
+            return Ok(());
+        };
+        return replica::run(session, keys, args, site, store, status, shutdown).await;
     }
-    let (map, grid, clips) = load(&store, args.fusion_tolerance_m).await?;
+    let opened = until_usable(&session, &keys, SERVICE, &args.db, &shutdown, || async {
+        let store = open_store(args.db.clone()).await?;
+        let (map, grid, clips) = load(&store, args.fusion_tolerance_m).await?;
+        Ok((store, map, grid, clips))
+    })
+    .await?;
+    let Some(((store, map, grid, clips), status)) = opened else {
+        return Ok(());
+    };
     let integrity_problems = with_store(&store, |store| store.integrity_problems()).await?;
     if integrity_problems.is_empty() {
         tracing::info!("database integrity check of {}: ok", args.db.display());
@@ -174,7 +269,10 @@ pub async fn run(
         write_failure: None,
         integrity_problems,
     };
-    let status = StatusReporter::start(&session, &keys, SERVICE).await?;
+    let status = match status {
+        Some(status) => status,
+        None => StatusReporter::start(&session, &keys, SERVICE).await?,
+    };
     mapper.report(&status);
     mapper.report_health(&status).await;
     status.publish().await;

@@ -47,6 +47,7 @@ pub(crate) async fn run(
     args: MapperArgs,
     site: String,
     store: SharedStore,
+    status: Option<StatusReporter>,
     shutdown: CancellationToken,
 ) -> Result<(), MapperError> {
     let map_key = keys
@@ -102,7 +103,10 @@ pub(crate) async fn run(
         clips,
         clips_missing: Vec::new(),
     };
-    let status = StatusReporter::start(&session, &keys, &format!("replica-{site}")).await?;
+    let status = match status {
+        Some(status) => status,
+        None => StatusReporter::start(&session, &keys, &format!("replica-{site}")).await?,
+    };
     replica.absorb(follower.map()).await;
     replica.report(&status);
     status.set_state(ServiceState::Ready, "replicating").await;

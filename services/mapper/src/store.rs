@@ -25,6 +25,8 @@ pub enum StoreError {
     },
     #[error("database: {0}")]
     Sqlite(#[from] rusqlite::Error),
+    #[error("{path} can only be read (a read-only disk, folder or file)")]
+    ReadOnly { path: std::path::PathBuf },
     #[error("stored record {what} does not decode (database written by another version?)")]
     Corrupt {
         what: String,
@@ -80,6 +82,13 @@ impl Store {
             })?;
         }
         let connection = Connection::open(path)?;
+        // SQLite falls back to reading when it may not write; a store that can never take
+        // an observation is refused here, so the caller tries again once it can.
+        if connection.is_readonly(rusqlite::MAIN_DB)? {
+            return Err(StoreError::ReadOnly {
+                path: path.to_path_buf(),
+            });
+        }
         connection.pragma_update(None, "journal_mode", "WAL")?;
         connection.pragma_update(None, "synchronous", "FULL")?;
         connection.busy_timeout(std::time::Duration::from_secs(5))?;

@@ -501,3 +501,167 @@ async fn a_full_disk_loses_nothing_and_the_status_says_why() {
     }
     mapper.stop().await;
 }
+
+/// Waits until the mapper reports `state`, and gives its status.
+async fn wait_for_state(client: &Session, keys: &Keys, state: ServiceState) -> ServiceStatus {
+    let deadline = tokio::time::Instant::now() + WAIT;
+    loop {
+        match mapper_state(client, keys).await {
+            Some(status) if status.state == state => return status,
+            other => assert!(
+                tokio::time::Instant::now() < deadline,
+                "the mapper never said {state:?}; last: {other:?}"
+            ),
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+}
+
+/// One delivery attempt, no retry: what a sender gets while the mapper cannot store.
+async fn one_attempt(
+    client: &Session,
+    keys: &Keys,
+    observation: &MaterialObservation,
+) -> Result<ObservationAck, RuntimeError> {
+    typed::query::<MaterialObservation, ObservationAck>(
+        client,
+        &keys.observation(observation.tap_id()),
+        Some(observation),
+        Duration::from_millis(1500),
+    )
+    .await
+}
+
+/// Sends `observations` in the background, each retried until acknowledged.
+fn send_in_background(
+    client: &Session,
+    keys: &Keys,
+    observations: Vec<MaterialObservation>,
+) -> tokio::task::JoinHandle<Vec<u64>> {
+    let (client, keys) = (client.clone(), keys.clone());
+    tokio::spawn(async move {
+        let policy = RetryPolicy {
+            attempt_timeout: Duration::from_millis(400),
+            ..RetryPolicy::default()
+        };
+        let shutdown = CancellationToken::new();
+        let mut seqs = Vec::new();
+        for observation in &observations {
+            let ack = send_observation(&client, &keys, observation, policy, &shutdown).await;
+            seqs.push(ack.unwrap().seq);
+        }
+        seqs
+    })
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_file_that_is_not_a_database_is_kept_and_taps_wait_until_it_is_moved_aside() {
+    let dir = tempfile::tempdir().unwrap();
+    let db = dir.path().join("m.sqlite");
+    // A file some other program wrote over the database.
+    let damaged: Vec<u8> = (0..20_000u32).map(|i| (i * 31 % 251) as u8).collect();
+    std::fs::write(&db, &damaged).unwrap();
+    let (router, endpoint) = loopback_router().await.unwrap();
+    let client = loopback_client(&endpoint).await.unwrap();
+    let keys = Keys::new("damaged").unwrap();
+    let mapper = start_mapper(&router, &keys, db.clone()).await;
+
+    // It is alive and says why it stores nothing; an observation gets no acknowledgement.
+    let degraded = wait_for_state(&client, &keys, ServiceState::Degraded).await;
+    assert!(
+        degraded.detail.contains("not a database") && degraded.detail.contains("m.sqlite"),
+        "{degraded:?}"
+    );
+    let first = observation(1, 1.0, Material::Metal);
+    assert!(one_attempt(&client, &keys, &first).await.is_err());
+    let sending = send_in_background(
+        &client,
+        &keys,
+        vec![first, observation(2, 2.0, Material::Glass)],
+    );
+
+    // A person moves the damaged file aside: a new database starts, every tap is stored once.
+    let aside = dir.path().join("m.sqlite.damaged");
+    std::fs::rename(&db, &aside).unwrap();
+    let seqs = tokio::time::timeout(WAIT, sending).await.unwrap().unwrap();
+    assert_eq!(seqs, vec![1, 2]);
+    assert_eq!(
+        fetch_map(&client, &keys, WAIT)
+            .await
+            .unwrap()
+            .observations
+            .len(),
+        2
+    );
+    wait_for_state(&client, &keys, ServiceState::Ready).await;
+    assert_eq!(
+        std::fs::read(&aside).unwrap(),
+        damaged,
+        "the damaged file was touched"
+    );
+    mapper.stop().await;
+}
+
+/// `path` mounted again at `at`, read-only (needs root, as CI has); None where not allowed.
+fn read_only_view(path: &std::path::Path, at: &std::path::Path) -> Option<Unmount> {
+    std::fs::create_dir_all(at).unwrap();
+    let bind = std::process::Command::new("mount")
+        .arg("--bind")
+        .arg(path)
+        .arg(at)
+        .status()
+        .ok()?;
+    if !bind.success() {
+        return None;
+    }
+    let mounted = Unmount(at.to_path_buf());
+    remount(at, "ro").then_some(mounted)
+}
+
+fn remount(at: &std::path::Path, mode: &str) -> bool {
+    std::process::Command::new("mount")
+        .args(["-o", &format!("remount,{mode},bind")])
+        .arg(at)
+        .status()
+        .is_ok_and(|status| status.success())
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_read_only_disk_is_said_and_taps_wait_until_it_is_writable_again() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    let (router, endpoint) = loopback_router().await.unwrap();
+    let client = loopback_client(&endpoint).await.unwrap();
+    let keys = Keys::new("readonly").unwrap();
+    // A first run stores one tap.
+    let mapper = start_mapper(&router, &keys, data.join("m.sqlite")).await;
+    let stored = send_in_background(&client, &keys, vec![observation(1, 1.0, Material::Wood)]);
+    assert_eq!(
+        tokio::time::timeout(WAIT, stored).await.unwrap().unwrap(),
+        vec![1]
+    );
+    mapper.stop().await;
+
+    let view = dir.path().join("view");
+    let Some(_mounted) = read_only_view(&data, &view) else {
+        eprintln!("skipped: cannot bind-mount read-only here (needs root, as CI has)");
+        return;
+    };
+    let mapper = start_mapper(&router, &keys, view.join("m.sqlite")).await;
+    let degraded = wait_for_state(&client, &keys, ServiceState::Degraded).await;
+    assert!(degraded.detail.contains("m.sqlite"), "{degraded:?}");
+    let second = observation(2, 2.0, Material::Metal);
+    assert!(one_attempt(&client, &keys, &second).await.is_err());
+    let sending = send_in_background(&client, &keys, vec![second]);
+
+    // Writable again: the waiting tap is stored after the first, once.
+    assert!(remount(&view, "rw"), "cannot remount the view writable");
+    assert_eq!(
+        tokio::time::timeout(WAIT, sending).await.unwrap().unwrap(),
+        vec![2]
+    );
+    wait_for_state(&client, &keys, ServiceState::Ready).await;
+    let map = fetch_map(&client, &keys, WAIT).await.unwrap();
+    assert_eq!(map.observations.len(), 2);
+    mapper.stop().await;
+}
