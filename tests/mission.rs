@@ -362,14 +362,44 @@ fn chaos_kills() -> usize {
         .unwrap_or(20)
 }
 
+/// A base station's replica of the map, as `tapmap up --profile deploy/base-station.toml` runs
+/// it, here a client of the mission's router; killed when dropped.
+fn start_replica(db: &Path, endpoint: &str, log: &Path) -> MissionProcess {
+    let log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(log)
+        .unwrap();
+    let mut command = tapmap();
+    command
+        .args(["service", "mapper", "--replica-site", REPLICA_SITE, "--db"])
+        .arg(db)
+        .args([
+            "--resync-ms",
+            "500",
+            "--robot-id",
+            ROBOT,
+            "--connect",
+            endpoint,
+        ])
+        .stdout(log.try_clone().unwrap())
+        .stderr(log);
+    MissionProcess(command.spawn().expect("cannot start the replica"))
+}
+
+const REPLICA_SITE: &str = "base";
+
 /// A seeded schedule `kill -9`s services of every kind while the mission runs (the sim, the
-/// tap pipeline, the mapper, the planner, the executor and the operator-facing services), each
-/// after a random wait, the next only once the last one is back. The mission must finish with
-/// every tap the solenoid fired stored once and the sim's counters exact.
+/// tap pipeline, the mapper, the planner, the executor, the operator-facing services and a base
+/// station's replica of the map), each after a random wait, the next only once the last one is
+/// back. The mission must finish with every tap the solenoid fired stored once and the sim's
+/// counters exact, and the replica must hold the robot's map, tap for tap.
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn a_mission_survives_a_seeded_schedule_of_kill_9s_of_every_service() {
     use rand::{Rng, SeedableRng};
-    const VICTIMS: [&str; 9] = [
+    const REPLICA: &str = "replica-base";
+    const VICTIMS: [&str; 10] = [
+        REPLICA,
         "sim",
         "audio-capture",
         "denoiser",
@@ -408,6 +438,9 @@ async fn a_mission_survives_a_seeded_schedule_of_kill_9s_of_every_service() {
     );
     let keys = Keys::new(ROBOT).unwrap();
     let session = common::connect(&endpoint, Duration::from_secs(120)).await;
+    let replica_db = dir.path().join("replica.sqlite");
+    let replica_log = dir.path().join("replica.log");
+    let mut replica = start_replica(&replica_db, &endpoint, &replica_log);
     wait_for_taps(&session, &keys, 1).await;
     let mut killed: Vec<&str> = Vec::new();
     while killed.len() < kills_wanted {
@@ -437,6 +470,11 @@ async fn a_mission_survives_a_seeded_schedule_of_kill_9s_of_every_service() {
         };
         kill(Pid::from_raw(pid as i32), Signal::SIGKILL).unwrap();
         killed.push(victim);
+        if victim == REPLICA {
+            // Not the launcher's child: the base station's own launcher would restart it.
+            drop(replica);
+            replica = start_replica(&replica_db, &endpoint, &replica_log);
+        }
         wait_restarted(&session, &keys, victim, pid).await;
     }
     session.close().await.ok();
@@ -451,4 +489,56 @@ async fn a_mission_survives_a_seeded_schedule_of_kill_9s_of_every_service() {
     for kind in VICTIMS {
         assert!(killed.contains(&kind), "{kind} was never killed");
     }
+    // The mission's router is gone with it. The robot's mapper comes back on the same endpoint
+    // with the robot's database (a robot restarted after the mission); the replica, which lost
+    // its router too, must reconnect on its own and then equal the robot's map tap for tap.
+    let mut robot_mapper = tapmap();
+    robot_mapper
+        .args(["service", "mapper", "--db"])
+        .arg(out.join("mapper.sqlite"))
+        .args([
+            "--robot-id",
+            ROBOT,
+            "--mode",
+            "router",
+            "--listen",
+            &endpoint,
+        ])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null());
+    let _robot_mapper = MissionProcess(robot_mapper.spawn().expect("cannot start the mapper"));
+    let session = common::connect(&endpoint, Duration::from_secs(120)).await;
+    let tap_ids = |map: &tapmap_schemas::MaterialMap| -> Vec<String> {
+        map.observations
+            .iter()
+            .map(|s| format!("{}@{}", s.observation.tap_id(), s.seq))
+            .collect()
+    };
+    let replica_key = keys.replica_material_map(REPLICA_SITE).unwrap();
+    let deadline = Instant::now() + Duration::from_secs(120);
+    loop {
+        let robot = tapmap_mapper_client::fetch_map(&session, &keys, Duration::from_secs(5)).await;
+        let copy =
+            tapmap_mapper_client::fetch_map_at(&session, &replica_key, Duration::from_secs(5))
+                .await;
+        if let (Ok(robot), Ok(copy)) = (&robot, &copy) {
+            if tap_ids(robot) == tap_ids(copy) {
+                assert_eq!(
+                    robot.observations.len() as u64,
+                    report["taps_total"].as_u64().unwrap()
+                );
+                break;
+            }
+        }
+        assert!(
+            Instant::now() < deadline,
+            "the replica never equalled the robot's map: robot {:?}, replica {:?}\n{}",
+            robot.map(|m| m.observations.len()),
+            copy.map(|m| m.observations.len()),
+            std::fs::read_to_string(&replica_log).unwrap_or_default()
+        );
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    session.close().await.ok();
+    drop(replica);
 }
