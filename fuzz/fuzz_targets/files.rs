@@ -27,6 +27,7 @@ pub fn write(name: &str, bytes: &[u8]) -> PathBuf {
 }
 
 /// A YAML and the picture it names, as one input: the YAML, a NUL byte, the picture's bytes.
+#[allow(dead_code)] // not every file target reads a picture
 pub fn yaml_and_picture(bytes: &[u8]) -> (&[u8], &[u8]) {
     match bytes.iter().position(|b| *b == 0) {
         Some(at) => (&bytes[..at], &bytes[at + 1..]),

@@ -1,6 +1,9 @@
-//! ROS 1 messages as the ros-bridge receives them over TCPROS (roslibrust's serde_rosmsg, the
-//! 4-byte length first), each decoded and then carried through the bridge's conversion to
-//! tapmap's types: none may panic, hang or allocate beyond the fuzzer's bound.
+//! ROS 1 messages as the ros-bridge receives them over TCPROS: the input is a message body,
+//! framed as roslibrust frames what it read (its true length first) and decoded by
+//! roslibrust's serde_rosmsg as its subscriber does, then carried through the bridge's
+//! conversion to tapmap's types. None may panic, hang or allocate beyond the fuzzer's bound.
+//! (The frame's length itself comes from the publisher, and roslibrust reserves that much before
+//! reading: a bound only roslibrust can set.)
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
@@ -11,7 +14,10 @@ use tapmap_ros_bridge::{
     tf::{TfBuffer, Transform3},
 };
 
-fuzz_target!(|bytes: &[u8]| {
+fuzz_target!(|body: &[u8]| {
+    let mut frame = (body.len() as u32).to_le_bytes().to_vec();
+    frame.extend_from_slice(body);
+    let bytes = frame.as_slice();
     if let Ok(map) = from_slice::<nav_msgs::OccupancyGrid>(bytes) {
         let _ = convert::grid_from_ros(map, "map");
     }

@@ -1,5 +1,5 @@
 //! Reading a map's or a world's picture within a stated bound: the size its header claims is
-//! checked before anything is decoded, so a few bytes claiming a 100 000 × 100 000 image cost
+//! checked before anything is decoded, so a few bytes claiming a 20 000 × 20 000 image cost
 //! nothing.
 
 use std::path::Path;
@@ -54,10 +54,12 @@ mod tests {
     fn a_tiny_file_claiming_a_huge_picture_is_refused_before_decoding() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("huge.pgm");
-        // A 15-byte PGM header claiming 100 000 x 100 000 pixels.
-        std::fs::write(&path, b"P5 100000 100000 255\n").unwrap();
+        // A 19-byte PGM header claiming 20 000 x 20 000 pixels: within the image crate's own
+        // 512 MiB limit, so 400 MB used to be allocated before the data was found missing (and
+        // a PNG of that size, a few hundred KB of zeros, decoded whole and became 1.6 GB RGBA).
+        std::fs::write(&path, b"P5 20000 20000 255\n").unwrap();
         let err = read_picture(&path).unwrap_err().to_string();
-        assert!(err.contains("100000 x 100000"), "{err}");
+        assert!(err.contains("20000 x 20000"), "{err}");
         let fine = dir.path().join("fine.pgm");
         let mut bytes = b"P5 3 2 255\n".to_vec();
         bytes.extend_from_slice(&[0, 100, 200, 255, 254, 1]);

@@ -1,6 +1,6 @@
 //! The ROS fuzz targets' seeds (`fuzz/seeds/ros1`, `fuzz/seeds/ros2`) are messages of every
-//! type the bridge reads, encoded as a ROS 1 publisher (roslibrust's serde_rosmsg) and a ROS 2
-//! one over rmw_zenoh (CDR) send them. This test keeps them in step with the encoders: it fails
+//! type the bridge reads, encoded as a ROS 1 publisher (roslibrust's serde_rosmsg; the body, the
+//! target frames it) and a ROS 2 one over rmw_zenoh (CDR) send them. This test keeps them in step with the encoders: it fails
 //! when a committed seed differs from what they write now, and each seed must decode and
 //! convert. Rewrite them with `TAPMAP_WRITE_FUZZ_SEEDS=1 cargo test -p tapmap-ros-bridge --test
 //! fuzz_seeds`.
@@ -96,26 +96,36 @@ fn ros1_seeds() -> Vec<(&'static str, Vec<u8>)> {
     vec![
         (
             "map",
-            to_vec(roslibrust_serde_rosmsg::to_vec(&convert::grid_to_ros(
-                &grid(),
-                "map",
-            ))),
+            to_vec(roslibrust_serde_rosmsg::to_vec_skip_length(
+                &convert::grid_to_ros(&grid(), "map"),
+            )),
         ),
-        ("scan", to_vec(roslibrust_serde_rosmsg::to_vec(&scan))),
+        (
+            "scan",
+            to_vec(roslibrust_serde_rosmsg::to_vec_skip_length(&scan)),
+        ),
         (
             "tf",
-            to_vec(roslibrust_serde_rosmsg::to_vec(&tf2_msgs::TFMessage {
-                transforms: vec![
-                    transform("map", "odom", 1.0, 0.3),
-                    transform("odom", "base_link", 2.0, -0.2),
-                ],
-            })),
+            to_vec(roslibrust_serde_rosmsg::to_vec_skip_length(
+                &tf2_msgs::TFMessage {
+                    transforms: vec![
+                        transform("map", "odom", 1.0, 0.3),
+                        transform("odom", "base_link", 2.0, -0.2),
+                    ],
+                },
+            )),
         ),
-        ("status", to_vec(roslibrust_serde_rosmsg::to_vec(&status))),
-        ("result", to_vec(roslibrust_serde_rosmsg::to_vec(&result))),
+        (
+            "status",
+            to_vec(roslibrust_serde_rosmsg::to_vec_skip_length(&status)),
+        ),
+        (
+            "result",
+            to_vec(roslibrust_serde_rosmsg::to_vec_skip_length(&result)),
+        ),
         (
             "feedback",
-            to_vec(roslibrust_serde_rosmsg::to_vec(&feedback)),
+            to_vec(roslibrust_serde_rosmsg::to_vec_skip_length(&feedback)),
         ),
     ]
 }
@@ -182,12 +192,14 @@ fn check_or_write(target: &str, made: Vec<(&'static str, Vec<u8>)>) {
 #[test]
 fn ros1_seeds_are_what_a_publisher_sends_and_the_bridge_reads_them() {
     let made = ros1_seeds();
-    let map = roslibrust_serde_rosmsg::from_slice(&made[0].1).unwrap();
+    // As roslibrust hands a received frame to the decoder: its length, then the body.
+    let frame = |body: &[u8]| [&(body.len() as u32).to_le_bytes()[..], body].concat();
+    let map = roslibrust_serde_rosmsg::from_slice(&frame(&made[0].1)).unwrap();
     let read = convert::grid_from_ros(map, "map").unwrap();
     assert!(read.cells_i8().eq(grid().cells_i8()));
     assert!((read.origin.yaw_rad - 0.5).abs() < 1e-12);
     let status: actionlib_msgs::GoalStatusArray =
-        roslibrust_serde_rosmsg::from_slice(&made[3].1).unwrap();
+        roslibrust_serde_rosmsg::from_slice(&frame(&made[3].1)).unwrap();
     assert_eq!(
         convert::tapmap_goal_id(&status.status_list[0].goal_id.id),
         Some(12)

@@ -203,8 +203,29 @@ fn to_usizes(values: &[i64], what: &str) -> Result<Vec<usize>, String> {
         .collect()
 }
 
+/// The most elements a tensor of the network may have (64 MiB of f32; the paper's CNN's
+/// largest is under 60 000): a crafted file cannot make the compiler allocate beyond it.
+const MAX_TENSOR_ELEMENTS: usize = 1 << 24;
+
+/// The elements of `shape`, refused past [`MAX_TENSOR_ELEMENTS`] (or an overflow).
+fn element_count(shape: &[usize]) -> Result<usize, String> {
+    shape
+        .iter()
+        .try_fold(1usize, |total, &d| total.checked_mul(d))
+        .filter(|&total| total <= MAX_TENSOR_ELEMENTS)
+        .ok_or_else(|| {
+            format!("a tensor of shape {shape:?} is larger than the engine takes ({MAX_TENSOR_ELEMENTS} elements)")
+        })
+}
+
 /// numpy's broadcast of two shapes.
 fn broadcast_shape(a: &[usize], b: &[usize]) -> Result<Vec<usize>, String> {
+    let shape = broadcast_shape_unchecked(a, b)?;
+    element_count(&shape)?;
+    Ok(shape)
+}
+
+fn broadcast_shape_unchecked(a: &[usize], b: &[usize]) -> Result<Vec<usize>, String> {
     let rank = a.len().max(b.len());
     let dim = |s: &[usize], i: usize| {
         if i + s.len() >= rank {
@@ -345,6 +366,7 @@ impl Compiler {
         input: Value,
         shape: Vec<usize>,
     ) -> Result<(), String> {
+        element_count(&shape)?;
         let output = self.slots;
         self.slots += 1;
         let name = node.output.first().ok_or("the node has no output")?;
@@ -761,7 +783,7 @@ fn four(shape: &[usize]) -> Result<[usize; 4], String> {
 
 /// ONNX Reshape's target: 0 keeps the input's dimension, −1 takes what is left.
 fn reshape(input: &[usize], wanted: &[i64]) -> Result<Vec<usize>, String> {
-    let total: usize = input.iter().product();
+    let total = element_count(input)?;
     let mut shape = Vec::with_capacity(wanted.len());
     let mut infer = None;
     for (i, &d) in wanted.iter().enumerate() {
@@ -775,12 +797,16 @@ fn reshape(input: &[usize], wanted: &[i64]) -> Result<Vec<usize>, String> {
             d => return Err(format!("Reshape dimension {d}")),
         }
     }
+    let known = element_count(&shape)?;
     if let Some(i) = infer {
-        let known: usize = shape.iter().product();
         if known == 0 || !total.is_multiple_of(known) {
             return Err(format!("cannot reshape {input:?} to {wanted:?}"));
         }
         shape[i] = total / known;
+    } else if known != total {
+        return Err(format!(
+            "cannot reshape {input:?} ({total} elements) to {wanted:?}"
+        ));
     }
     Ok(shape)
 }
