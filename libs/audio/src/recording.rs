@@ -204,8 +204,8 @@ fn decode_with_symphonia(path: &Path) -> Result<Clip, WavError> {
             path: path.to_owned(),
         });
     }
-    if let Some(bad) = interleaved.iter().find(|s| !s.is_finite()) {
-        return Err(corrupt(format!("holds a non-finite sample ({bad})")));
+    if let Some(reason) = crate::wav::unusable_sample(&interleaved) {
+        return Err(corrupt(reason));
     }
     let frames = interleaved.len() / channel_count;
     // A stream that holds fewer samples than its header gives was cut or had frames dropped

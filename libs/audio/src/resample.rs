@@ -29,6 +29,13 @@ pub fn resample(
     if from_hz == to_hz || channels.is_empty() {
         return Ok(channels.to_vec());
     }
+    // rubato panics when its FFT overflows; such samples are refused here instead.
+    if let Some(reason) = channels
+        .iter()
+        .find_map(|channel| crate::wav::unusable_sample(channel))
+    {
+        return Err(ResampleError::Process(format!("the recording {reason}")));
+    }
     let len = channels[0].len();
     let wanted =
         ((len as u64 * to_hz as u64 + from_hz as u64 / 2) / from_hz.max(1) as u64) as usize;
@@ -127,5 +134,15 @@ mod tests {
         let input = vec![vec![0.5f32; 100]];
         assert_eq!(resample(&input, 22_050, 22_050).unwrap(), input);
         assert!(resample(&input, 0, 22_050).is_err());
+    }
+
+    #[test]
+    fn samples_that_would_overflow_the_fft_are_refused_not_a_panic() {
+        let mut input = vec![vec![0.1f32; 3000]; 2];
+        input[1][7] = -2.597e38;
+        let error = resample(&input, 44_100, 22_050).unwrap_err().to_string();
+        assert!(error.contains("far beyond full scale"), "{error}");
+        input[1][7] = f32::NAN;
+        assert!(resample(&input, 44_100, 22_050).is_err());
     }
 }

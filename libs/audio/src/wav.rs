@@ -108,6 +108,23 @@ fn read_data<R: std::io::Read>(
     Ok(data)
 }
 
+/// The largest sample magnitude a recording may hold: float files may exceed full scale (±1) a
+/// little; one far beyond it is damaged, and its arithmetic would overflow (a 2.6e38 sample made
+/// the resampler's FFT panic).
+pub const MAX_SAMPLE_MAGNITUDE: f32 = 1000.0;
+
+/// Why `samples` cannot be used (a non-finite one, or one beyond [`MAX_SAMPLE_MAGNITUDE`]).
+pub fn unusable_sample(samples: &[f32]) -> Option<String> {
+    let bad = samples
+        .iter()
+        .find(|s| !(s.is_finite() && s.abs() <= MAX_SAMPLE_MAGNITUDE))?;
+    Some(if bad.is_finite() {
+        format!("holds a sample of {bad}, far beyond full scale (±1; at most ±{MAX_SAMPLE_MAGNITUDE} is read)")
+    } else {
+        format!("holds a non-finite sample ({bad})")
+    })
+}
+
 /// Reads a WAV file into f32 channels. Empty files and files whose data is cut short are
 /// errors, not silence.
 pub fn read_wav(path: &Path) -> Result<Clip, WavError> {
@@ -176,10 +193,10 @@ pub fn read_wav(path: &Path) -> Result<Clip, WavError> {
             ),
         });
     }
-    if let Some(bad) = interleaved.iter().find(|s| !s.is_finite()) {
+    if let Some(reason) = unusable_sample(&interleaved) {
         return Err(WavError::Corrupt {
             path: path.to_owned(),
-            reason: format!("holds a non-finite sample ({bad})"),
+            reason,
         });
     }
     let frames = interleaved.len() / channel_count;

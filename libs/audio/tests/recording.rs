@@ -187,6 +187,10 @@ fn bad_files_are_refused_naming_the_file() {
     )
     .unwrap();
     check(&nan, ChannelPick::default(), "non-finite");
+    // Found by the audio_file fuzz target: a float WAV holding ±2.6e38, finite but far beyond
+    // full scale; resampling it to 22 050 Hz made rubato's FFT panic.
+    let huge = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fuzz/huge-float-sample.wav");
+    check(&huge, ChannelPick::default(), "far beyond full scale");
     // A channel the file does not have.
     let stereo = data("knock_44k_stereo.flac");
     check(
