@@ -221,10 +221,13 @@ impl World {
         let picture = tapmap_mapio::read_picture(&image_path)
             .map_err(|err| WorldError::Image {
                 path: image_path.clone(),
-                reason: std::iter::successors(Some(&err as &dyn std::error::Error), |e| e.source())
-                    .map(|e| e.to_string())
-                    .collect::<Vec<_>>()
-                    .join(": "),
+                // The path is said once, by this error.
+                reason: match err {
+                    tapmap_mapio::MapIoError::Invalid { reason, .. } => reason,
+                    tapmap_mapio::MapIoError::Image { source, .. } => source.to_string(),
+                    tapmap_mapio::MapIoError::Io { source, .. } => source.to_string(),
+                    other => other.to_string(),
+                },
             })?
             .to_rgb8();
         let (width, height) = picture.dimensions();
