@@ -13,11 +13,10 @@ use std::time::Duration;
 #[path = "topology/mod.rs"]
 mod topology;
 
-use tapmap_mapper::MapperArgs;
 use tapmap_mapper_client::send_observation;
 use tapmap_runtime::{
     typed::{TypedPublisher, TypedSubscriber},
-    CancellationToken, RetryPolicy,
+    RetryPolicy,
 };
 use tapmap_schemas::{encode, Keys, MaterialMapUpdate};
 use tokio::time::Instant;
@@ -34,14 +33,8 @@ async fn main() {
     let (robot, operator) = (hops.robot.clone(), hops.operator.clone());
 
     let keys = Keys::new("robot1").expect("keys");
-    let db = tempfile::tempdir().expect("temp dir");
-    let shutdown = CancellationToken::new();
-    let mapper = tokio::spawn(tapmap_mapper::run(
-        robot.clone(),
-        keys.clone(),
-        MapperArgs::with_db(db.path().join("mapper.sqlite")),
-        shutdown.clone(),
-    ));
+    let mapper = topology::start_mapper(&robot, &keys);
+    let shutdown = mapper.shutdown.clone();
     let updates = TypedSubscriber::<MaterialMapUpdate>::declare(&operator, &keys.material_map())
         .await
         .expect("operator subscribes");
@@ -129,5 +122,5 @@ async fn main() {
         tap / base
     );
     shutdown.cancel();
-    let _ = mapper.await;
+    let _ = mapper.task.await;
 }

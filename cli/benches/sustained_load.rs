@@ -20,11 +20,10 @@ use std::{
 #[path = "topology/mod.rs"]
 mod topology;
 
-use tapmap_mapper::MapperArgs;
 use tapmap_mapper_client::{fetch_map, send_observation};
 use tapmap_runtime::{
     typed::{TypedPublisher, TypedSubscriber},
-    wall_clock_ns, CancellationToken, RetryPolicy,
+    wall_clock_ns, RetryPolicy,
 };
 use tapmap_schemas::{Keys, MaterialMapUpdate, OccupancyGrid, Pose2D};
 use tokio::time::Instant;
@@ -76,14 +75,8 @@ async fn main() {
     let hops = topology::open().await;
     let (robot, operator) = (hops.robot.clone(), hops.operator.clone());
     let keys = Keys::new("robot1").expect("keys");
-    let db = tempfile::tempdir().expect("temp dir");
-    let shutdown = CancellationToken::new();
-    let mapper = tokio::spawn(tapmap_mapper::run(
-        robot.clone(),
-        keys.clone(),
-        MapperArgs::with_db(db.path().join("mapper.sqlite")),
-        shutdown.clone(),
-    ));
+    let mapper = topology::start_mapper(&robot, &keys);
+    let shutdown = mapper.shutdown.clone();
     let updates = TypedSubscriber::<MaterialMapUpdate>::declare(&operator, &keys.material_map())
         .await
         .expect("operator follows the map");
@@ -245,5 +238,5 @@ async fn main() {
         final_rss / first_minute
     );
     shutdown.cancel();
-    let _ = mapper.await;
+    let _ = mapper.task.await;
 }

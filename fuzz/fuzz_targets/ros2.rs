@@ -5,7 +5,6 @@
 
 use libfuzzer_sys::fuzz_target;
 use tapmap_ros_bridge::{
-    convert,
     ros2::{grid_from_ros2, msgs, wire},
     tf::{TfBuffer, Transform3},
 };
@@ -28,6 +27,5 @@ fuzz_target!(|bytes: &[u8]| {
             );
             let _ = buffer.lookup("map", &t.child_frame_id);
         }
-        let _ = convert::ns_to_time(0);
     }
 });

@@ -152,3 +152,26 @@ pub async fn warm_up(
     {}
     sent
 }
+
+/// The robot's mapper, in this process on the robot's session, with a database of its own.
+pub struct Mapper {
+    pub task: tokio::task::JoinHandle<Result<(), tapmap_mapper::MapperError>>,
+    pub shutdown: tapmap_runtime::CancellationToken,
+    _db: tempfile::TempDir,
+}
+
+pub fn start_mapper(robot: &zenoh::Session, keys: &tapmap_schemas::Keys) -> Mapper {
+    let db = tempfile::tempdir().expect("temp dir");
+    let shutdown = tapmap_runtime::CancellationToken::new();
+    let task = tokio::spawn(tapmap_mapper::run(
+        robot.clone(),
+        keys.clone(),
+        tapmap_mapper::MapperArgs::with_db(db.path().join("mapper.sqlite")),
+        shutdown.clone(),
+    ));
+    Mapper {
+        task,
+        shutdown,
+        _db: db,
+    }
+}
