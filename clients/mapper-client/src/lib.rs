@@ -77,7 +77,7 @@ pub struct MapEvent(Event);
 enum Event {
     Update(Box<MaterialMapUpdate>),
     Resync,
-    Alive(Sample),
+    Alive(Box<Sample>),
 }
 
 /// A live copy of the material map: the whole map once, then each update; on a gap (a missed
@@ -218,7 +218,7 @@ impl MapFollower {
                 received.map(|received| MapEvent(Event::Update(Box::new(received.message))))
             }
             () = resync => Some(MapEvent(Event::Resync)),
-            Some(sample) = alive => Some(MapEvent(Event::Alive(sample))),
+            Some(sample) = alive => Some(MapEvent(Event::Alive(Box::new(sample)))),
         }
     }
 

@@ -185,7 +185,33 @@ pub fn grid_to_ros(grid: &OccupancyGrid, map_frame: &str) -> nav_msgs::Occupancy
 /// Otherwise each return is moved into base_link and binned again on the same angular grid,
 /// keeping the nearest return per beam.
 pub fn scan_to_base_link(scan: &sensor_msgs::LaserScan, base_from_laser: &Transform3) -> LaserScan {
-    let stamp_ns = time_to_ns(&scan.header.stamp);
+    sweep_to_base_link(
+        &Sweep {
+            stamp_ns: time_to_ns(&scan.header.stamp),
+            angle_min: scan.angle_min,
+            angle_increment: scan.angle_increment,
+            range_min: scan.range_min,
+            range_max: scan.range_max,
+            ranges: &scan.ranges,
+        },
+        base_from_laser,
+    )
+}
+
+/// A LiDAR sweep in the laser's frame, whichever ROS it came from.
+#[derive(Debug, Clone, Copy)]
+pub struct Sweep<'a> {
+    pub stamp_ns: u64,
+    pub angle_min: f32,
+    pub angle_increment: f32,
+    pub range_min: f32,
+    pub range_max: f32,
+    pub ranges: &'a [f32],
+}
+
+/// [`scan_to_base_link`] for any ROS's sweep.
+pub fn sweep_to_base_link(scan: &Sweep<'_>, base_from_laser: &Transform3) -> LaserScan {
+    let stamp_ns = scan.stamp_ns;
     let yaw = base_from_laser.yaw_rad() as f32;
     let offset = base_from_laser.translation[0].hypot(base_from_laser.translation[1]);
     if offset < 1e-3 {
@@ -195,7 +221,7 @@ pub fn scan_to_base_link(scan: &sensor_msgs::LaserScan, base_from_laser: &Transf
             angle_increment_rad: scan.angle_increment,
             range_min_m: scan.range_min,
             range_max_m: scan.range_max,
-            ranges_m: scan.ranges.clone(),
+            ranges_m: scan.ranges.to_vec(),
         };
     }
     let beams = scan.ranges.len();

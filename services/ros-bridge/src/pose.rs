@@ -36,6 +36,17 @@ impl PoseFollower {
         &self.tf
     }
 
+    /// base_link ← `frame`, e.g. where a sweep's laser sits; an empty frame (a sensor that
+    /// names none) is base_link itself.
+    pub fn base_from_frame(&self, frame: &str) -> Result<Transform3, LookupError> {
+        if frame.is_empty()
+            || crate::tf::frame_name(frame) == crate::tf::frame_name(&self.base_frame)
+        {
+            return Ok(Transform3::IDENTITY);
+        }
+        Ok(self.tf.lookup(&self.base_frame, frame)?.target_from_source)
+    }
+
     /// Records one transform (`stamp_ns` of a static one is ignored: it holds forever). False
     /// when it is not a rigid transform.
     pub fn insert(

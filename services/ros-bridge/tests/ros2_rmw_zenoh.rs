@@ -1,10 +1,20 @@
-//! ROS 2 readiness: the bridge's CDR is byte for byte what the Python `rosbags` package
-//! serialises (a third party's serializer and type hashes), and a ROS 2 robot's map and tf, put
-//! on rmw_zenoh's keys with its attachment, come out as tapmap's grid and pose.
+//! ROS 2 over rmw_zenoh: the bridge's CDR is byte for byte what the Python `rosbags` package
+//! serialises (a third party's serializer and type hashes); a ROS 2 robot's map and tf, put on
+//! rmw_zenoh's keys with its attachment, come out as tapmap's grid and pose; and against a
+//! stand-in robot built on rclpy's own serializer and eclipse-zenoh's Python API
+//! (`tests/ros2_standin.py`), the bridge joins the robot's graph as a node that the robot can
+//! see, gets slam_toolbox's map only because it holds a subscription token, gets a map served
+//! before it joined from the publisher's cache, and refuses bad traffic.
 //!
-//! Needs `python3` with `rosbags` (`.ci/run` installs it with pip).
+//! Needs `python3` with `rosbags`, and the venv `target/ros2-venv` with the ros-jazzy wheels,
+//! eclipse-zenoh and rosbags (or `TAPMAP_ROS2_PYTHON`); `./test` makes both.
 
-use std::{process::Command, time::Duration};
+use std::{
+    io::{BufRead, BufReader, Write},
+    path::{Path, PathBuf},
+    process::{Child, ChildStdin, Command, Stdio},
+    time::Duration,
+};
 
 use tapmap_ros_bridge::{
     ros2::{
@@ -18,10 +28,11 @@ use tapmap_ros_bridge::{
 };
 use tapmap_runtime::{
     testing::{loopback_client, loopback_router},
-    typed::TypedSubscriber,
+    typed::{self, TypedSubscriber},
     CancellationToken,
 };
-use tapmap_schemas::{Keys, OccupancyGrid as Grid, RobotPose};
+use tapmap_schemas::{Keys, LaserScan, OccupancyGrid as Grid, RobotPose, ServiceStatus};
+use tokio::sync::mpsc;
 
 const SEC: i32 = 1_765_000_000;
 
@@ -236,4 +247,330 @@ async fn a_ros2_robots_map_and_tf_arrive_as_tapmaps_grid_and_pose() {
         .await
         .expect("bridge task")
         .expect("the bridge ran cleanly");
+}
+
+/// The stand-in robot (`tests/ros2_standin.py`), killed when dropped; its JSON lines arrive on
+/// `lines`.
+struct StandinRobot {
+    child: Child,
+    stdin: ChildStdin,
+    lines: mpsc::UnboundedReceiver<serde_json::Value>,
+}
+
+impl Drop for StandinRobot {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn ros2_python() -> PathBuf {
+    std::env::var_os("TAPMAP_ROS2_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| {
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../target/ros2-venv/bin/python")
+        })
+}
+
+impl StandinRobot {
+    async fn start(endpoint: &str, domain: u32, mode: &str, side: u32) -> Self {
+        let python = ros2_python();
+        assert!(
+            python.exists(),
+            "{} is missing: `./test --deps-only` makes the ROS 2 venv (rclpy's wheels, \
+             eclipse-zenoh, rosbags)",
+            python.display()
+        );
+        let mut child = Command::new(&python)
+            .arg(concat!(
+                env!("CARGO_MANIFEST_DIR"),
+                "/tests/ros2_standin.py"
+            ))
+            .args(["--connect", endpoint, "--mode", mode])
+            .args(["--domain", &domain.to_string(), "--side", &side.to_string()])
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .expect("the ROS 2 stand-in starts");
+        let stdout = child.stdout.take().expect("stdout");
+        let stdin = child.stdin.take().expect("stdin");
+        let (tx, lines) = mpsc::unbounded_channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+                match serde_json::from_str(&line) {
+                    Ok(value) => {
+                        if tx.send(value).is_err() {
+                            break;
+                        }
+                    }
+                    Err(_) => eprintln!("stand-in: {line}"),
+                }
+            }
+        });
+        let mut robot = Self {
+            child,
+            stdin,
+            lines,
+        };
+        robot
+            .wait_for("ready", |line| line.get("ready").is_some())
+            .await;
+        robot
+    }
+
+    /// The next line that `matches`, within a minute.
+    async fn wait_for(
+        &mut self,
+        what: &str,
+        matches: impl Fn(&serde_json::Value) -> bool,
+    ) -> serde_json::Value {
+        let found = tokio::time::timeout(Duration::from_secs(60), async {
+            while let Some(line) = self.lines.recv().await {
+                if matches(&line) {
+                    return Some(line);
+                }
+            }
+            None
+        })
+        .await;
+        match found {
+            Ok(Some(line)) => line,
+            Ok(None) => panic!("the stand-in ended before {what}"),
+            Err(_) => panic!("no {what} from the stand-in within a minute"),
+        }
+    }
+
+    fn send(&mut self, command: &str) {
+        writeln!(self.stdin, "{command}").expect("stand-in stdin");
+        self.stdin.flush().expect("flush");
+    }
+}
+
+struct Running {
+    keys: Keys,
+    observer: zenoh::Session,
+    shutdown: CancellationToken,
+    bridge: tokio::task::JoinHandle<Result<(), tapmap_ros_bridge::BridgeError>>,
+}
+
+async fn start_bridge(endpoint: &str, domain: u32) -> Running {
+    let keys = Keys::new("ros2standin").expect("keys");
+    let session = loopback_client(endpoint).await.expect("bridge session");
+    let mut args = RosBridgeArgs::for_master("http://127.0.0.1:11311");
+    args.ros_version = RosVersion::Ros2;
+    args.ros2_domain = domain;
+    let shutdown = CancellationToken::new();
+    let bridge = tokio::spawn(tapmap_ros_bridge::run(
+        session,
+        keys.clone(),
+        args,
+        shutdown.clone(),
+    ));
+    Running {
+        keys,
+        observer: loopback_client(endpoint).await.expect("observer"),
+        shutdown,
+        bridge,
+    }
+}
+
+impl Running {
+    async fn counter(&self, name: &str) -> u64 {
+        let key = self
+            .keys
+            .status(tapmap_ros_bridge::SERVICE)
+            .expect("status key");
+        match typed::get::<ServiceStatus>(&self.observer, &key, Duration::from_secs(5)).await {
+            Ok(status) => status
+                .counters
+                .iter()
+                .find(|c| c.name == name)
+                .map_or(0, |c| c.value),
+            Err(_) => 0,
+        }
+    }
+
+    async fn stop(self) {
+        self.shutdown.cancel();
+        self.bridge
+            .await
+            .expect("bridge task")
+            .expect("the bridge ran cleanly");
+    }
+}
+
+async fn next<T: tapmap_schemas::Message>(subscriber: &TypedSubscriber<T>, what: &str) -> T {
+    tokio::time::timeout(Duration::from_secs(60), subscriber.recv())
+        .await
+        .unwrap_or_else(|_| panic!("no {what} from the bridge within a minute"))
+        .unwrap_or_else(|| panic!("{what} subscriber closed"))
+        .message
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_robot_sees_tapmap_as_a_node_and_its_map_scan_and_tf_arrive() {
+    let (_router, endpoint) = loopback_router().await.expect("router");
+    let domain = 7;
+    let mut robot = StandinRobot::start(&endpoint, domain, "slam", 64).await;
+    let running = start_bridge(&endpoint, domain).await;
+    let grids =
+        TypedSubscriber::<Grid>::declare_latest(&running.observer, &running.keys.occupancy())
+            .await
+            .expect("grid subscriber");
+    let poses =
+        TypedSubscriber::<RobotPose>::declare_latest(&running.observer, &running.keys.pose())
+            .await
+            .expect("pose subscriber");
+    let scans =
+        TypedSubscriber::<LaserScan>::declare_latest(&running.observer, &running.keys.scan())
+            .await
+            .expect("scan subscriber");
+
+    // The robot's graph shows the bridge as rmw_zenoh's graph cache reads it: a node in the
+    // root namespace and one subscription per topic, each with the QoS a ROS 2 node would use.
+    let node = robot
+        .wait_for("the bridge's node token", |line| line.get("node").is_some())
+        .await;
+    assert_eq!(node["node"]["node"], "tapmap_bridge");
+    assert_eq!(node["node"]["namespace"], "/");
+    assert_eq!(node["node"]["domain"], domain);
+    let mut endpoints = std::collections::BTreeMap::new();
+    while endpoints.len() < 4 {
+        let line = robot
+            .wait_for("the bridge's subscriptions", |line| {
+                line.get("endpoint").is_some()
+            })
+            .await;
+        let endpoint = &line["endpoint"];
+        assert_eq!(endpoint["kind"], "subscription", "{endpoint}");
+        assert_eq!(endpoint["node"], "tapmap_bridge");
+        endpoints.insert(
+            endpoint["topic"].as_str().expect("topic").to_string(),
+            endpoint.clone(),
+        );
+    }
+    let qos = |topic: &str| {
+        let q = &endpoints[topic]["qos"];
+        (
+            q["reliability"].as_str().unwrap().to_string(),
+            q["durability"].as_str().unwrap().to_string(),
+            q["depth"].as_u64().unwrap(),
+        )
+    };
+    assert_eq!(
+        qos("/map"),
+        ("reliable".into(), "transient_local".into(), 1)
+    );
+    assert_eq!(qos("/tf"), ("reliable".into(), "volatile".into(), 100));
+    assert_eq!(
+        qos("/tf_static"),
+        ("reliable".into(), "transient_local".into(), 100)
+    );
+    assert_eq!(qos("/scan"), ("best_effort".into(), "volatile".into(), 5));
+    assert_eq!(endpoints["/map"]["type"], OccupancyGrid::DDS_NAME);
+    assert_eq!(endpoints["/map"]["hash"], OccupancyGrid::TYPE_HASH);
+    assert_eq!(
+        endpoints["/scan"]["hash"],
+        tapmap_ros_bridge::ros2::msgs::LaserScan::TYPE_HASH,
+        "the stand-in reads the hash from the installed type description"
+    );
+
+    // slam_toolbox publishes its map only because the bridge's token counts as a subscriber.
+    robot
+        .wait_for("a map", |line| line.get("map_published").is_some())
+        .await;
+    let grid = next(&grids, "grid").await;
+    assert_eq!((grid.width, grid.height), (64, 33));
+    let cells: Vec<i8> = grid.cells_i8().collect();
+    assert_eq!(cells[0], 100);
+    assert_eq!(cells[3], -1);
+    assert_eq!(cells[1], 0);
+    assert!((grid.origin.x_m + 2.5).abs() < 1e-9 && (grid.origin.y_m + 1.0).abs() < 1e-9);
+
+    let pose = next(&poses, "pose").await.map_from_base_link;
+    let expected = compose(planar(0.4, -0.3, 0.6, 0.8), planar(1.25, 0.5, -0.28, 0.96));
+    assert!(
+        (pose.x_m - expected.0).abs() < 1e-9 && (pose.y_m - expected.1).abs() < 1e-9,
+        "pose {pose:?}, expected {expected:?}"
+    );
+
+    // The sweep comes in base_link: the laser sits 0.2 m ahead, turned round, and sees a
+    // circle of 2 m, so straight ahead is 2.2 m away and straight behind 1.8 m.
+    let scan = loop {
+        let scan = next(&scans, "scan").await;
+        if scan.ranges_m.iter().any(|r| r.is_finite()) {
+            break scan;
+        }
+    };
+    let range_at = |bearing: f32| {
+        let beams = scan.ranges_m.len() as f32;
+        let step = ((bearing - scan.angle_min_rad) / scan.angle_increment_rad)
+            .round()
+            .rem_euclid(beams) as usize;
+        scan.ranges_m[step]
+    };
+    assert!(
+        (range_at(0.0) - 2.2).abs() < 0.02,
+        "ahead: {}",
+        range_at(0.0)
+    );
+    assert!(
+        (range_at(std::f32::consts::PI) - 1.8).abs() < 0.02,
+        "behind: {}",
+        range_at(std::f32::consts::PI)
+    );
+
+    // Bad traffic is refused and counted, and the bridge goes on.
+    let bad_before = running.counter("bad_messages").await;
+    let scans_before = running.counter("scans").await;
+    robot.send("bad");
+    robot
+        .wait_for("bad traffic", |line| line.get("bad_sent").is_some())
+        .await;
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(60);
+    loop {
+        let bad = running.counter("bad_messages").await;
+        let more_scans = running.counter("scans").await > scans_before;
+        if bad >= bad_before + 5 && more_scans {
+            break;
+        }
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "bad_messages went from {bad_before} to {bad}; scans after it: {more_scans}"
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    robot.send("quit");
+    running.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_large_map_served_before_tapmap_joined_arrives_from_the_publishers_cache() {
+    let (_router, endpoint) = loopback_router().await.expect("router");
+    let domain = 8;
+    // Nav2's map_server: one 4000 × 2001 map, published once, transient local.
+    let mut robot = StandinRobot::start(&endpoint, domain, "map_server", 4000).await;
+    let running = start_bridge(&endpoint, domain).await;
+    let grids =
+        TypedSubscriber::<Grid>::declare_latest(&running.observer, &running.keys.occupancy())
+            .await
+            .expect("grid subscriber");
+    let grid = tokio::time::timeout(Duration::from_secs(120), grids.recv())
+        .await
+        .expect("the served map arrives from the publisher's cache")
+        .expect("grid")
+        .message;
+    assert_eq!((grid.width, grid.height), (4000, 2001));
+    let cells: Vec<i8> = grid.cells_i8().collect();
+    assert_eq!(cells.len(), 4000 * 2001);
+    assert_eq!(
+        cells.iter().filter(|c| **c == 100).count(),
+        cells.len().div_ceil(7) - {
+            // cells both ≡ 0 (mod 7) and ≡ 3 (mod 11) were overwritten as unknown
+            (0..cells.len()).step_by(7).filter(|i| i % 11 == 3).count()
+        }
+    );
+    robot.send("quit");
+    running.stop().await;
 }

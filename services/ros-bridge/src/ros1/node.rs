@@ -21,7 +21,6 @@ use crate::{
     convert::{self, time_to_ns},
     goals::{Action, GoalPolicy, GoalTracker},
     pose::PoseFollower,
-    tf::Transform3,
     trouble::Trouble,
     BridgeError, RosBridgeArgs, SERVICE,
 };
@@ -474,20 +473,9 @@ impl Bridge {
     }
 
     async fn on_scan(&mut self, scan: sensor_msgs::LaserScan) {
-        let laser_frame = if scan.header.frame_id.is_empty() {
-            self.args.base_frame.clone()
-        } else {
-            scan.header.frame_id.clone()
-        };
-        let base_from_laser = if crate::tf::frame_name(&laser_frame)
-            == crate::tf::frame_name(&self.args.base_frame)
-        {
-            Transform3::IDENTITY
-        } else {
-            match self.poses.tf().lookup(&self.args.base_frame, &laser_frame) {
-                Ok(found) => found.target_from_source,
-                Err(err) => return self.trouble.note("scan frame unknown", err),
-            }
+        let base_from_laser = match self.poses.base_from_frame(&scan.header.frame_id) {
+            Ok(found) => found,
+            Err(err) => return self.trouble.note("scan frame unknown", err),
         };
         let scan = convert::scan_to_base_link(&scan, &base_from_laser);
         if let Err(err) = self.tapmap.scan.put(&scan).await {

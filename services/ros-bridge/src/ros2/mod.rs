@@ -1,9 +1,11 @@
-//! ROS 2 over rmw_zenoh (readiness): the map and the robot's pose, from a ROS 2 robot whose
-//! nodes run rmw_zenoh. Goals to Nav2 are not bridged yet.
+//! ROS 2 over rmw_zenoh: tapmap joins a ROS 2 robot's graph as a node of its own (liveliness
+//! tokens, attachments, transient-local topics as rmw_zenoh keeps them) and reads its map, tf
+//! and LiDAR. No ROS 2 install on tapmap's side.
 
+pub mod graph;
 pub mod msgs;
 mod node;
 pub mod wire;
 
-pub use node::grid_from_ros2;
 pub(crate) use node::run;
+pub use node::{accept, grid_from_ros2, SampleError, HASH_NOT_SUPPORTED};

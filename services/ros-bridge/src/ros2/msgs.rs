@@ -102,3 +102,25 @@ impl Ros2Type for TFMessage {
     const TYPE_HASH: &'static str =
         "RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087";
 }
+
+/// sensor_msgs/msg/LaserScan.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct LaserScan {
+    pub header: Header,
+    pub angle_min: f32,
+    pub angle_max: f32,
+    pub angle_increment: f32,
+    pub time_increment: f32,
+    pub scan_time: f32,
+    pub range_min: f32,
+    pub range_max: f32,
+    pub ranges: Vec<f32>,
+    pub intensities: Vec<f32>,
+}
+
+impl Ros2Type for LaserScan {
+    const NAME: &'static str = "sensor_msgs/msg/LaserScan";
+    const DDS_NAME: &'static str = "sensor_msgs::msg::dds_::LaserScan_";
+    const TYPE_HASH: &'static str =
+        "RIHS01_64c191398013af96509d518dac71d5164f9382553fce5c1f8cca5be7924bd828";
+}

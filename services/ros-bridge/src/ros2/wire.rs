@@ -55,7 +55,16 @@ pub fn topic_key<T: Ros2Type>(domain: u32, topic: &str) -> Result<String, WireEr
 /// The key to subscribe `T` on `topic` with, whatever the type hash: Humble's rmw_zenoh writes
 /// `TypeHashNotSupported` there, later ones the RIHS01 hash.
 pub fn subscription_key<T: Ros2Type>(domain: u32, topic: &str) -> Result<String, WireError> {
-    Ok(format!("{domain}/{}/{}/*", key_topic(topic)?, T::DDS_NAME))
+    subscription_key_named(domain, topic, T::DDS_NAME)
+}
+
+/// [`subscription_key`] for a type by its DDS name.
+pub fn subscription_key_named(
+    domain: u32,
+    topic: &str,
+    dds_type: &str,
+) -> Result<String, WireError> {
+    Ok(format!("{domain}/{}/{dds_type}/*", key_topic(topic)?))
 }
 
 /// Header and little-endian CDR body.
