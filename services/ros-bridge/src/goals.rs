@@ -42,6 +42,8 @@ pub struct GoalPolicy {
     pub lost_after: Duration,
     /// How many finished goals are remembered to answer re-sends.
     pub remember_finished: usize,
+    /// Who runs the goals, as the reports name it.
+    pub server: &'static str,
 }
 
 impl Default for GoalPolicy {
@@ -51,6 +53,7 @@ impl Default for GoalPolicy {
             confirm_within: Duration::from_secs(30),
             lost_after: Duration::from_secs(10),
             remember_finished: 4096,
+            server: "move_base",
         }
     }
 }
@@ -163,9 +166,22 @@ impl GoalTracker {
         stamp_ns: u64,
         now: Instant,
     ) -> Vec<Action> {
-        let Some(goal_id) = tapmap_goal_id(ros_goal_id) else {
-            return Vec::new();
-        };
+        match tapmap_goal_id(ros_goal_id) {
+            Some(goal_id) => self.observed_state(goal_id, nav_state(status), text, stamp_ns, now),
+            None => Vec::new(),
+        }
+    }
+
+    /// The server listed tapmap's goal `goal_id` in `state` (`None`: listed, in a state tapmap
+    /// does not tell apart). Other clients' goals never get here.
+    pub fn observed_state(
+        &mut self,
+        goal_id: u64,
+        state: Option<NavState>,
+        text: &str,
+        stamp_ns: u64,
+        now: Instant,
+    ) -> Vec<Action> {
         let Some(tracked) = self.goals.get_mut(&goal_id) else {
             return Vec::new();
         };
@@ -173,7 +189,7 @@ impl GoalTracker {
         if tracked.is_final() {
             return Vec::new();
         }
-        let Some(state) = nav_state(status) else {
+        let Some(state) = state else {
             return Vec::new();
         };
         if tracked.reported.as_ref().is_some_and(|r| r.state == state) {
@@ -192,6 +208,31 @@ impl GoalTracker {
         vec![Action::Report(report)]
     }
 
+    /// Every unfinished goal ends aborted with `detail` (the server went away with them).
+    pub fn abort_open(&mut self, detail: &str, stamp_ns: u64) -> Vec<Action> {
+        let open: Vec<u64> = self
+            .goals
+            .iter()
+            .filter(|(_, t)| !t.is_final())
+            .map(|(id, _)| *id)
+            .collect();
+        let mut actions = Vec::new();
+        for goal_id in open {
+            let report = NavStatus {
+                goal_id,
+                stamp_ns,
+                state: NavState::Aborted,
+                detail: detail.to_string(),
+            };
+            if let Some(tracked) = self.goals.get_mut(&goal_id) {
+                tracked.reported = Some(report.clone());
+            }
+            self.finish(goal_id, NavState::Aborted);
+            actions.push(Action::Report(report));
+        }
+        actions
+    }
+
     /// Called often (every resend period or faster): re-sends, and gives up on goals move_base
     /// never listed or has forgotten.
     pub fn tick(&mut self, stamp_ns: u64, now: Instant) -> Vec<Action> {
@@ -202,8 +243,8 @@ impl GoalTracker {
             let failure = match tracked.last_seen {
                 None if now.duration_since(tracked.first_sent) >= policy.confirm_within => {
                     Some(format!(
-                        "move_base did not list the goal after {} sends in {:?}",
-                        tracked.sends, policy.confirm_within
+                        "{} did not list the goal after {} sends in {:?}",
+                        policy.server, tracked.sends, policy.confirm_within
                     ))
                 }
                 None => {
@@ -219,8 +260,8 @@ impl GoalTracker {
                     None
                 }
                 Some(seen) if now.duration_since(seen) >= policy.lost_after => Some(format!(
-                    "move_base stopped listing the goal for {:?} before it finished",
-                    policy.lost_after
+                    "{} stopped listing the goal for {:?} before it finished",
+                    policy.server, policy.lost_after
                 )),
                 Some(_) => None,
             };

@@ -13,8 +13,11 @@
 //! | `/move_base/status`, `/move_base/result`      | `nav/status`   |
 //!
 //! Goals are confirmed through move_base's status array and re-sent until listed (see
-//! [`goals`]). With `--ros-version 2` it reads the map and tf of a ROS 2 robot over rmw_zenoh
-//! instead (see [`ros2`]).
+//! [`goals`]).
+//!
+//! With `--ros-version 2` it joins a ROS 2 robot's graph as a node over rmw_zenoh instead (see
+//! [`ros2`]): `/map` (transient local, from slam_toolbox or map_server), `/tf`, `/tf_static`
+//! and `/scan` in, and `nav/goal` as Nav2 NavigateToPose goals (Humble or Jazzy).
 
 pub mod convert;
 pub mod goals;
@@ -49,7 +52,7 @@ pub enum RosVersion {
     /// ROS 1 (Noetic and earlier): the rosmaster, TCPROS.
     #[value(name = "1")]
     Ros1,
-    /// ROS 2 with rmw_zenoh: the map and pose directions.
+    /// ROS 2 with rmw_zenoh: slam_toolbox's map, tf, the LiDAR and Nav2's NavigateToPose.
     #[value(name = "2")]
     Ros2,
 }
@@ -87,6 +90,9 @@ pub struct RosBridgeArgs {
     /// `<ns>/result`).
     #[arg(long, default_value = "/move_base")]
     pub move_base_ns: String,
+    /// ROS 2: Nav2's NavigateToPose action (`<name>/_action/send_goal`, …).
+    #[arg(long, default_value = "/navigate_to_pose")]
+    pub nav2_action: String,
     #[arg(long, default_value = "map")]
     pub map_frame: String,
     #[arg(long, default_value = "base_link")]
@@ -146,6 +152,7 @@ impl RosBridgeArgs {
             ("--tf-static-topic", &self.tf_static_topic),
             ("--scan-topic", &self.scan_topic),
             ("--move-base-ns", &self.move_base_ns),
+            ("--nav2-action", &self.nav2_action),
         ] {
             if !topic.starts_with('/') || topic.len() < 2 || topic.contains(char::is_whitespace) {
                 return Err(BridgeError::Args(format!(
@@ -176,6 +183,6 @@ pub async fn run(
     let policy = args.check()?;
     match args.ros_version {
         RosVersion::Ros1 => ros1::run(session, keys, args, policy, shutdown).await,
-        RosVersion::Ros2 => ros2::run(session, keys, args, shutdown).await,
+        RosVersion::Ros2 => ros2::run(session, keys, args, policy, shutdown).await,
     }
 }

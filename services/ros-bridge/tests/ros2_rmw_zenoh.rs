@@ -31,7 +31,10 @@ use tapmap_runtime::{
     typed::{self, TypedSubscriber},
     CancellationToken,
 };
-use tapmap_schemas::{Keys, LaserScan, OccupancyGrid as Grid, RobotPose, ServiceStatus};
+use tapmap_schemas::{
+    Keys, LaserScan, NavCancel, NavGoal, NavState, NavStatus, OccupancyGrid as Grid, Pose2D,
+    RobotPose, ServiceStatus,
+};
 use tokio::sync::mpsc;
 
 const SEC: i32 = 1_765_000_000;
@@ -255,6 +258,8 @@ struct StandinRobot {
     child: Child,
     stdin: ChildStdin,
     lines: mpsc::UnboundedReceiver<serde_json::Value>,
+    /// Every line read so far.
+    seen: Vec<serde_json::Value>,
 }
 
 impl Drop for StandinRobot {
@@ -274,6 +279,15 @@ fn ros2_python() -> PathBuf {
 
 impl StandinRobot {
     async fn start(endpoint: &str, domain: u32, mode: &str, side: u32) -> Self {
+        Self::start_with(
+            endpoint,
+            domain,
+            &["--mode", mode, "--side", &side.to_string()],
+        )
+        .await
+    }
+
+    async fn start_with(endpoint: &str, domain: u32, options: &[&str]) -> Self {
         let python = ros2_python();
         assert!(
             python.exists(),
@@ -286,8 +300,8 @@ impl StandinRobot {
                 env!("CARGO_MANIFEST_DIR"),
                 "/tests/ros2_standin.py"
             ))
-            .args(["--connect", endpoint, "--mode", mode])
-            .args(["--domain", &domain.to_string(), "--side", &side.to_string()])
+            .args(["--connect", endpoint, "--domain", &domain.to_string()])
+            .args(options)
             .stdin(Stdio::piped())
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())
@@ -312,6 +326,7 @@ impl StandinRobot {
             child,
             stdin,
             lines,
+            seen: Vec::new(),
         };
         robot
             .wait_for("ready", |line| line.get("ready").is_some())
@@ -327,6 +342,7 @@ impl StandinRobot {
     ) -> serde_json::Value {
         let found = tokio::time::timeout(Duration::from_secs(60), async {
             while let Some(line) = self.lines.recv().await {
+                self.seen.push(line.clone());
                 if matches(&line) {
                     return Some(line);
                 }
@@ -355,6 +371,21 @@ struct Running {
 }
 
 async fn start_bridge(endpoint: &str, domain: u32) -> Running {
+    let running = start_bridge_unwaited(endpoint, domain).await;
+    let alive = running.keys.alive(tapmap_ros_bridge::SERVICE).expect("key");
+    assert!(
+        tapmap_runtime::testing::wait_until_alive(
+            &running.observer,
+            &alive,
+            Duration::from_secs(60)
+        )
+        .await,
+        "the bridge did not come up"
+    );
+    running
+}
+
+async fn start_bridge_unwaited(endpoint: &str, domain: u32) -> Running {
     let keys = Keys::new("ros2standin").expect("keys");
     let session = loopback_client(endpoint).await.expect("bridge session");
     let mut args = RosBridgeArgs::for_master("http://127.0.0.1:11311");
@@ -573,4 +604,227 @@ async fn a_large_map_served_before_tapmap_joined_arrives_from_the_publishers_cac
     );
     robot.send("quit");
     running.stop().await;
+}
+
+/// tapmap's side of navigation: goals out, their states back.
+struct Navigator {
+    goals: typed::TypedPublisher<NavGoal>,
+    cancels: typed::TypedPublisher<NavCancel>,
+    statuses: TypedSubscriber<NavStatus>,
+    ended: std::collections::HashMap<u64, NavStatus>,
+    active: std::collections::HashSet<u64>,
+}
+
+impl Navigator {
+    async fn new(running: &Running) -> Self {
+        Self {
+            goals: typed::TypedPublisher::declare(&running.observer, &running.keys.nav_goal())
+                .await
+                .expect("goal publisher"),
+            cancels: typed::TypedPublisher::declare(&running.observer, &running.keys.nav_cancel())
+                .await
+                .expect("cancel publisher"),
+            statuses: TypedSubscriber::declare(&running.observer, &running.keys.nav_status())
+                .await
+                .expect("status subscriber"),
+            ended: Default::default(),
+            active: Default::default(),
+        }
+    }
+
+    async fn send(&self, goal_id: u64, x_m: f64, y_m: f64) {
+        let goal = NavGoal {
+            goal_id,
+            stamp_ns: 1,
+            target: Pose2D::new(x_m, y_m, 0.5),
+            position_tolerance_m: 0.1,
+            yaw_tolerance_rad: 0.1,
+        };
+        self.goals.put(&goal).await.expect("goal sent");
+    }
+
+    async fn cancel(&self, goal_id: u64) {
+        self.cancels
+            .put(&NavCancel { goal_id })
+            .await
+            .expect("cancel sent");
+    }
+
+    async fn wait(&mut self, what: &str, done: impl Fn(&Self) -> bool) {
+        let deadline = tokio::time::Instant::now() + Duration::from_secs(60);
+        while !done(self) {
+            let left = deadline.saturating_duration_since(tokio::time::Instant::now());
+            let status = tokio::time::timeout(left, self.statuses.recv())
+                .await
+                .unwrap_or_else(|_| panic!("{what}: not within a minute; ended {:?}", self.ended))
+                .expect("statuses")
+                .message;
+            if status.state.is_final() {
+                self.ended.insert(status.goal_id, status);
+            } else if status.state == NavState::Active {
+                self.active.insert(status.goal_id);
+            }
+        }
+    }
+
+    async fn assert_ended(&mut self, goal_id: u64, state: NavState) {
+        let ending = self.ending(goal_id).await;
+        assert_eq!(ending.state, state, "goal {goal_id}: {ending:?}");
+    }
+
+    async fn ending(&mut self, goal_id: u64) -> NavStatus {
+        self.wait(&format!("goal {goal_id}'s end"), |n| {
+            n.ended.contains_key(&goal_id)
+        })
+        .await;
+        self.ended[&goal_id].clone()
+    }
+}
+
+fn goal_uuid_hex(goal_id: u64) -> String {
+    tapmap_ros_bridge::ros2::nav2::goal_uuid(goal_id)
+        .uuid
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn nav2_goals_succeed_fail_and_cancel_and_none_reaches_nav2_twice() {
+    let (_router, endpoint) = loopback_router().await.expect("router");
+    let domain = 9;
+    let mut robot = StandinRobot::start_with(
+        &endpoint,
+        domain,
+        &["--nav2", "jazzy", "--drop-first-reply"],
+    )
+    .await;
+    let running = start_bridge(&endpoint, domain).await;
+    let mut nav = Navigator::new(&running).await;
+
+    // Nav2 takes goal 1 but its send_goal reply is lost: the status topic lists the goal, so
+    // the bridge does not send it again (rclcpp_action would throw on the same UUID).
+    nav.send(1, 1.0, 1.0).await;
+    nav.assert_ended(1, NavState::Succeeded).await;
+    nav.send(2, -1.0, 1.0).await;
+    let rejected = nav.ending(2).await;
+    assert_eq!(rejected.state, NavState::Rejected);
+    nav.send(3, 1.0, -1.0).await;
+    let aborted = nav.ending(3).await;
+    assert_eq!(aborted.state, NavState::Aborted);
+    assert!(
+        aborted.detail.contains("9000") && aborted.detail.contains("no valid path"),
+        "Jazzy's result says why: {:?}",
+        aborted.detail
+    );
+
+    nav.send(4, 6.0, 0.0).await;
+    nav.wait("goal 4 active", |n| n.active.contains(&4)).await;
+    nav.cancel(4).await;
+    nav.assert_ended(4, NavState::Preempted).await;
+
+    // Nav2 restarts under a running goal: the goal ends aborted with the reason, and the new
+    // server takes the next goal.
+    nav.send(5, 7.0, 0.0).await;
+    nav.wait("goal 5 active", |n| n.active.contains(&5)).await;
+    robot.send("restart_nav2");
+    let lost = nav.ending(5).await;
+    assert_eq!(lost.state, NavState::Aborted);
+    assert!(
+        lost.detail.contains("left the ROS graph"),
+        "{:?}",
+        lost.detail
+    );
+    robot
+        .wait_for("the new Nav2", |line| line.get("nav2_started").is_some())
+        .await;
+    nav.send(6, 2.0, 2.0).await;
+    nav.assert_ended(6, NavState::Succeeded).await;
+
+    // Every goal reached Nav2 exactly once.
+    robot.send("quit");
+    while robot.lines.recv().await.is_some_and(|line| {
+        robot.seen.push(line);
+        true
+    }) {}
+    let received: Vec<String> = robot
+        .seen
+        .iter()
+        .filter_map(|line| line.get("goal_received"))
+        .map(|goal| goal["uuid"].as_str().unwrap_or_default().to_string())
+        .collect();
+    for goal_id in 1..=6 {
+        let uuid = goal_uuid_hex(goal_id);
+        assert_eq!(
+            received.iter().filter(|u| **u == uuid).count(),
+            1,
+            "goal {goal_id} reached Nav2 {received:?}"
+        );
+    }
+    assert!(
+        !robot
+            .seen
+            .iter()
+            .any(|line| line.get("duplicate_goal").is_some()),
+        "a goal was sent twice"
+    );
+    assert!(robot
+        .seen
+        .iter()
+        .any(|line| line.get("reply_dropped").is_some()));
+    assert_eq!(running.counter("goals_sent").await, 6);
+    assert_eq!(running.counter("goals_resent").await, 0);
+    running.stop().await;
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_humble_nav2_that_starts_late_gets_the_goal_sent_before_it_came() {
+    let (_router, endpoint) = loopback_router().await.expect("router");
+    let domain = 10;
+    let mut robot =
+        StandinRobot::start_with(&endpoint, domain, &["--nav2", "humble", "--nav2-late"]).await;
+    let running = start_bridge(&endpoint, domain).await;
+    let mut nav = Navigator::new(&running).await;
+    nav.send(1, 1.0, 1.0).await;
+    robot.send("start_nav2");
+    robot
+        .wait_for("Nav2", |line| line.get("nav2_started").is_some())
+        .await;
+    nav.assert_ended(1, NavState::Succeeded).await;
+    // Humble's result is empty: the status says how it ended.
+    nav.send(2, 1.0, -1.0).await;
+    nav.assert_ended(2, NavState::Aborted).await;
+    assert!(running.counter("goals_resent").await >= 1);
+    robot.send("quit");
+    running.stop().await;
+}
+
+#[test]
+fn nav2_type_hashes_are_ros_2s_own() {
+    let output = Command::new(ros2_python())
+        .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/tests/nav2_types.py"))
+        .output()
+        .expect("the type-hash script runs");
+    assert!(
+        output.status.success(),
+        "{}",
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let hashes: serde_json::Value = serde_json::from_slice(&output.stdout).expect("JSON");
+    use tapmap_ros_bridge::ros2::msgs::{
+        CancelGoal, GetResult, GoalStatusArray, NavigateToPoseFeedbackMessage, Ros2Service,
+        SendGoal,
+    };
+    for (name, ours) in [
+        (SendGoal::NAME, SendGoal::TYPE_HASH),
+        (GetResult::NAME, GetResult::TYPE_HASH),
+        (CancelGoal::NAME, CancelGoal::TYPE_HASH),
+        (GoalStatusArray::NAME, GoalStatusArray::TYPE_HASH),
+        (
+            NavigateToPoseFeedbackMessage::NAME,
+            NavigateToPoseFeedbackMessage::TYPE_HASH,
+        ),
+    ] {
+        assert_eq!(hashes[name], ours, "{name}");
+    }
 }

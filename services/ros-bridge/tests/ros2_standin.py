@@ -16,6 +16,17 @@ What a real robot does and this one does too:
 - `/tf` (map -> odom -> base_link) at 20 Hz, `/tf_static` (base_link -> laser, 0.2 m ahead,
   turned round) once, `/scan` (sensor data QoS, in the laser's frame) at 10 Hz.
 
+With `--nav2 jazzy|humble` it also runs Nav2's NavigateToPose action server (bt_navigator) as
+rmw_zenoh carries an action: send_goal, get_result and cancel_goal queryables that read and echo
+rmw_zenoh's attachment, a transient-local status topic and a feedback topic, with Jazzy's type
+hashes (from ROS 2's own type-description generator) or Humble's `TypeHashNotSupported` and
+Humble's empty result. A goal succeeds 0.3 s after it starts, is rejected when x < 0, aborts
+(error 9000, "no valid path") when y < 0, and runs until cancelled when x >= 5. A send_goal for a
+goal id it already has is what crashes rclcpp_action's server: it prints {"duplicate_goal": id}.
+`--drop-first-reply` accepts the first goal but never answers its send_goal; `--nav2-late`
+starts the server only on "start_nav2"; "restart_nav2" drops the server with its goals (its
+tokens go) and starts a new one.
+
 It reads the graph as rmw_zenoh's graph cache does, with its own parser, and prints JSON lines:
 {"ready": true}, {"node": {...}} for each node token it sees, {"endpoint": {...}} for each
 endpoint, {"map_published": n}. On stdin, "bad" makes it publish one of each kind of bad
@@ -23,6 +34,7 @@ traffic (no attachment, a truncated attachment, malformed CDR, an unknown type h
 whose cells do not match its size), then {"bad_sent": 5}; "quit" ends it.
 
 Usage: ros2_standin.py --connect ENDPOINT [--domain N] [--mode slam|map_server] [--side N]
+                        [--nav2 none|jazzy|humble] [--nav2-late] [--drop-first-reply]
 """
 
 import argparse
@@ -35,10 +47,14 @@ import threading
 import time
 from pathlib import Path
 
+import nav2_types
+import numpy as np
 import zenoh
 import zenoh.ext
+from action_msgs.msg import GoalInfo, GoalStatus, GoalStatusArray
+from action_msgs.srv import CancelGoal
 from nav_msgs.msg import OccupancyGrid
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.typesys import Stores, get_typestore
 from sensor_msgs.msg import LaserScan
 
@@ -124,33 +140,48 @@ def stamp_now():
     return now // 1_000_000_000, now % 1_000_000_000
 
 
+NEXT_ENTITY_ID = [0]
+
+
+def next_entity_id():
+    NEXT_ENTITY_ID[0] += 1
+    return NEXT_ENTITY_ID[0]
+
+
 class Robot:
-    def __init__(self, session, domain):
+    """One ROS 2 node of the robot's, in this Zenoh session."""
+
+    def __init__(self, session, domain, node="slam_toolbox"):
         self.session = session
         self.domain = domain
         self.zid = str(session.zid())
         self.tokens = []
-        self.next_id = 1
-        self.node = ("/", "slam_toolbox")
+        self.node_id = next_entity_id()
+        self.node = ("/", node)
+        self.publishers = []
         self.tokens.append(
             session.liveliness().declare_token(
-                f"@ros2_lv/{domain}/{self.zid}/0/0/NN/%/%/{self.node[1]}"
+                f"@ros2_lv/{domain}/{self.zid}/{self.node_id}/{self.node_id}/NN/%/%/{node}"
             )
         )
         self.lock = threading.Lock()
 
-    def publisher(self, topic, package, name, qos, latched_depth=None, big=False):
+    def token(self, kind, topic, dds_type, hash_, qos):
+        key = (
+            f"@ros2_lv/{self.domain}/{self.zid}/{self.node_id}/{next_entity_id()}/{kind}/%/%/"
+            f"{self.node[1]}/{mangle(topic)}/{dds_type}/{hash_}/{qos}"
+        )
+        self.tokens.append(self.session.liveliness().declare_token(key))
+        return f"{self.domain}/{topic.strip('/')}/{dds_type}/{hash_}"
+
+    def publisher(
+        self, topic, package, name, qos, latched_depth=None, big=False, hash_=None, dds=None
+    ):
         """A publisher as rmw_zenoh declares one: its token, and an advanced publisher with a
         cache when transient local."""
-        eid = self.next_id
-        self.next_id += 1
-        hash_ = type_hash(package, name)
-        token = (
-            f"@ros2_lv/{self.domain}/{self.zid}/0/{eid}/MP/%/%/{self.node[1]}/{mangle(topic)}/"
-            f"{dds_name(package, name)}/{hash_}/{qos}"
-        )
-        self.tokens.append(self.session.liveliness().declare_token(token))
-        key = f"{self.domain}/{topic.strip('/')}/{dds_name(package, name)}/{hash_}"
+        hash_ = hash_ or type_hash(package, name)
+        key = self.token("MP", topic, dds or dds_name(package, name), hash_, qos)
+        token = key
         options = {
             "reliability": zenoh.Reliability.RELIABLE,
             # Large messages must not be dropped under load (rmw_zenoh #543, #696).
@@ -169,7 +200,15 @@ class Robot:
             )
         else:
             publisher = self.session.declare_publisher(key, **options)
+        self.publishers.append(publisher)
         return Publisher(publisher, key, token)
+
+    def close(self):
+        for token in self.tokens:
+            token.undeclare()
+        for publisher in self.publishers:
+            publisher.undeclare()
+        self.tokens, self.publishers = [], []
 
 
 class Publisher:
@@ -251,6 +290,278 @@ def laser_scan():
     return serialize_message(scan)
 
 
+
+def uuid_hex(uuid):
+    return bytes(uuid).hex()
+
+
+def parse_attachment(query):
+    """rmw_zenoh's attachment of a request: refused (None) when missing or not 33 bytes."""
+    attachment = query.attachment
+    if attachment is None:
+        return None
+    data = attachment.to_bytes()
+    if len(data) != 33 or data[16] != 16:
+        return None
+    return data
+
+
+class Nav2:
+    """bt_navigator's NavigateToPose action server, as rmw_zenoh carries it."""
+
+    def __init__(self, session, domain, distro, drop_first_reply):
+        self.session = session
+        self.distro = distro
+        self.store = nav2_types.typestore(distro)
+        self.drop_first_reply = drop_first_reply
+        self.node = Robot(session, domain, node="bt_navigator")
+        self.lock = threading.Lock()
+        self.goals = {}  # uuid hex -> {"status", "started", "x", "y", "info"}
+        self.sent_goal_requests = {}
+        self.waiting_results = {}  # uuid hex -> [(query, attachment)]
+        self.queryables = []
+        jazzy = nav2_types.jazzy_hashes()
+        prefix = "nav2_msgs::action::dds_::NavigateToPose_"
+
+        def hash_of(name):
+            return "TypeHashNotSupported" if distro == "humble" else jazzy[name]
+
+        services_qos = qos_field(depth=10)
+        action = "/navigate_to_pose/_action"
+        for which, dds, hash_, handler in [
+            ("send_goal", prefix + "SendGoal_", hash_of("nav2_msgs/action/NavigateToPose_SendGoal"), self.on_send_goal),
+            ("get_result", prefix + "GetResult_", hash_of("nav2_msgs/action/NavigateToPose_GetResult"), self.on_get_result),
+            (
+                "cancel_goal",
+                "action_msgs::srv::dds_::CancelGoal_",
+                "TypeHashNotSupported" if distro == "humble" else nav2_types.installed_hash("action_msgs/srv/CancelGoal"),
+                self.on_cancel,
+            ),
+        ]:
+            key = self.node.token("SS", f"{action}/{which}", dds, hash_, services_qos)
+            # rmw_zenoh declares service queryables complete; its clients query ALL_COMPLETE.
+            # A channel, not a callback: a query taken from it lives (and may be answered
+            # later) until it is dropped.
+            queryable = session.declare_queryable(key, complete=True)
+            self.queryables.append(queryable)
+            threading.Thread(target=self.serve, args=(queryable, handler), daemon=True).start()
+        status_hash = (
+            "TypeHashNotSupported"
+            if distro == "humble"
+            else nav2_types.installed_hash("action_msgs/msg/GoalStatusArray")
+        )
+        self.status = self.node.publisher(
+            f"{action}/status", None, None, qos_field(durability=1, depth=1), 1,
+            hash_=status_hash, dds="action_msgs::msg::dds_::GoalStatusArray_",
+        )
+        self.feedback = self.node.publisher(
+            f"{action}/feedback", None, None, qos_field(depth=10),
+            hash_=hash_of("nav2_msgs/action/NavigateToPose_FeedbackMessage"),
+            dds=prefix + "FeedbackMessage_",
+        )
+        self.publish_status()
+
+    def close(self):
+        for queryable in self.queryables:
+            queryable.undeclare()
+        self.queryables = []
+        self.node.close()
+        with self.lock:
+            self.goals.clear()
+            self.waiting_results.clear()
+
+    @staticmethod
+    def serve(queryable, handler):
+        try:
+            for query in queryable:
+                handler(query)
+        except zenoh.ZError:
+            pass  # undeclared: a restart
+
+    def reply(self, query, attachment, payload):
+        query.reply(query.key_expr, payload, attachment=attachment)
+
+    def on_send_goal(self, query):
+        attachment = parse_attachment(query)
+        if attachment is None or query.payload is None:
+            say(refused="send_goal without rmw_zenoh's attachment or payload")
+            return
+        request = self.store.deserialize_cdr(
+            query.payload.to_bytes(), "nav2_msgs/action/NavigateToPose_SendGoal_Request"
+        )
+        uuid = uuid_hex(request.goal_id.uuid)
+        position = request.goal.pose.pose.position
+        with self.lock:
+            if uuid in self.goals:
+                say(duplicate_goal=uuid)
+                return
+            accepted = position.x >= 0
+            sec, nanosec = stamp_now()
+            if accepted:
+                self.goals[uuid] = {
+                    "status": GoalStatus.STATUS_ACCEPTED,
+                    "started": time.monotonic(),
+                    "x": position.x,
+                    "y": position.y,
+                    "stamp": (sec, nanosec),
+                    "uuid": bytes(request.goal_id.uuid),
+                }
+            first = not self.sent_goal_requests
+            self.sent_goal_requests[uuid] = self.sent_goal_requests.get(uuid, 0) + 1
+        say(goal_received={"uuid": uuid, "x": position.x, "y": position.y, "accepted": accepted})
+        if accepted:
+            self.publish_status()
+        T = self.store.types
+        response = T["nav2_msgs/action/NavigateToPose_SendGoal_Response"](
+            accepted=accepted, stamp=T["builtin_interfaces/msg/Time"](sec=sec, nanosec=nanosec)
+        )
+        if first and self.drop_first_reply:
+            say(reply_dropped=uuid)
+            return
+        self.reply(
+            query,
+            attachment,
+            bytes(self.store.serialize_cdr(response, "nav2_msgs/action/NavigateToPose_SendGoal_Response")),
+        )
+
+    def result_payload(self, goal):
+        T = self.store.types
+        if self.distro == "humble":
+            result = T["nav2_msgs/action/NavigateToPose_Result"](
+                result=T["std_msgs/msg/Empty"]()
+            )
+        elif goal["status"] == GoalStatus.STATUS_ABORTED:
+            result = T["nav2_msgs/action/NavigateToPose_Result"](
+                error_code=9000, error_msg="no valid path"
+            )
+        else:
+            result = T["nav2_msgs/action/NavigateToPose_Result"](error_code=0, error_msg="")
+        response = T["nav2_msgs/action/NavigateToPose_GetResult_Response"](
+            status=goal["status"], result=result
+        )
+        return bytes(
+            self.store.serialize_cdr(response, "nav2_msgs/action/NavigateToPose_GetResult_Response")
+        )
+
+    def on_get_result(self, query):
+        attachment = parse_attachment(query)
+        if attachment is None or query.payload is None:
+            say(refused="get_result without rmw_zenoh's attachment or payload")
+            return
+        request = self.store.deserialize_cdr(
+            query.payload.to_bytes(), "nav2_msgs/action/NavigateToPose_GetResult_Request"
+        )
+        uuid = uuid_hex(request.goal_id.uuid)
+        with self.lock:
+            goal = self.goals.get(uuid)
+            if goal is None or goal["status"] < GoalStatus.STATUS_SUCCEEDED:
+                # Answered when the goal ends (or never, for a goal this server does not have).
+                self.waiting_results.setdefault(uuid, []).append((query, attachment))
+                return
+            payload = self.result_payload(goal)
+        self.reply(query, attachment, payload)
+
+    def on_cancel(self, query):
+        attachment = parse_attachment(query)
+        if attachment is None or query.payload is None:
+            say(refused="cancel_goal without rmw_zenoh's attachment or payload")
+            return
+        request = deserialize_message(query.payload.to_bytes(), CancelGoal.Request)
+        uuid = uuid_hex(request.goal_info.goal_id.uuid)
+        response = CancelGoal.Response()
+        with self.lock:
+            goal = self.goals.get(uuid)
+            if goal is None:
+                response.return_code = CancelGoal.Response.ERROR_UNKNOWN_GOAL_ID
+            elif goal["status"] >= GoalStatus.STATUS_SUCCEEDED:
+                response.return_code = CancelGoal.Response.ERROR_GOAL_TERMINATED
+            else:
+                goal["status"] = GoalStatus.STATUS_CANCELING
+                info = GoalInfo()
+                info.goal_id.uuid = list(goal["uuid"])
+                response.goals_canceling = [info]
+        say(cancel_received=uuid)
+        self.reply(query, attachment, serialize_message(response))
+        self.publish_status()
+
+    def publish_status(self):
+        array = GoalStatusArray()
+        with self.lock:
+            for goal in self.goals.values():
+                status = GoalStatus()
+                status.goal_info.goal_id.uuid = list(goal["uuid"])
+                status.goal_info.stamp.sec, status.goal_info.stamp.nanosec = goal["stamp"]
+                status.status = goal["status"]
+                array.status_list.append(status)
+        self.status.put(serialize_message(array))
+
+    def step(self):
+        """Moves every goal on: accepted -> executing -> succeeded or aborted; canceling ->
+        canceled. Answers the get_results waiting for goals that ended."""
+        changed, ended = False, []
+        T = self.store.types
+        with self.lock:
+            for uuid, goal in self.goals.items():
+                status = goal["status"]
+                if status == GoalStatus.STATUS_ACCEPTED:
+                    goal["status"] = GoalStatus.STATUS_EXECUTING
+                    changed = True
+                elif status == GoalStatus.STATUS_EXECUTING:
+                    runs_on = goal["x"] >= 5
+                    if not runs_on and time.monotonic() - goal["started"] > 0.3:
+                        goal["status"] = (
+                            GoalStatus.STATUS_ABORTED if goal["y"] < 0 else GoalStatus.STATUS_SUCCEEDED
+                        )
+                        changed = True
+                elif status == GoalStatus.STATUS_CANCELING:
+                    goal["status"] = GoalStatus.STATUS_CANCELED
+                    changed = True
+                if goal["status"] == GoalStatus.STATUS_EXECUTING:
+                    feedback = T["nav2_msgs/action/NavigateToPose_FeedbackMessage"](
+                        goal_id=T["unique_identifier_msgs/msg/UUID"](
+                            uuid=np.frombuffer(goal["uuid"], dtype=np.uint8)
+                        ),
+                        feedback=T["nav2_msgs/action/NavigateToPose_Feedback"](
+                            current_pose=T["geometry_msgs/msg/PoseStamped"](
+                                header=T["std_msgs/msg/Header"](
+                                    stamp=T["builtin_interfaces/msg/Time"](sec=0, nanosec=0),
+                                    frame_id="map",
+                                ),
+                                pose=T["geometry_msgs/msg/Pose"](
+                                    position=T["geometry_msgs/msg/Point"](x=0.0, y=0.0, z=0.0),
+                                    orientation=T["geometry_msgs/msg/Quaternion"](
+                                        x=0.0, y=0.0, z=0.0, w=1.0
+                                    ),
+                                ),
+                            ),
+                            navigation_time=T["builtin_interfaces/msg/Duration"](sec=0, nanosec=0),
+                            estimated_time_remaining=T["builtin_interfaces/msg/Duration"](
+                                sec=1, nanosec=0
+                            ),
+                            number_of_recoveries=0,
+                            distance_remaining=1.0,
+                        ),
+                    )
+                    self.feedback.put(
+                        bytes(
+                            self.store.serialize_cdr(
+                                feedback, "nav2_msgs/action/NavigateToPose_FeedbackMessage"
+                            )
+                        )
+                    )
+                if goal["status"] >= GoalStatus.STATUS_SUCCEEDED and uuid in self.waiting_results:
+                    ended.append((self.waiting_results.pop(uuid), self.result_payload(goal)))
+            statuses = {uuid: goal["status"] for uuid, goal in self.goals.items()}
+        if changed:
+            self.publish_status()
+            for uuid, status in statuses.items():
+                if status >= GoalStatus.STATUS_SUCCEEDED:
+                    say(goal_status={"uuid": uuid, "status": status})
+        for waiting, payload in ended:
+            for query, attachment in waiting:
+                self.reply(query, attachment, payload)
+                query.drop()
+
 def say(**line):
     print(json.dumps(line), flush=True)
 
@@ -261,6 +572,9 @@ def main():
     parser.add_argument("--domain", type=int, default=0)
     parser.add_argument("--mode", choices=["slam", "map_server"], default="slam")
     parser.add_argument("--side", type=int, default=64, help="map width in cells")
+    parser.add_argument("--nav2", choices=["none", "jazzy", "humble"], default="none")
+    parser.add_argument("--nav2-late", action="store_true")
+    parser.add_argument("--drop-first-reply", action="store_true")
     args = parser.parse_args()
 
     config = zenoh.Config()
@@ -301,6 +615,14 @@ def main():
     scans = robot.publisher("/scan", "sensor_msgs", "LaserScan", qos_field(2, depth=5))
     tf_static.put(tf_message(static=True))
 
+    nav2 = None
+
+    def start_nav2():
+        return Nav2(session, args.domain, args.nav2, args.drop_first_reply)
+
+    if args.nav2 != "none" and not args.nav2_late:
+        nav2 = start_nav2()
+
     published = 0
     if args.mode == "map_server":
         maps.put(serialize_message(occupancy_grid(args.side)))
@@ -330,6 +652,17 @@ def main():
             if command == "bad":
                 send_bad(session, args.domain, maps, tf, scans)
                 say(bad_sent=5)
+            if command == "start_nav2" and nav2 is None:
+                nav2 = start_nav2()
+                say(nav2_started=True)
+            if command == "restart_nav2" and nav2 is not None:
+                nav2.close()
+                say(nav2_stopped=True)
+                time.sleep(1.0)
+                nav2 = start_nav2()
+                say(nav2_started=True)
+        if nav2 is not None:
+            nav2.step()
         tf.put(tf_message(static=False))
         if tick % 2 == 0:
             scans.put(laser_scan())

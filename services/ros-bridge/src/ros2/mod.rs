@@ -4,6 +4,7 @@
 
 pub mod graph;
 pub mod msgs;
+pub mod nav2;
 mod node;
 pub mod wire;
 

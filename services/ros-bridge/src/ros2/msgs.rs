@@ -124,3 +124,197 @@ impl Ros2Type for LaserScan {
     const TYPE_HASH: &'static str =
         "RIHS01_64c191398013af96509d518dac71d5164f9382553fce5c1f8cca5be7924bd828";
 }
+
+/// A ROS 2 service type: the DDS name and RIHS01 hash rmw_zenoh puts in the service's key (the
+/// service type's, with `Request_`/`Response_` dropped), and its request and response.
+pub trait Ros2Service {
+    const NAME: &'static str;
+    const DDS_NAME: &'static str;
+    /// Jazzy's and later distributions' hash (Humble writes `TypeHashNotSupported`).
+    const TYPE_HASH: &'static str;
+}
+
+/// builtin_interfaces/msg/Duration.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Duration {
+    pub sec: i32,
+    pub nanosec: u32,
+}
+
+/// unique_identifier_msgs/msg/UUID: 16 bytes, no length on the wire.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub struct Uuid {
+    pub uuid: [u8; 16],
+}
+
+/// geometry_msgs/msg/PoseStamped.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct PoseStamped {
+    pub header: Header,
+    pub pose: Pose,
+}
+
+/// action_msgs/msg/GoalInfo.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct GoalInfo {
+    pub goal_id: Uuid,
+    pub stamp: Time,
+}
+
+/// action_msgs/msg/GoalStatus.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct GoalStatus {
+    pub goal_info: GoalInfo,
+    pub status: i8,
+}
+
+impl GoalStatus {
+    pub const UNKNOWN: i8 = 0;
+    pub const ACCEPTED: i8 = 1;
+    pub const EXECUTING: i8 = 2;
+    pub const CANCELING: i8 = 3;
+    pub const SUCCEEDED: i8 = 4;
+    pub const CANCELED: i8 = 5;
+    pub const ABORTED: i8 = 6;
+}
+
+/// action_msgs/msg/GoalStatusArray: an action's `_action/status` topic (transient local).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct GoalStatusArray {
+    pub status_list: Vec<GoalStatus>,
+}
+
+impl Ros2Type for GoalStatusArray {
+    const NAME: &'static str = "action_msgs/msg/GoalStatusArray";
+    const DDS_NAME: &'static str = "action_msgs::msg::dds_::GoalStatusArray_";
+    const TYPE_HASH: &'static str =
+        "RIHS01_6c1684b00f177d37438febe6e709fc4e2b0d4248dca4854946f9ed8b30cda83e";
+}
+
+/// nav2_msgs/action/NavigateToPose_Goal.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct NavigateToPoseGoal {
+    pub pose: PoseStamped,
+    /// Empty: Nav2's default behaviour tree.
+    pub behavior_tree: String,
+}
+
+/// nav2_msgs/action/NavigateToPose_SendGoal_Request.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct SendGoalRequest {
+    pub goal_id: Uuid,
+    pub goal: NavigateToPoseGoal,
+}
+
+/// nav2_msgs/action/NavigateToPose_SendGoal_Response.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct SendGoalResponse {
+    pub accepted: bool,
+    pub stamp: Time,
+}
+
+/// nav2_msgs/action/NavigateToPose_SendGoal.
+pub struct SendGoal;
+
+impl Ros2Service for SendGoal {
+    const NAME: &'static str = "nav2_msgs/action/NavigateToPose_SendGoal";
+    const DDS_NAME: &'static str = "nav2_msgs::action::dds_::NavigateToPose_SendGoal_";
+    const TYPE_HASH: &'static str =
+        "RIHS01_a4fcb3bee1bf32e21a0e541a943b221aa0826996e2c98f079b47022b256f48b5";
+}
+
+/// nav2_msgs/action/NavigateToPose_GetResult_Request.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct GetResultRequest {
+    pub goal_id: Uuid,
+}
+
+/// Jazzy's nav2_msgs/action/NavigateToPose_Result.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct NavigateToPoseResult {
+    pub error_code: u16,
+    pub error_msg: String,
+}
+
+/// Jazzy's nav2_msgs/action/NavigateToPose_GetResult_Response.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct GetResultResponse {
+    pub status: i8,
+    pub result: NavigateToPoseResult,
+}
+
+/// std_msgs/msg/Empty: ROS 2 gives an empty message one byte.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Empty {
+    pub structure_needs_at_least_one_member: u8,
+}
+
+/// Humble's nav2_msgs/action/NavigateToPose_Result (`std_msgs/Empty result`).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct HumbleNavigateToPoseResult {
+    pub result: Empty,
+}
+
+/// Humble's nav2_msgs/action/NavigateToPose_GetResult_Response.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct HumbleGetResultResponse {
+    pub status: i8,
+    pub result: HumbleNavigateToPoseResult,
+}
+
+/// nav2_msgs/action/NavigateToPose_GetResult.
+pub struct GetResult;
+
+impl Ros2Service for GetResult {
+    const NAME: &'static str = "nav2_msgs/action/NavigateToPose_GetResult";
+    const DDS_NAME: &'static str = "nav2_msgs::action::dds_::NavigateToPose_GetResult_";
+    const TYPE_HASH: &'static str =
+        "RIHS01_c407920357d566771e8882b4ef4d1f1a84ee922d609920ccd57faa6d6e391dc5";
+}
+
+/// action_msgs/srv/CancelGoal_Request.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct CancelGoalRequest {
+    pub goal_info: GoalInfo,
+}
+
+/// action_msgs/srv/CancelGoal_Response.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct CancelGoalResponse {
+    pub return_code: i8,
+    pub goals_canceling: Vec<GoalInfo>,
+}
+
+/// action_msgs/srv/CancelGoal.
+pub struct CancelGoal;
+
+impl Ros2Service for CancelGoal {
+    const NAME: &'static str = "action_msgs/srv/CancelGoal";
+    const DDS_NAME: &'static str = "action_msgs::srv::dds_::CancelGoal_";
+    const TYPE_HASH: &'static str =
+        "RIHS01_573d8b0a534451d7bc2ac8c5ffde8ac14b8593b7001175d0cd6516dcbeb8689a";
+}
+
+/// nav2_msgs/action/NavigateToPose_Feedback (Humble's and Jazzy's).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct NavigateToPoseFeedback {
+    pub current_pose: PoseStamped,
+    pub navigation_time: Duration,
+    pub estimated_time_remaining: Duration,
+    pub number_of_recoveries: i16,
+    pub distance_remaining: f32,
+}
+
+/// nav2_msgs/action/NavigateToPose_FeedbackMessage: the action's `_action/feedback` topic.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct NavigateToPoseFeedbackMessage {
+    pub goal_id: Uuid,
+    pub feedback: NavigateToPoseFeedback,
+}
+
+impl Ros2Type for NavigateToPoseFeedbackMessage {
+    const NAME: &'static str = "nav2_msgs/action/NavigateToPose_FeedbackMessage";
+    const DDS_NAME: &'static str = "nav2_msgs::action::dds_::NavigateToPose_FeedbackMessage_";
+    const TYPE_HASH: &'static str =
+        "RIHS01_9d1f6fa2eb975ce733b419ac2e97b134d8ff92b6478b6559feed9a50bdfd82b3";
+}

@@ -11,15 +11,20 @@
 //! | `/scan` sensor_msgs/msg/LaserScan, into base_link  | sensor data (best effort, 5)  | `scan` |
 
 use std::{
+    collections::HashMap,
     sync::Arc,
     time::{Duration, Instant},
 };
 
 use tapmap_runtime::{
-    open_session, typed::TypedPublisher, CancellationToken, CommonArgs, RuntimeError, Session,
-    StatusReporter,
+    open_session,
+    typed::{TypedPublisher, TypedSubscriber},
+    wall_clock_ns, CancellationToken, CommonArgs, RuntimeError, Session, StatusReporter,
 };
-use tapmap_schemas::{Keys, LaserScan, OccupancyGrid, RobotPose, ServiceState};
+use tapmap_schemas::{
+    Keys, LaserScan, NavCancel, NavGoal, NavState, NavStatus, OccupancyGrid, RobotPose,
+    ServiceState,
+};
 use zenoh::{
     handlers::{FifoChannelHandler, RingChannel, RingChannelHandler},
     liveliness::LivelinessToken,
@@ -30,11 +35,13 @@ use zenoh_ext::{AdvancedSubscriber, AdvancedSubscriberBuilderExt, HistoryConfig,
 
 use super::{
     graph::{self, EntityKind, NodeName, Qos, TopicName},
-    msgs::{self, Ros2Type, TFMessage},
+    msgs::{self, GoalStatusArray, NavigateToPoseFeedbackMessage, Ros2Type, TFMessage},
+    nav2::{self, CallError, Nav2, Outcome, ServerChange},
     wire::{self, Attachment},
 };
 use crate::{
     convert::{self, MapParts, Sweep},
+    goals::{Action, GoalPolicy, GoalTracker},
     pose::PoseFollower,
     tf::Transform3,
     trouble::Trouble,
@@ -141,7 +148,7 @@ fn check_envelope<T: Ros2Type>(sample: &Sample) -> Result<Attachment, SampleErro
 /// This node's place in the robot's ROS 2 graph: the liveliness tokens of the node and of each
 /// endpoint, held for as long as it runs (a Zenoh client declares them again after a
 /// reconnection to the robot's router).
-struct GraphPresence {
+pub(crate) struct GraphPresence {
     session: Session,
     name: NodeName,
     next_entity_id: u64,
@@ -173,7 +180,7 @@ impl GraphPresence {
     }
 
     /// Declares an endpoint's token; returns its GID.
-    async fn announce(
+    pub(crate) async fn announce(
         &mut self,
         kind: EntityKind,
         topic: &TopicName,
@@ -188,12 +195,12 @@ impl GraphPresence {
 }
 
 /// A transient-local subscription, newest samples first.
-type Latched = AdvancedSubscriber<RingChannelHandler<Sample>>;
+pub(crate) type Latched = AdvancedSubscriber<RingChannelHandler<Sample>>;
 
 /// A transient-local subscription as rmw_zenoh makes one: it asks every publisher's cache for
 /// its last `depth` samples, also of publishers that appear later, and recovers a missed last
 /// sample from the publisher's heartbeat. It keeps the newest `capacity` samples unread.
-async fn latched_subscriber(
+pub(crate) async fn latched_subscriber(
     ros: &Session,
     key: String,
     topic: &TopicName,
@@ -219,7 +226,6 @@ struct RobotTopics {
     tf: Subscriber<FifoChannelHandler<Sample>>,
     tf_static: Latched,
     scans: Subscriber<RingChannelHandler<Sample>>,
-    _graph: GraphPresence,
 }
 
 fn topic_error(err: wire::WireError) -> BridgeError {
@@ -227,17 +233,12 @@ fn topic_error(err: wire::WireError) -> BridgeError {
 }
 
 impl RobotTopics {
-    async fn subscribe(ros: &Session, args: &RosBridgeArgs) -> Result<Self, BridgeError> {
+    async fn subscribe(
+        ros: &Session,
+        graph: &mut GraphPresence,
+        args: &RosBridgeArgs,
+    ) -> Result<Self, BridgeError> {
         let domain = args.ros2_domain;
-        let name = NodeName {
-            domain,
-            zid: ros.zid().to_string(),
-            node_id: 0,
-            namespace: "/".into(),
-            name: args.node_name.clone(),
-            enclave: "/".into(),
-        };
-        let mut graph = GraphPresence::join(ros, name).await?;
         let map = TopicName::of::<msgs::OccupancyGrid>(&args.map_topic, Qos::latched(1));
         let tf = TopicName::of::<TFMessage>(&args.tf_topic, Qos::reliable(100));
         let tf_static = TopicName::of::<TFMessage>(&args.tf_static_topic, Qos::latched(100));
@@ -277,7 +278,6 @@ impl RobotTopics {
             tf: tf_subscriber,
             tf_static: tf_static_subscriber,
             scans,
-            _graph: graph,
         })
     }
 }
@@ -295,6 +295,12 @@ struct Bridge {
     maps: u64,
     poses_sent: u64,
     scans: u64,
+    nav_status: TypedPublisher<NavStatus>,
+    goals: GoalTracker,
+    nav2: Nav2,
+    /// Endings the status topic told while the goal's get_result, which says why, was still
+    /// out: told from the result, or from here if the result does not come.
+    endings: HashMap<u64, (NavState, u64)>,
 }
 
 impl Bridge {
@@ -372,7 +378,201 @@ impl Bridge {
         self.status.set_counter("scans", self.scans);
     }
 
+    async fn carry_out(&mut self, actions: Vec<Action>) {
+        // The counts first: whoever hears a goal's end and then asks for the status sees it
+        // counted.
+        let counters = self.goals.counters();
+        self.status.set_counter("goals_sent", counters.sent);
+        self.status.set_counter("goals_resent", counters.resent);
+        self.status
+            .set_counter("goals_succeeded", counters.succeeded);
+        self.status.set_counter("goals_failed", counters.failed);
+        for action in actions {
+            match action {
+                Action::SendGoal { goal, stamp_ns } => {
+                    // Without a server the tracker sends it again, and gives up in time.
+                    if !self.nav2.send_goal(&goal, stamp_ns) {
+                        self.trouble.note(
+                            "no Nav2 action server",
+                            format!("{} is not in the ROS graph", self.nav2.action()),
+                        );
+                    }
+                }
+                Action::SendCancel { goal_id } => {
+                    self.nav2.cancel(goal_id);
+                }
+                Action::Report(status) => {
+                    if status.state.is_final() {
+                        tracing::info!(
+                            "goal {} {:?} {}",
+                            status.goal_id,
+                            status.state,
+                            status.detail
+                        );
+                    }
+                    if let Err(err) = self.nav_status.put(&status).await {
+                        tracing::warn!("nav status {} not published: {err}", status.goal_id);
+                    }
+                }
+            }
+        }
+    }
+
+    async fn on_server_token(&mut self, sample: Sample) {
+        let action = self.nav2.action().to_string();
+        match self.nav2.on_server_token(&sample) {
+            ServerChange::None => {}
+            ServerChange::Joined(distro) => {
+                tracing::info!("Nav2's {action} action server is in the graph ({distro:?})");
+                self.status
+                    .set_state(
+                        ServiceState::Ready,
+                        format!(
+                            "ROS 2 node {}, Nav2 {distro:?} at {action}",
+                            self.args.node_name
+                        ),
+                    )
+                    .await;
+            }
+            ServerChange::Unknown(hash) => self.trouble.report(
+                "Nav2 speaks another NavigateToPose",
+                format!(
+                    "{action}'s send_goal has type hash {hash}, neither Jazzy's nor Humble's: \
+                     goals are not sent to it"
+                ),
+            ),
+            ServerChange::Left => {
+                let detail = format!(
+                    "Nav2's {action} action server left the ROS graph (stopped or restarted) \
+                     before the goal finished"
+                );
+                tracing::warn!("{detail}");
+                self.status
+                    .set_state(ServiceState::Degraded, detail.clone())
+                    .await;
+                let actions = self.goals.abort_open(&detail, wall_clock_ns());
+                self.carry_out(actions).await;
+            }
+        }
+    }
+
+    async fn on_goal_statuses(&mut self, sample: Sample) {
+        let array = match accept::<GoalStatusArray>(&sample) {
+            Ok((array, _)) => array,
+            Err(err) => return self.trouble.report("bad Nav2 status", err),
+        };
+        let now = Instant::now();
+        let mut actions = Vec::new();
+        for status in &array.status_list {
+            let Some(goal_id) = nav2::goal_of_uuid(&status.goal_info.goal_id) else {
+                continue;
+            };
+            let mut state = nav2::nav_state(status.status);
+            let stamp_ns = time_to_ns(&status.goal_info.stamp);
+            match state {
+                Some(ending) if ending.is_final() && self.nav2.awaits_result(goal_id) => {
+                    // The result says why; until it comes, the goal is only known alive.
+                    self.endings.insert(goal_id, (ending, stamp_ns));
+                    state = None;
+                }
+                Some(_) => self.nav2.await_result(goal_id),
+                None => {}
+            }
+            actions.extend(self.goals.observed_state(goal_id, state, "", stamp_ns, now));
+        }
+        self.carry_out(actions).await;
+    }
+
+    fn on_feedback(&mut self, sample: Sample) {
+        let message = match accept::<NavigateToPoseFeedbackMessage>(&sample) {
+            Ok((message, _)) => message,
+            Err(err) => return self.trouble.report("bad Nav2 feedback", err),
+        };
+        if let Some(goal_id) = nav2::goal_of_uuid(&message.goal_id) {
+            // Feedback says the goal is alive; its state comes from the status topic.
+            let _ = self
+                .goals
+                .observed_state(goal_id, None, "", wall_clock_ns(), Instant::now());
+        }
+    }
+
+    async fn on_outcome(&mut self, outcome: Outcome) {
+        let now = Instant::now();
+        let actions = match outcome {
+            Outcome::Sent { goal_id, reply } => match reply {
+                Ok(reply) if reply.accepted => {
+                    self.nav2.await_result(goal_id);
+                    self.goals.observed_state(
+                        goal_id,
+                        Some(NavState::Pending),
+                        "",
+                        time_to_ns(&reply.stamp),
+                        now,
+                    )
+                }
+                Ok(_) => self.goals.observed_state(
+                    goal_id,
+                    Some(NavState::Rejected),
+                    "Nav2 rejected the goal",
+                    wall_clock_ns(),
+                    now,
+                ),
+                // Not trusted either way: the status topic may list it; if not, the tracker
+                // sends it again.
+                Err(CallError::NoReply(_)) => Vec::new(),
+                Err(err) => {
+                    self.trouble
+                        .report("send_goal failed", format!("goal {goal_id}: {err}"));
+                    Vec::new()
+                }
+            },
+            Outcome::Ended { goal_id, reply } => {
+                self.nav2.result_done(goal_id);
+                let told = self.endings.remove(&goal_id);
+                match reply {
+                    Ok((status, detail)) => self.goals.observed_state(
+                        goal_id,
+                        nav2::nav_state(status).or(told.map(|(state, _)| state)),
+                        &detail,
+                        wall_clock_ns(),
+                        now,
+                    ),
+                    Err(err) => {
+                        if !matches!(err, CallError::NoReply(_)) {
+                            self.trouble
+                                .report("get_result failed", format!("goal {goal_id}: {err}"));
+                        }
+                        match told {
+                            Some((state, stamp_ns)) => {
+                                self.goals
+                                    .observed_state(goal_id, Some(state), "", stamp_ns, now)
+                            }
+                            // Still open: asked again when the status topic next lists it.
+                            None => Vec::new(),
+                        }
+                    }
+                }
+            }
+            Outcome::Cancelled { goal_id, reply } => {
+                match reply {
+                    Ok(reply) => tracing::debug!(
+                        "cancel of goal {goal_id}: return code {}, {} canceling",
+                        reply.return_code,
+                        reply.goals_canceling.len()
+                    ),
+                    Err(err) => self
+                        .trouble
+                        .report("cancel_goal failed", format!("goal {goal_id}: {err}")),
+                }
+                Vec::new()
+            }
+        };
+        self.carry_out(actions).await;
+    }
+
     async fn on_tick(&mut self) {
+        let actions = self.goals.tick(wall_clock_ns(), Instant::now());
+        self.carry_out(actions).await;
         let republish = Duration::from_millis(self.args.map_republish_ms);
         if let Some((grid, at)) = self.last_grid.as_mut() {
             if !republish.is_zero() && at.elapsed() >= republish {
@@ -404,6 +604,7 @@ pub(crate) async fn run(
     session: Session,
     keys: Keys,
     args: RosBridgeArgs,
+    policy: GoalPolicy,
     shutdown: CancellationToken,
 ) -> Result<(), BridgeError> {
     let domain = args.ros2_domain;
@@ -417,17 +618,39 @@ pub(crate) async fn run(
         })
         .await?
     };
-    let topics = RobotTopics::subscribe(&ros, &args).await?;
+    let name = NodeName {
+        domain,
+        zid: ros.zid().to_string(),
+        node_id: 0,
+        namespace: "/".into(),
+        name: args.node_name.clone(),
+        enclave: "/".into(),
+    };
+    let mut graph = GraphPresence::join(&ros, name).await?;
+    let topics = RobotTopics::subscribe(&ros, &mut graph, &args).await?;
+    let (nav2, mut nav2_inputs) =
+        Nav2::join(&ros, &mut graph, domain, &args.nav2_action, &args.map_frame).await?;
+    // Subscribed before the liveliness token goes up: whoever sees the bridge alive can send.
+    let nav_goals = TypedSubscriber::<NavGoal>::declare(&session, &keys.nav_goal()).await?;
+    let nav_cancels = TypedSubscriber::<NavCancel>::declare(&session, &keys.nav_cancel()).await?;
     let status = StatusReporter::start(&session, &keys, SERVICE).await?;
     status
         .set_state(
-            ServiceState::Ready,
+            ServiceState::Degraded,
             format!(
-                "ROS 2 node {} in domain {domain} over rmw_zenoh",
-                args.node_name
+                "ROS 2 node {} in domain {domain}: no Nav2 action server at {} yet",
+                args.node_name, args.nav2_action
             ),
         )
         .await;
+    // Nav2 gets a send_goal at a time per goal: the next only once the last went unanswered.
+    let policy = GoalPolicy {
+        resend_every: policy
+            .resend_every
+            .max(nav2::CALL_TIMEOUT + Duration::from_secs(1)),
+        server: "Nav2",
+        ..policy
+    };
     let mut bridge = Bridge {
         poses: PoseFollower::new(
             &args.map_frame,
@@ -437,6 +660,10 @@ pub(crate) async fn run(
         grid_out: TypedPublisher::declare(&session, &keys.occupancy()).await?,
         pose_out: TypedPublisher::declare(&session, &keys.pose()).await?,
         scan_out: TypedPublisher::declare(&session, &keys.scan()).await?,
+        nav_status: TypedPublisher::declare(&session, &keys.nav_status()).await?,
+        goals: GoalTracker::new(policy),
+        nav2,
+        endings: HashMap::new(),
         status,
         trouble: Trouble::default(),
         last_grid: None,
@@ -455,6 +682,18 @@ pub(crate) async fn run(
             Ok(sample) = topics.tf_static.recv_async() => bridge.on_tf(sample, true),
             Ok(sample) = topics.scans.recv_async() => bridge.on_scan(sample).await,
             Ok(sample) = topics.maps.recv_async() => bridge.on_map(sample).await,
+            Some(received) = nav_goals.recv() => {
+                let actions = bridge.goals.goal(received.message, wall_clock_ns(), Instant::now());
+                bridge.carry_out(actions).await;
+            }
+            Some(received) = nav_cancels.recv() => {
+                let actions = bridge.goals.cancel(received.message.goal_id, Instant::now());
+                bridge.carry_out(actions).await;
+            }
+            Ok(sample) = nav2_inputs.servers.recv_async() => bridge.on_server_token(sample).await,
+            Ok(sample) = nav2_inputs.statuses.recv_async() => bridge.on_goal_statuses(sample).await,
+            Ok(sample) = nav2_inputs.feedback.recv_async() => bridge.on_feedback(sample),
+            Some(outcome) = nav2_inputs.outcomes.recv() => bridge.on_outcome(outcome).await,
             _ = tick.tick() => bridge.on_tick().await,
         }
         bridge.publish_pose_if_due().await;

@@ -68,7 +68,7 @@ pub fn subscription_key_named(
 }
 
 /// Header and little-endian CDR body.
-pub fn encode<T: Ros2Type>(message: &T) -> Result<Vec<u8>, WireError> {
+pub fn encode<T: serde::Serialize>(message: &T) -> Result<Vec<u8>, WireError> {
     let body = cdr_encoding::to_vec::<T, LittleEndian>(message)
         .map_err(|e| WireError::Cdr(e.to_string()))?;
     let mut payload = Vec::with_capacity(CDR_LE.len() + body.len());
@@ -79,7 +79,7 @@ pub fn encode<T: Ros2Type>(message: &T) -> Result<Vec<u8>, WireError> {
 
 /// A CDR payload (either byte order). Up to three zero bytes of final alignment padding are
 /// accepted after the message; anything more is an error.
-pub fn decode<T: Ros2Type>(payload: &[u8]) -> Result<T, WireError> {
+pub fn decode<T: serde::de::DeserializeOwned>(payload: &[u8]) -> Result<T, WireError> {
     if payload.len() < 4 {
         return Err(WireError::Short(payload.len()));
     }
