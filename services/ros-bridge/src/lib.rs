@@ -93,6 +93,16 @@ pub struct RosBridgeArgs {
     /// ROS 2: Nav2's NavigateToPose action (`<name>/_action/send_goal`, …).
     #[arg(long, default_value = "/navigate_to_pose")]
     pub nav2_action: String,
+    /// ROS 2: the material map as visualization_msgs/MarkerArray (transient local), for RViz2.
+    #[arg(long, default_value = "/material_markers")]
+    pub material_markers_topic: String,
+    /// ROS 2: the material layer as a nav_msgs/OccupancyGrid on the SLAM map's cells
+    /// (transient local): -1 unknown, 1 + the class's index (metal 1, plastic 2, …).
+    #[arg(long, default_value = "/material_layer")]
+    pub material_layer_topic: String,
+    /// ROS 2: the material map is sent again at most this often (ms) while it changes.
+    #[arg(long, default_value_t = 1000)]
+    pub material_every_ms: u64,
     #[arg(long, default_value = "map")]
     pub map_frame: String,
     #[arg(long, default_value = "base_link")]
@@ -153,6 +163,8 @@ impl RosBridgeArgs {
             ("--scan-topic", &self.scan_topic),
             ("--move-base-ns", &self.move_base_ns),
             ("--nav2-action", &self.nav2_action),
+            ("--material-markers-topic", &self.material_markers_topic),
+            ("--material-layer-topic", &self.material_layer_topic),
         ] {
             if !topic.starts_with('/') || topic.len() < 2 || topic.contains(char::is_whitespace) {
                 return Err(BridgeError::Args(format!(

@@ -32,8 +32,8 @@ use tapmap_runtime::{
     CancellationToken,
 };
 use tapmap_schemas::{
-    Keys, LaserScan, NavCancel, NavGoal, NavState, NavStatus, OccupancyGrid as Grid, Pose2D,
-    RobotPose, ServiceStatus,
+    Keys, LaserScan, Material, MaterialObservation, NavCancel, NavGoal, NavState, NavStatus,
+    OccupancyGrid as Grid, Point2, Pose2D, RobotPose, SegmentRef, ServiceStatus, TapContext, TapId,
 };
 use tokio::sync::mpsc;
 
@@ -250,6 +250,30 @@ async fn a_ros2_robots_map_and_tf_arrive_as_tapmaps_grid_and_pose() {
         .await
         .expect("bridge task")
         .expect("the bridge ran cleanly");
+}
+
+fn observation(n: u32, x: f64, label: Material) -> MaterialObservation {
+    let mut probabilities = vec![0.05f32; Material::COUNT];
+    probabilities[label.paper_index().expect("a paper class")] = 0.65;
+    MaterialObservation {
+        stamp_ns: n as u64 + 1,
+        context: TapContext {
+            tap_id: TapId::new(format!("ros2-tap-{n}")).expect("tap id"),
+            tap_point: Point2::new(x, 0.0),
+            tap_yaw_rad: -std::f64::consts::FRAC_PI_2,
+            map_from_base_link: Pose2D::new(x, 0.4, -std::f64::consts::FRAC_PI_2),
+            segment: Some(SegmentRef {
+                segment_id: 1,
+                start: Point2::new(0.0, 0.0),
+                end: Point2::new(1.5, 0.0),
+            }),
+            ground_truth: Some(label),
+        },
+        classes: Material::ALL.to_vec(),
+        probabilities,
+        label,
+        model_id: "test-model".into(),
+    }
 }
 
 /// The stand-in robot (`tests/ros2_standin.py`), killed when dropped; its JSON lines arrive on
@@ -551,6 +575,107 @@ async fn the_robot_sees_tapmap_as_a_node_and_its_map_scan_and_tf_arrive() {
         "behind: {}",
         range_at(std::f32::consts::PI)
     );
+
+    // The material map goes back into ROS 2: a real mapper holds three taps, and the robot
+    // (as RViz2 would) gets markers and the material layer on its map's cells.
+    let db = tempfile::tempdir().expect("tempdir");
+    let mapper_shutdown = CancellationToken::new();
+    let mapper = tokio::spawn(tapmap_mapper::run(
+        running.observer.clone(),
+        running.keys.clone(),
+        tapmap_mapper::MapperArgs::with_db(db.path().join("map.sqlite")),
+        mapper_shutdown.clone(),
+    ));
+    let mapper_alive = running.keys.alive("mapper").expect("key");
+    assert!(
+        tapmap_runtime::testing::wait_until_alive(
+            &running.observer,
+            &mapper_alive,
+            Duration::from_secs(60)
+        )
+        .await
+    );
+    for (n, (x, label)) in [
+        (0.2, Material::Metal),
+        (0.6, Material::Metal),
+        (1.0, Material::Wood),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let stored = tokio::time::timeout(
+            Duration::from_secs(60),
+            tapmap_mapper_client::send_observation(
+                &running.observer,
+                &running.keys,
+                &observation(n as u32, x, label),
+                tapmap_runtime::RetryPolicy::default(),
+                &mapper_shutdown,
+            ),
+        )
+        .await;
+        assert!(
+            matches!(stored, Ok(Ok(_))),
+            "tap {n} not stored: {stored:?}"
+        );
+    }
+    let markers = robot
+        .wait_for("all three taps as markers", |line| {
+            line.get("markers")
+                .is_some_and(|m| m["spheres"].as_u64() == Some(3))
+        })
+        .await;
+    let markers = &markers["markers"];
+    assert_eq!(markers["attachment"], true, "{markers}");
+    assert_eq!(markers["rosbags_identical"], true, "{markers}");
+    assert_eq!(markers["hash_ok"], true, "{markers}");
+    assert_eq!(markers["first_action"], 3, "a DELETEALL first: {markers}");
+    assert_eq!(markers["frame"], "map");
+    assert!(markers["lines"].as_u64().unwrap_or(0) >= 1, "{markers}");
+    let texts: Vec<&str> = markers["texts"]
+        .as_array()
+        .expect("texts")
+        .iter()
+        .filter_map(|t| t.as_str())
+        .collect();
+    assert_eq!(
+        texts.iter().filter(|t| t.starts_with("metal ")).count(),
+        2,
+        "{texts:?}"
+    );
+    assert_eq!(
+        texts.iter().filter(|t| t.starts_with("wood ")).count(),
+        1,
+        "{texts:?}"
+    );
+    let layer = robot
+        .wait_for("the material layer", |line| {
+            line.get("layer")
+                .is_some_and(|l| l["known"].as_u64() > Some(0))
+        })
+        .await;
+    let layer = &layer["layer"];
+    assert_eq!(
+        (layer["width"].as_u64(), layer["height"].as_u64()),
+        (Some(64), Some(33))
+    );
+    assert_eq!(layer["rosbags_identical"], true, "{layer}");
+    assert_eq!(layer["attachment"], true, "{layer}");
+    // The layer's classes are the paper's eight first, in their order.
+    let metal = 1 + Material::ALL
+        .iter()
+        .position(|m| *m == Material::Metal)
+        .expect("metal is a class") as u64;
+    assert!(
+        layer["classes"]
+            .as_array()
+            .expect("classes")
+            .iter()
+            .any(|c| c.as_u64() == Some(metal)),
+        "{layer}"
+    );
+    mapper_shutdown.cancel();
+    let _ = mapper.await;
 
     // Bad traffic is refused and counted, and the bridge goes on.
     let bad_before = running.counter("bad_messages").await;

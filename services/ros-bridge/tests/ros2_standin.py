@@ -27,6 +27,11 @@ goal id it already has is what crashes rclcpp_action's server: it prints {"dupli
 starts the server only on "start_nav2"; "restart_nav2" drops the server with its goals (its
 tokens go) and starts a new one.
 
+It subscribes what tapmap sends back (as RViz2 would, transient local, asking the publisher's
+cache): `/material_markers` and `/material_layer`, decoded with rclpy, checked against rosbags'
+serializer byte for byte and for rmw_zenoh's attachment, and printed as {"markers": {...}} and
+{"layer": {...}}.
+
 It reads the graph as rmw_zenoh's graph cache does, with its own parser, and prints JSON lines:
 {"ready": true}, {"node": {...}} for each node token it sees, {"endpoint": {...}} for each
 endpoint, {"map_published": n}. On stdin, "bad" makes it publish one of each kind of bad
@@ -55,6 +60,7 @@ from action_msgs.msg import GoalInfo, GoalStatus, GoalStatusArray
 from action_msgs.srv import CancelGoal
 from nav_msgs.msg import OccupancyGrid
 from rclpy.serialization import deserialize_message, serialize_message
+from visualization_msgs.msg import MarkerArray
 from rosbags.typesys import Stores, get_typestore
 from sensor_msgs.msg import LaserScan
 
@@ -309,7 +315,7 @@ def parse_attachment(query):
 class Nav2:
     """bt_navigator's NavigateToPose action server, as rmw_zenoh carries it."""
 
-    def __init__(self, session, domain, distro, drop_first_reply):
+    def __init__(self, session, domain, distro, drop_first_reply, jazzy):
         self.session = session
         self.distro = distro
         self.store = nav2_types.typestore(distro)
@@ -320,7 +326,6 @@ class Nav2:
         self.sent_goal_requests = {}
         self.waiting_results = {}  # uuid hex -> [(query, attachment)]
         self.queryables = []
-        jazzy = nav2_types.jazzy_hashes()
         prefix = "nav2_msgs::action::dds_::NavigateToPose_"
 
         def hash_of(name):
@@ -562,8 +567,76 @@ class Nav2:
                 self.reply(query, attachment, payload)
                 query.drop()
 
+def follow_material(session, domain):
+    """RViz2's side of tapmap's material map."""
+
+    def checked(sample, type_name):
+        data = sample.payload.to_bytes()
+        attachment = sample.attachment
+        attached = attachment is not None and len(attachment.to_bytes()) == 33
+        again = bytes(ROSBAGS.serialize_cdr(ROSBAGS.deserialize_cdr(data, type_name), type_name))
+        hash_ = str(sample.key_expr).rsplit("/", 1)[-1]
+        return data, {
+            "attachment": attached,
+            "rosbags_identical": again == data,
+            "hash_ok": hash_ == ROSBAGS.hash_rihs01(type_name),
+        }
+
+    def on_markers(sample):
+        data, checks = checked(sample, "visualization_msgs/msg/MarkerArray")
+        array = deserialize_message(data, MarkerArray)
+        say(
+            markers=dict(
+                checks,
+                spheres=sum(1 for m in array.markers if m.type == 2),
+                texts=[m.text for m in array.markers if m.type == 9],
+                lines=sum(1 for m in array.markers if m.type == 4),
+                first_action=array.markers[0].action if array.markers else None,
+                frame=array.markers[-1].header.frame_id if array.markers else None,
+            )
+        )
+
+    def on_layer(sample):
+        data, checks = checked(sample, "nav_msgs/msg/OccupancyGrid")
+        grid = deserialize_message(data, OccupancyGrid)
+        cells = np.frombuffer(bytes(grid.data), dtype=np.int8)
+        say(
+            layer=dict(
+                checks,
+                width=grid.info.width,
+                height=grid.info.height,
+                known=int((cells >= 1).sum()),
+                classes=sorted(set(int(c) for c in cells if c >= 1)),
+            )
+        )
+
+    history = lambda: zenoh.ext.HistoryConfig(detect_late_publishers=True, max_samples=1)
+    return [
+        zenoh.ext.declare_advanced_subscriber(
+            session,
+            f"{domain}/{topic}/{dds}/*",
+            handler,
+            history=history(),
+            recovery=zenoh.ext.RecoveryConfig(heartbeat=True),
+            subscriber_detection=True,
+        )
+        for topic, dds, handler in [
+            ("material_markers", "visualization_msgs::msg::dds_::MarkerArray_", on_markers),
+            ("material_layer", "nav_msgs::msg::dds_::OccupancyGrid_", on_layer),
+        ]
+    ]
+
+
+SAY = threading.Lock()
+# The real stdout: ROS 2's code generators (empy) swap sys.stdout while they run.
+OUT = sys.stdout
+
+
 def say(**line):
-    print(json.dumps(line), flush=True)
+    # Zenoh's callbacks run on their own threads: one whole line at a time.
+    with SAY:
+        OUT.write(json.dumps(line) + "\n")
+        OUT.flush()
 
 
 def main():
@@ -576,6 +649,8 @@ def main():
     parser.add_argument("--nav2-late", action="store_true")
     parser.add_argument("--drop-first-reply", action="store_true")
     args = parser.parse_args()
+    # Before any thread writes to stdout (the generators take it over while they run).
+    jazzy = nav2_types.jazzy_hashes() if args.nav2 != "none" else {}
 
     config = zenoh.Config()
     config.insert_json5("mode", '"client"')
@@ -603,6 +678,7 @@ def main():
     graph = session.liveliness().declare_subscriber(
         f"@ros2_lv/{args.domain}/**", on_token, history=True
     )
+    material = follow_material(session, args.domain)
 
     big = args.side > 1000
     maps = robot.publisher(
@@ -618,7 +694,7 @@ def main():
     nav2 = None
 
     def start_nav2():
-        return Nav2(session, args.domain, args.nav2, args.drop_first_reply)
+        return Nav2(session, args.domain, args.nav2, args.drop_first_reply, jazzy)
 
     if args.nav2 != "none" and not args.nav2_late:
         nav2 = start_nav2()

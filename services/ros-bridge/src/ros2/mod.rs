@@ -3,9 +3,11 @@
 //! and LiDAR. No ROS 2 install on tapmap's side.
 
 pub mod graph;
+pub mod material;
 pub mod msgs;
 pub mod nav2;
 mod node;
+mod publish;
 pub mod wire;
 
 pub(crate) use node::run;

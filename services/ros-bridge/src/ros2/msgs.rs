@@ -318,3 +318,79 @@ impl Ros2Type for NavigateToPoseFeedbackMessage {
     const TYPE_HASH: &'static str =
         "RIHS01_9d1f6fa2eb975ce733b419ac2e97b134d8ff92b6478b6559feed9a50bdfd82b3";
 }
+
+/// std_msgs/msg/ColorRGBA.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct ColorRgba {
+    pub r: f32,
+    pub g: f32,
+    pub b: f32,
+    pub a: f32,
+}
+
+/// visualization_msgs/msg/UVCoordinate.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct UvCoordinate {
+    pub u: f32,
+    pub v: f32,
+}
+
+/// visualization_msgs/msg/MeshFile.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct MeshFile {
+    pub filename: String,
+    pub data: Vec<u8>,
+}
+
+/// sensor_msgs/msg/CompressedImage.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct CompressedImage {
+    pub header: Header,
+    pub format: String,
+    pub data: Vec<u8>,
+}
+
+/// visualization_msgs/msg/Marker (Humble's and Jazzy's).
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Marker {
+    pub header: Header,
+    pub ns: String,
+    pub id: i32,
+    pub r#type: i32,
+    pub action: i32,
+    pub pose: Pose,
+    pub scale: Vector3,
+    pub color: ColorRgba,
+    pub lifetime: Duration,
+    pub frame_locked: bool,
+    pub points: Vec<Point>,
+    pub colors: Vec<ColorRgba>,
+    pub texture_resource: String,
+    pub texture: CompressedImage,
+    pub uv_coordinates: Vec<UvCoordinate>,
+    pub text: String,
+    pub mesh_resource: String,
+    pub mesh_file: MeshFile,
+    pub mesh_use_embedded_materials: bool,
+}
+
+impl Marker {
+    pub const SPHERE: i32 = 2;
+    pub const LINE_STRIP: i32 = 4;
+    pub const TEXT_VIEW_FACING: i32 = 9;
+    pub const ADD: i32 = 0;
+    pub const DELETEALL: i32 = 3;
+}
+
+/// visualization_msgs/msg/MarkerArray.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct MarkerArray {
+    pub markers: Vec<Marker>,
+}
+
+impl Ros2Type for MarkerArray {
+    const NAME: &'static str = "visualization_msgs/msg/MarkerArray";
+    const DDS_NAME: &'static str = "visualization_msgs::msg::dds_::MarkerArray_";
+    const TYPE_HASH: &'static str =
+        "RIHS01_86cb8800b6fb05b5eff1abd7a56f62a5641d3ae9a1c29e78e67e704f1d067dcf";
+}

@@ -107,26 +107,13 @@ pub fn ros2_time(stamp_ns: u64) -> msgs::Time {
 
 /// tapmap's goal as NavigateToPose's, in `map_frame`.
 pub fn navigate_to_pose(goal: &NavGoal, map_frame: &str, stamp_ns: u64) -> NavigateToPoseGoal {
-    let half_yaw = goal.target.yaw_rad / 2.0;
     NavigateToPoseGoal {
         pose: PoseStamped {
             header: msgs::Header {
                 stamp: ros2_time(stamp_ns),
                 frame_id: map_frame.to_string(),
             },
-            pose: msgs::Pose {
-                position: msgs::Point {
-                    x: goal.target.x_m,
-                    y: goal.target.y_m,
-                    z: 0.0,
-                },
-                orientation: msgs::Quaternion {
-                    x: 0.0,
-                    y: 0.0,
-                    z: half_yaw.sin(),
-                    w: half_yaw.cos(),
-                },
-            },
+            pose: super::material::ros2_pose(&goal.target),
         },
         behavior_tree: String::new(),
     }

@@ -16,14 +16,15 @@ use std::{
     time::{Duration, Instant},
 };
 
+use tapmap_mapper_client::MapFollower;
 use tapmap_runtime::{
     open_session,
     typed::{TypedPublisher, TypedSubscriber},
     wall_clock_ns, CancellationToken, CommonArgs, RuntimeError, Session, StatusReporter,
 };
 use tapmap_schemas::{
-    Keys, LaserScan, NavCancel, NavGoal, NavState, NavStatus, OccupancyGrid, RobotPose,
-    ServiceState,
+    Keys, LaserScan, MaterialMap, NavCancel, NavGoal, NavState, NavStatus, OccupancyGrid,
+    RobotPose, ServiceState,
 };
 use zenoh::{
     handlers::{FifoChannelHandler, RingChannel, RingChannelHandler},
@@ -35,8 +36,12 @@ use zenoh_ext::{AdvancedSubscriber, AdvancedSubscriberBuilderExt, HistoryConfig,
 
 use super::{
     graph::{self, EntityKind, NodeName, Qos, TopicName},
-    msgs::{self, GoalStatusArray, NavigateToPoseFeedbackMessage, Ros2Type, TFMessage},
+    material,
+    msgs::{
+        self, GoalStatusArray, MarkerArray, NavigateToPoseFeedbackMessage, Ros2Type, TFMessage,
+    },
     nav2::{self, CallError, Nav2, Outcome, ServerChange},
+    publish::LatchedPublisher,
     wire::{self, Attachment},
 };
 use crate::{
@@ -282,6 +287,23 @@ impl RobotTopics {
     }
 }
 
+/// Publishes what [`wire::encode`] made, saying once in the log what went wrong.
+async fn put_encoded<T: Ros2Type>(
+    publisher: &mut LatchedPublisher<T>,
+    encoded: Result<Vec<u8>, wire::WireError>,
+) {
+    let sent = match encoded {
+        Ok(bytes) => publisher
+            .put_encoded(bytes)
+            .await
+            .map_err(|e| e.to_string()),
+        Err(err) => Err(err.to_string()),
+    };
+    if let Err(err) = sent {
+        tracing::warn!("{} not published: {err}", publisher.topic());
+    }
+}
+
 /// tapmap's side: what the sim publishes, from the robot's topics.
 struct Bridge {
     args: RosBridgeArgs,
@@ -298,6 +320,12 @@ struct Bridge {
     nav_status: TypedPublisher<NavStatus>,
     goals: GoalTracker,
     nav2: Nav2,
+    markers_out: LatchedPublisher<MarkerArray>,
+    layer_out: LatchedPublisher<msgs::OccupancyGrid>,
+    /// When the material map (or the grid under its layer) changed and was not sent yet.
+    material_changed: Option<Instant>,
+    material_sent: Option<Instant>,
+    material_sent_count: u64,
     /// Endings the status topic told while the goal's get_result, which says why, was still
     /// out: told from the result, or from here if the result does not come.
     endings: HashMap<u64, (NavState, u64)>,
@@ -323,6 +351,7 @@ impl Bridge {
                     tracing::warn!("map not published: {err}");
                 }
                 self.last_grid = Some((Arc::new(grid), Instant::now()));
+                self.material_changed.get_or_insert_with(Instant::now);
                 self.maps += 1;
                 self.status.set_counter("maps", self.maps);
             }
@@ -570,6 +599,45 @@ impl Bridge {
         self.carry_out(actions).await;
     }
 
+    /// Sends the material map into ROS 2 when it changed, at most every
+    /// `--material-every-ms`; the layer once there is a grid to lay it on.
+    async fn publish_material(&mut self, map: &MaterialMap) {
+        let every = Duration::from_millis(self.args.material_every_ms);
+        if self.material_changed.is_none()
+            || self
+                .material_sent
+                .is_some_and(|sent| sent.elapsed() < every)
+        {
+            return;
+        }
+        self.material_changed = None;
+        self.material_sent = Some(Instant::now());
+        let (map, grid, frame) = (
+            map.clone(),
+            self.last_grid.as_ref().map(|(grid, _)| Arc::clone(grid)),
+            self.args.map_frame.clone(),
+        );
+        // A 4000 × 4000 layer is 16 M cells to draw and encode: off the loop.
+        let encoded = tokio::task::spawn_blocking(move || {
+            let markers = wire::encode(&material::marker_array(&map, &frame, wall_clock_ns()));
+            let layer = grid.map(|grid| wire::encode(&material::layer_grid(&grid, &map, &frame)));
+            (markers, layer)
+        })
+        .await;
+        let Ok((markers, layer)) = encoded else {
+            return self
+                .trouble
+                .report("material map not drawn", "the drawing task failed");
+        };
+        put_encoded(&mut self.markers_out, markers).await;
+        if let Some(layer) = layer {
+            put_encoded(&mut self.layer_out, layer).await;
+        }
+        self.material_sent_count += 1;
+        self.status
+            .set_counter("material_maps_sent", self.material_sent_count);
+    }
+
     async fn on_tick(&mut self) {
         let actions = self.goals.tick(wall_clock_ns(), Instant::now());
         self.carry_out(actions).await;
@@ -630,6 +698,18 @@ pub(crate) async fn run(
     let topics = RobotTopics::subscribe(&ros, &mut graph, &args).await?;
     let (nav2, mut nav2_inputs) =
         Nav2::join(&ros, &mut graph, domain, &args.nav2_action, &args.map_frame).await?;
+    let markers_out =
+        LatchedPublisher::declare(&ros, &mut graph, domain, &args.material_markers_topic).await?;
+    let layer_out =
+        LatchedPublisher::declare(&ros, &mut graph, domain, &args.material_layer_topic).await?;
+    let mut material = MapFollower::start(&session, &keys, Duration::from_secs(10))
+        .await?
+        .resync_when_alive(
+            &keys
+                .alive(tapmap_schemas::services::MAPPER)
+                .map_err(|e| BridgeError::Args(e.to_string()))?,
+        )
+        .await?;
     // Subscribed before the liveliness token goes up: whoever sees the bridge alive can send.
     let nav_goals = TypedSubscriber::<NavGoal>::declare(&session, &keys.nav_goal()).await?;
     let nav_cancels = TypedSubscriber::<NavCancel>::declare(&session, &keys.nav_cancel()).await?;
@@ -664,6 +744,11 @@ pub(crate) async fn run(
         goals: GoalTracker::new(policy),
         nav2,
         endings: HashMap::new(),
+        markers_out,
+        layer_out,
+        material_changed: None,
+        material_sent: None,
+        material_sent_count: 0,
         status,
         trouble: Trouble::default(),
         last_grid: None,
@@ -694,7 +779,13 @@ pub(crate) async fn run(
             Ok(sample) = nav2_inputs.statuses.recv_async() => bridge.on_goal_statuses(sample).await,
             Ok(sample) = nav2_inputs.feedback.recv_async() => bridge.on_feedback(sample),
             Some(outcome) = nav2_inputs.outcomes.recv() => bridge.on_outcome(outcome).await,
-            _ = tick.tick() => bridge.on_tick().await,
+            Some(_) = material.next_change() => {
+                bridge.material_changed.get_or_insert_with(Instant::now);
+            }
+            _ = tick.tick() => {
+                bridge.on_tick().await;
+                bridge.publish_material(material.map()).await;
+            }
         }
         bridge.publish_pose_if_due().await;
     }
