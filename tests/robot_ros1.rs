@@ -8,17 +8,9 @@ use crate::common;
 
 use std::{path::PathBuf, process::Command, time::Duration};
 
-use common::{copy_zenoh_files, login, profile, up_with_env, wait_for};
-use tapmap_runtime::{testing::free_loopback_port, typed};
-use tapmap_schemas::{Keys, MissionProgress, OccupancyGrid, ServiceStatus};
-
-fn counter(status: &ServiceStatus, name: &str) -> u64 {
-    status
-        .counters
-        .iter()
-        .find(|c| c.name == name)
-        .map_or(0, |c| c.value)
-}
+use common::{copy_zenoh_files, login, profile, up_with_env};
+use tapmap_runtime::testing::free_loopback_port;
+use tapmap_schemas::Keys;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_ros1_profile_plans_drives_and_taps_from_the_ros_map() {
@@ -89,52 +81,6 @@ async fn the_ros1_profile_plans_drives_and_taps_from_the_ros_map() {
     let keys = Keys::new("robot1").unwrap();
 
     // The grid every service sees is GMapping's map (the stand-in serves the 384 × 384 map).
-    let grid = wait_for(
-        "the ROS map at the mapper",
-        Duration::from_secs(120),
-        async || {
-            typed::get::<OccupancyGrid>(&on_robot, &keys.occupancy(), Duration::from_secs(2))
-                .await
-                .ok()
-        },
-    )
-    .await;
-    assert_eq!((grid.width, grid.height), (384, 384));
-
-    // The planner plans from it and the executor tours it through move_base, tapping.
-    let progress = wait_for(
-        "taps on the ROS robot",
-        Duration::from_secs(240),
-        async || {
-            typed::get::<MissionProgress>(
-                &on_robot,
-                &keys.mission_progress(),
-                Duration::from_secs(2),
-            )
-            .await
-            .ok()
-            .filter(|p| p.taps_done >= 2)
-        },
-    )
-    .await;
-    let bridge = typed::get::<ServiceStatus>(
-        &on_robot,
-        &keys.status("ros-bridge").unwrap(),
-        Duration::from_secs(5),
-    )
-    .await
-    .expect("the ros-bridge reports");
-    assert!(
-        counter(&bridge, "goals_succeeded") >= 2,
-        "move_base reached too few goals: {bridge:?}"
-    );
-    assert!(counter(&bridge, "maps") >= 1, "{bridge:?}");
-    eprintln!(
-        "{} taps done, {} goals sent to move_base ({} re-sent), {} reached",
-        progress.taps_done,
-        counter(&bridge, "goals_sent"),
-        counter(&bridge, "goals_resent"),
-        counter(&bridge, "goals_succeeded"),
-    );
+    common::ros::taps_from_the_ros_map(&on_robot, &keys, (384, 384), |_| true).await;
     drop(ros);
 }

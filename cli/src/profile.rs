@@ -216,18 +216,23 @@ mod tests {
         assert!(!operator.router.client_of.is_empty());
         // The ROS 1 robot's profile needs the ros-bridge (the `ros` feature) and the tap
         // head's ALSA backend (`hardware`).
-        let ros1 = Profile::load(&deploy.join("robot-ros1.toml"));
-        if cfg!(all(feature = "ros", feature = "hardware")) {
-            let ros1 = ros1.unwrap();
-            assert!(ros1.services.iter().any(|s| s.name == "ros-bridge"));
-        } else {
-            let error = format!("{:#}", ros1.unwrap_err());
-            let expected = if cfg!(feature = "ros") {
-                "alsa"
+        for name in ["robot-ros1.toml", "robot-ros2.toml"] {
+            let ros = Profile::load(&deploy.join(name));
+            if cfg!(all(feature = "ros", feature = "hardware")) {
+                let ros = ros.unwrap();
+                assert!(
+                    ros.services.iter().any(|s| s.name == "ros-bridge"),
+                    "{name}"
+                );
             } else {
-                "--features ros"
-            };
-            assert!(error.contains(expected), "{error}");
+                let error = format!("{:#}", ros.unwrap_err());
+                let expected = if cfg!(feature = "ros") {
+                    "alsa"
+                } else {
+                    "--features ros"
+                };
+                assert!(error.contains(expected), "{name}: {error}");
+            }
         }
         // Every Zenoh file they name parses as a Zenoh configuration.
         for profile in [&robot, &base, &operator] {

@@ -20,7 +20,8 @@ macro_rules! registry {
                 $(#[doc = $doc])*
                 $(#[cfg($cfg)])?
                 #[command(name = $krate::SERVICE)]
-                $variant($krate::$args),
+                // Boxed: the arguments of some services are large (the ros-bridge's).
+                $variant(Box<$krate::$args>),
             )*
         }
 
@@ -46,7 +47,7 @@ macro_rules! registry {
                 match self {
                     $(
                         $(#[cfg($cfg)])?
-                        Self::$variant(args) => $krate::run(session, keys, args, shutdown)
+                        Self::$variant(args) => $krate::run(session, keys, *args, shutdown)
                             .await
                             .with_context(|| format!("{name} failed")),
                     )*

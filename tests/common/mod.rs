@@ -9,6 +9,9 @@ use std::{
 use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
 
+#[cfg(feature = "ros")]
+pub mod ros;
+
 /// A `tapmap` process a test started: SIGTERMed (then killed) when dropped, so it and its
 /// children are stopped even when the test fails.
 pub struct Stopped(pub Child);

@@ -1,6 +1,7 @@
-//! Real ROS 1 processes for tests: Debian's rosmaster on a free loopback port and the rospy
-//! stand-in for GMapping and move_base (`tests/ros1_standin.py`), killed when dropped (and if
-//! the test process dies first).
+//! Real ROS processes for tests: Debian's rosmaster on a free loopback port and the rospy
+//! stand-in for GMapping and move_base (`tests/ros1_standin.py`), or the ROS 2 robot over
+//! rmw_zenoh on rclpy's wheels (`tests/ros2_standin.py`); killed when dropped (and if the test
+//! process dies first).
 
 use std::{
     io::{BufRead, BufReader},
@@ -181,5 +182,61 @@ fn start_standin(
     ready_rx
         .recv_timeout(timeout)
         .map_err(|_| GraphError::Timeout("the GMapping / move_base stand-in", timeout))?;
+    Ok(standin)
+}
+
+/// The Python with ROS 2 Jazzy's rclpy and message wheels, eclipse-zenoh and rosbags (`./test`
+/// makes the venv `target/ros2-venv`; `TAPMAP_ROS2_PYTHON` names another).
+pub fn ros2_python() -> PathBuf {
+    std::env::var_os("TAPMAP_ROS2_PYTHON")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| {
+            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../target/ros2-venv/bin/python")
+        })
+}
+
+/// The ROS 2 robot standing in for slam_toolbox, Nav2 and the drivers over rmw_zenoh (see its
+/// docstring for options).
+pub fn ros2_standin_script() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/ros2_standin.py")
+}
+
+/// Starts the ROS 2 stand-in, a client of the Zenoh router at `endpoint` (the robot's
+/// rmw_zenohd), with `standin_args`, and waits up to `timeout` for its `{"ready": true}`.
+pub fn start_ros2_standin(
+    endpoint: &str,
+    standin_args: &[&str],
+    timeout: Duration,
+) -> Result<Running, GraphError> {
+    let python = ros2_python();
+    if !python.exists() {
+        return Err(GraphError::Missing(
+            "the ROS 2 venv target/ros2-venv (./test --deps-only makes it)",
+        ));
+    }
+    let mut command = Command::new(python);
+    command
+        .arg(ros2_standin_script())
+        .args(["--connect", endpoint])
+        .args(standin_args)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit());
+    let mut standin = spawn("ROS 2 stand-in", &mut command)
+        .map_err(|e| GraphError::Spawn("ROS 2 stand-in", e))?;
+    let Some(stdout) = standin.child.stdout.take() else {
+        return Err(GraphError::Timeout("ROS 2 stand-in", timeout));
+    };
+    let (ready_tx, ready_rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+            if line.contains("\"ready\": true") {
+                let _ = ready_tx.send(());
+            }
+        }
+    });
+    ready_rx
+        .recv_timeout(timeout)
+        .map_err(|_| GraphError::Timeout("the ROS 2 stand-in", timeout))?;
     Ok(standin)
 }

@@ -11,7 +11,6 @@
 
 use std::{
     io::{BufRead, BufReader, Write},
-    path::{Path, PathBuf},
     process::{Child, ChildStdin, Command, Stdio},
     time::Duration,
 };
@@ -293,13 +292,7 @@ impl Drop for StandinRobot {
     }
 }
 
-fn ros2_python() -> PathBuf {
-    std::env::var_os("TAPMAP_ROS2_PYTHON")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| {
-            Path::new(env!("CARGO_MANIFEST_DIR")).join("../../target/ros2-venv/bin/python")
-        })
-}
+use tapmap_ros_bridge::testing::ros2_python;
 
 impl StandinRobot {
     async fn start(endpoint: &str, domain: u32, mode: &str, side: u32) -> Self {

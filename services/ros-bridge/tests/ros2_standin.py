@@ -40,6 +40,11 @@ whose cells do not match its size), then {"bad_sent": 5}; "quit" ends it.
 
 Usage: ros2_standin.py --connect ENDPOINT [--domain N] [--mode slam|map_server] [--side N]
                         [--nav2 none|jazzy|humble] [--nav2-late] [--drop-first-reply]
+                        [--map-yaml MAP.yaml --start X Y YAW --speed M_PER_S]
+
+With --map-yaml the robot lives in that map_server map: /map is the map, tf follows the robot,
+/scan is ray cast on the map, and Nav2 drives it in a straight line at --speed to each goal
+(aborting goals outside the map or in an obstacle, and a goal when a newer one comes).
 """
 
 import argparse
@@ -54,6 +59,7 @@ from pathlib import Path
 
 import nav2_types
 import numpy as np
+import standin_world
 import zenoh
 import zenoh.ext
 from action_msgs.msg import GoalInfo, GoalStatus, GoalStatusArray
@@ -233,6 +239,42 @@ class Publisher:
         self.publisher.put(payload, attachment=self.attachment())
 
 
+class Body:
+    """Where the robot is (map -> base_link), and the world it drives in (None: it stands
+    still at the fixture pose and every goal takes 0.3 s)."""
+
+    MAP_FROM_ODOM = (0.4, -0.3, 2.0 * math.atan2(0.6, 0.8))
+    BASE_FROM_LASER = (0.2, 0.0, math.pi)
+
+    def __init__(self, world=None, start=None, speed=1.0):
+        self.world = world
+        self.speed = speed
+        self.lock = threading.Lock()
+        odom_from_base = (1.25, 0.5, 2.0 * math.atan2(-0.28, 0.96))
+        self.map_from_base = (
+            tuple(start) if start else standin_world.compose(self.MAP_FROM_ODOM, odom_from_base)
+        )
+
+    def pose(self):
+        with self.lock:
+            return self.map_from_base
+
+
+def world_grid(world):
+    sec, nanosec = stamp_now()
+    grid = OccupancyGrid()
+    grid.header.stamp.sec = sec
+    grid.header.stamp.nanosec = nanosec
+    grid.header.frame_id = "map"
+    grid.info.resolution = world.resolution
+    grid.info.width, grid.info.height = world.width, world.height
+    grid.info.origin.position.x, grid.info.origin.position.y = world.origin[0], world.origin[1]
+    grid.info.origin.orientation.z = math.sin(world.origin[2] / 2.0)
+    grid.info.origin.orientation.w = math.cos(world.origin[2] / 2.0)
+    grid.data = array.array("b", bytes(world.cells))
+    return grid
+
+
 def occupancy_grid(side):
     sec, nanosec = stamp_now()
     grid = OccupancyGrid()
@@ -254,9 +296,13 @@ def occupancy_grid(side):
     return grid
 
 
-def tf_message(static):
+def tf_message(static, body=None):
     T = ROSBAGS.types
     sec, nanosec = stamp_now()
+
+    def planar(parent, child, pose):
+        x, y, yaw = pose
+        return stamped(parent, child, x, y, math.sin(yaw / 2.0), math.cos(yaw / 2.0))
 
     def stamped(parent, child, x, y, z, w):
         return T["geometry_msgs/msg/TransformStamped"](
@@ -272,6 +318,14 @@ def tf_message(static):
 
     if static:
         transforms = [stamped("base_link", "laser", 0.2, 0.0, 1.0, 0.0)]
+    elif body is not None and body.world is not None:
+        odom_from_base = standin_world.compose(
+            standin_world.inverse(Body.MAP_FROM_ODOM), body.pose()
+        )
+        transforms = [
+            planar("map", "odom", Body.MAP_FROM_ODOM),
+            planar("odom", "base_link", odom_from_base),
+        ]
     else:
         transforms = [
             stamped("map", "odom", 0.4, -0.3, 0.6, 0.8),
@@ -281,7 +335,7 @@ def tf_message(static):
     return bytes(ROSBAGS.serialize_cdr(message, "tf2_msgs/msg/TFMessage"))
 
 
-def laser_scan():
+def laser_scan(body=None):
     sec, nanosec = stamp_now()
     scan = LaserScan()
     scan.header.stamp.sec = sec
@@ -292,7 +346,11 @@ def laser_scan():
     scan.angle_max = scan.angle_min + 359 * scan.angle_increment
     scan.range_min = 0.1
     scan.range_max = 12.0
-    scan.ranges = [2.0] * 360
+    if body is not None and body.world is not None:
+        map_from_laser = standin_world.compose(body.pose(), Body.BASE_FROM_LASER)
+        scan.ranges = body.world.ray_cast(map_from_laser, 360, scan.range_max)
+    else:
+        scan.ranges = [2.0] * 360
     return serialize_message(scan)
 
 
@@ -315,8 +373,9 @@ def parse_attachment(query):
 class Nav2:
     """bt_navigator's NavigateToPose action server, as rmw_zenoh carries it."""
 
-    def __init__(self, session, domain, distro, drop_first_reply, jazzy):
+    def __init__(self, session, domain, distro, drop_first_reply, jazzy, body):
         self.session = session
+        self.body = body
         self.distro = distro
         self.store = nav2_types.typestore(distro)
         self.drop_first_reply = drop_first_reply
@@ -396,11 +455,20 @@ class Nav2:
         )
         uuid = uuid_hex(request.goal_id.uuid)
         position = request.goal.pose.pose.position
+        orientation = request.goal.pose.pose.orientation
         with self.lock:
             if uuid in self.goals:
                 say(duplicate_goal=uuid)
                 return
-            accepted = position.x >= 0
+            world = self.body.world
+            refusal = world.refuse_goal(position.x, position.y) if world else None
+            accepted = world is not None or position.x >= 0
+            if accepted and world is not None:
+                # Nav2 runs one goal at a time: a new one ends the one before.
+                for other in self.goals.values():
+                    if other["status"] in (GoalStatus.STATUS_ACCEPTED, GoalStatus.STATUS_EXECUTING):
+                        other["status"] = GoalStatus.STATUS_ABORTED
+                        other["error"] = "preempted by a newer goal"
             sec, nanosec = stamp_now()
             if accepted:
                 self.goals[uuid] = {
@@ -410,6 +478,8 @@ class Nav2:
                     "y": position.y,
                     "stamp": (sec, nanosec),
                     "uuid": bytes(request.goal_id.uuid),
+                    "yaw": 2.0 * math.atan2(orientation.z, orientation.w),
+                    "error": refusal,
                 }
             first = not self.sent_goal_requests
             self.sent_goal_requests[uuid] = self.sent_goal_requests.get(uuid, 0) + 1
@@ -437,7 +507,7 @@ class Nav2:
             )
         elif goal["status"] == GoalStatus.STATUS_ABORTED:
             result = T["nav2_msgs/action/NavigateToPose_Result"](
-                error_code=9000, error_msg="no valid path"
+                error_code=9000, error_msg=goal.get("error") or "no valid path"
             )
         else:
             result = T["nav2_msgs/action/NavigateToPose_Result"](error_code=0, error_msg="")
@@ -511,6 +581,20 @@ class Nav2:
                 if status == GoalStatus.STATUS_ACCEPTED:
                     goal["status"] = GoalStatus.STATUS_EXECUTING
                     changed = True
+                elif status == GoalStatus.STATUS_EXECUTING and self.body.world is not None:
+                    if goal["error"]:
+                        goal["status"] = GoalStatus.STATUS_ABORTED
+                        changed = True
+                    else:
+                        with self.body.lock:
+                            self.body.map_from_base, arrived = standin_world.drive_step(
+                                self.body.map_from_base,
+                                (goal["x"], goal["y"], goal["yaw"]),
+                                self.body.speed * 0.05,
+                            )
+                        if arrived:
+                            goal["status"] = GoalStatus.STATUS_SUCCEEDED
+                            changed = True
                 elif status == GoalStatus.STATUS_EXECUTING:
                     runs_on = goal["x"] >= 5
                     if not runs_on and time.monotonic() - goal["started"] > 0.3:
@@ -648,7 +732,14 @@ def main():
     parser.add_argument("--nav2", choices=["none", "jazzy", "humble"], default="none")
     parser.add_argument("--nav2-late", action="store_true")
     parser.add_argument("--drop-first-reply", action="store_true")
+    parser.add_argument("--map-yaml", help="a map_server map: the world the robot drives in")
+    parser.add_argument("--start", type=float, nargs=3, metavar=("X", "Y", "YAW"))
+    parser.add_argument("--speed", type=float, default=1.0, help="m/s")
     args = parser.parse_args()
+    world = None
+    if args.map_yaml:
+        world = standin_world.World(*standin_world.load_map_server_yaml(args.map_yaml))
+    body = Body(world, args.start, args.speed)
     # Before any thread writes to stdout (the generators take it over while they run).
     jazzy = nav2_types.jazzy_hashes() if args.nav2 != "none" else {}
 
@@ -694,14 +785,14 @@ def main():
     nav2 = None
 
     def start_nav2():
-        return Nav2(session, args.domain, args.nav2, args.drop_first_reply, jazzy)
+        return Nav2(session, args.domain, args.nav2, args.drop_first_reply, jazzy, body)
 
     if args.nav2 != "none" and not args.nav2_late:
         nav2 = start_nav2()
 
     published = 0
     if args.mode == "map_server":
-        maps.put(serialize_message(occupancy_grid(args.side)))
+        maps.put(serialize_message(world_grid(world) if world else occupancy_grid(args.side)))
         published = 1
         say(map_published=published)
         # Let the publisher's sporadic heartbeat (0.5 s, sent only after a change) go out
@@ -739,14 +830,16 @@ def main():
                 say(nav2_started=True)
         if nav2 is not None:
             nav2.step()
-        tf.put(tf_message(static=False))
-        if tick % 2 == 0:
-            scans.put(laser_scan())
+        tf.put(tf_message(static=False, body=body))
+        # A ray-cast sweep costs more: 5 Hz on a world, 10 Hz otherwise.
+        if tick % (4 if world else 2) == 0:
+            scans.put(laser_scan(body))
         if args.mode == "slam" and tick % 20 == 0:
             with robot.lock:
                 wanted = bool(map_subscribers)
             if wanted:
-                maps.put(serialize_message(occupancy_grid(args.side)))
+                grid = world_grid(world) if world else occupancy_grid(args.side)
+                maps.put(serialize_message(grid))
                 published += 1
                 say(map_published=published)
         tick += 1
