@@ -7,9 +7,11 @@
 # WAVs, profiles; `fuzz/make_seeds.py` writes the file seeds) and the shipped model, and grows in
 # fuzz/corpus/ (not committed). A crash is written to fuzz/artifacts/TARGET/: add it as a
 # regression test beside the code it broke.
-# Bounds: no input may make a reader allocate more than 64 MiB at once or 512 MiB in all; the
-# picture readers (maps, worlds) decode up to 64 M pixels and 256 MiB by design, so their
-# targets get 320 MiB at once and 1 GiB in all.
+# Bounds: no input may make a reader allocate more than 64 MiB at once; the picture readers
+# (maps, worlds) decode up to 64 M pixels and 256 MiB by design, so their targets get 320 MiB at
+# once. The whole process may hold 1 GiB: over millions of runs libFuzzer's own corpus and
+# ASan's quarantine grow past 512 MiB (audio_file reached 538 MiB after 5.3 M inputs, while the
+# input it stopped on replays in 61 MiB).
 set -euo pipefail
 cd "$(dirname "$0")"
 runs=${1:-10000000}
@@ -20,7 +22,7 @@ for target in "${targets[@]}"; do
     mkdir -p "corpus/$target"
     [ -d "seeds/$target" ] && cp -n seeds/"$target"/* "corpus/$target/" 2>/dev/null || true
     [ "$target" = model_file ] && cp -n ../models/tapmap-default.onnx "corpus/$target/" || true
-    limits=(-rss_limit_mb=512 -malloc_limit_mb=64)
+    limits=(-rss_limit_mb=1024 -malloc_limit_mb=64)
     case "$target" in map_file | world_file) limits=(-rss_limit_mb=1024 -malloc_limit_mb=320) ;; esac
     cargo +nightly fuzz run -O "$target" "corpus/$target" -- \
         -runs="$runs" "${limits[@]}" -timeout=10 -print_final_stats=1

@@ -158,10 +158,77 @@ fn ros2_seeds() -> Vec<(&'static str, Vec<u8>)> {
         source_timestamp_ns: 1_700_000_000_000_000_000,
         source_gid: *b"0123456789abcdef",
     };
+    use ros2::msgs;
+    let scan = msgs::LaserScan {
+        angle_min: -3.1,
+        angle_increment: 0.1,
+        range_max: 8.0,
+        ranges: vec![1.0, 2.0, f32::INFINITY, 0.5],
+        ..Default::default()
+    };
+    let goal_info = msgs::GoalInfo {
+        goal_id: ros2::nav2::goal_uuid(12),
+        stamp: msgs::Time::default(),
+    };
+    let statuses = msgs::GoalStatusArray {
+        status_list: vec![msgs::GoalStatus {
+            goal_info: goal_info.clone(),
+            status: msgs::GoalStatus::EXECUTING,
+        }],
+    };
+    let feedback = msgs::NavigateToPoseFeedbackMessage {
+        goal_id: goal_info.goal_id,
+        ..Default::default()
+    };
+    let result = msgs::GetResultResponse {
+        status: msgs::GoalStatus::ABORTED,
+        result: msgs::NavigateToPoseResult {
+            error_code: 9000,
+            error_msg: "no valid path".into(),
+        },
+    };
+    let cancel = msgs::CancelGoalResponse {
+        return_code: 0,
+        goals_canceling: vec![goal_info],
+    };
+    let markers = msgs::MarkerArray {
+        markers: vec![msgs::Marker {
+            ns: "taps".into(),
+            r#type: msgs::Marker::SPHERE,
+            text: "metal 90%".into(),
+            points: vec![msgs::Point::default()],
+            ..Default::default()
+        }],
+    };
+    let token = ros2::graph::NodeName {
+        domain: 0,
+        zid: "8b4b7d2b".into(),
+        node_id: 0,
+        namespace: "/".into(),
+        name: "bt_navigator".into(),
+        enclave: "/".into(),
+    }
+    .entity_token(
+        3,
+        ros2::graph::EntityKind::Service,
+        &ros2::graph::TopicName {
+            topic: "/navigate_to_pose/_action/send_goal".into(),
+            dds_type: "nav2_msgs::action::dds_::NavigateToPose_SendGoal_".into(),
+            type_hash: "TypeHashNotSupported".into(),
+            qos: ros2::graph::Qos::reliable(10),
+        },
+    );
     vec![
         ("map", wire::encode(&map).unwrap()),
         ("tf", wire::encode(&tf).unwrap()),
         ("attachment", attachment.to_bytes().to_vec()),
+        ("scan", wire::encode(&scan).unwrap()),
+        ("goal_status", wire::encode(&statuses).unwrap()),
+        ("feedback", wire::encode(&feedback).unwrap()),
+        ("get_result", wire::encode(&result).unwrap()),
+        ("cancel_goal", wire::encode(&cancel).unwrap()),
+        ("markers", wire::encode(&markers).unwrap()),
+        ("token", token.into_bytes()),
     ]
 }
 
@@ -222,5 +289,12 @@ fn ros2_seeds_are_what_rmw_zenoh_carries_and_the_bridge_reads_them() {
             .sequence_number,
         41
     );
+    let statuses = wire::decode::<ros2::msgs::GoalStatusArray>(&made[4].1).unwrap();
+    assert_eq!(
+        ros2::nav2::goal_of_uuid(&statuses.status_list[0].goal_info.goal_id),
+        Some(12)
+    );
+    let token = std::str::from_utf8(&made[9].1).unwrap();
+    assert!(ros2::graph::parse_token(token).is_some());
     check_or_write("ros2", made);
 }

@@ -698,8 +698,13 @@ async fn the_robot_sees_tapmap_as_a_node_and_its_map_scan_and_tf_arrive() {
 async fn a_large_map_served_before_tapmap_joined_arrives_from_the_publishers_cache() {
     let (_router, endpoint) = loopback_router().await.expect("router");
     let domain = 8;
-    // Nav2's map_server: one 4000 × 2001 map, published once, transient local.
-    let mut robot = StandinRobot::start(&endpoint, domain, "map_server", 4000).await;
+    // Nav2's map_server: one 4000 × 4000 map (16 MB), published once, transient local.
+    let mut robot = StandinRobot::start_with(
+        &endpoint,
+        domain,
+        &["--mode", "map_server", "--side", "4000", "--height", "4000"],
+    )
+    .await;
     let running = start_bridge(&endpoint, domain).await;
     let grids =
         TypedSubscriber::<Grid>::declare_latest(&running.observer, &running.keys.occupancy())
@@ -710,9 +715,9 @@ async fn a_large_map_served_before_tapmap_joined_arrives_from_the_publishers_cac
         .expect("the served map arrives from the publisher's cache")
         .expect("grid")
         .message;
-    assert_eq!((grid.width, grid.height), (4000, 2001));
+    assert_eq!((grid.width, grid.height), (4000, 4000));
     let cells: Vec<i8> = grid.cells_i8().collect();
-    assert_eq!(cells.len(), 4000 * 2001);
+    assert_eq!(cells.len(), 4000 * 4000);
     assert_eq!(
         cells.iter().filter(|c| **c == 100).count(),
         cells.len().div_ceil(7) - {
@@ -899,8 +904,12 @@ async fn nav2_goals_succeed_fail_and_cancel_and_none_reaches_nav2_twice() {
 async fn a_humble_nav2_that_starts_late_gets_the_goal_sent_before_it_came() {
     let (_router, endpoint) = loopback_router().await.expect("router");
     let domain = 10;
-    let mut robot =
-        StandinRobot::start_with(&endpoint, domain, &["--nav2", "humble", "--nav2-late"]).await;
+    let mut robot = StandinRobot::start_with(
+        &endpoint,
+        domain,
+        &["--nav2", "humble", "--nav2-late", "--wrong-first-reply"],
+    )
+    .await;
     let running = start_bridge(&endpoint, domain).await;
     let mut nav = Navigator::new(&running).await;
     nav.send(1, 1.0, 1.0).await;
@@ -908,7 +917,10 @@ async fn a_humble_nav2_that_starts_late_gets_the_goal_sent_before_it_came() {
     robot
         .wait_for("Nav2", |line| line.get("nav2_started").is_some())
         .await;
+    // Its send_goal reply carried another request's sequence number: refused and counted, and
+    // the status topic told the goal's fate.
     nav.assert_ended(1, NavState::Succeeded).await;
+    assert!(running.counter("bad_messages").await >= 1);
     // Humble's result is empty: the status says how it ended.
     nav.send(2, 1.0, -1.0).await;
     nav.assert_ended(2, NavState::Aborted).await;

@@ -23,7 +23,8 @@ hashes (from ROS 2's own type-description generator) or Humble's `TypeHashNotSup
 Humble's empty result. A goal succeeds 0.3 s after it starts, is rejected when x < 0, aborts
 (error 9000, "no valid path") when y < 0, and runs until cancelled when x >= 5. A send_goal for a
 goal id it already has is what crashes rclcpp_action's server: it prints {"duplicate_goal": id}.
-`--drop-first-reply` accepts the first goal but never answers its send_goal; `--nav2-late`
+`--drop-first-reply` accepts the first goal but never answers its send_goal;
+`--wrong-first-reply` answers it with another request's sequence number; `--nav2-late`
 starts the server only on "start_nav2"; "restart_nav2" drops the server with its goals (its
 tokens go) and starts a new one.
 
@@ -39,7 +40,8 @@ traffic (no attachment, a truncated attachment, malformed CDR, an unknown type h
 whose cells do not match its size), then {"bad_sent": 5}; "quit" ends it.
 
 Usage: ros2_standin.py --connect ENDPOINT [--domain N] [--mode slam|map_server] [--side N]
-                        [--nav2 none|jazzy|humble] [--nav2-late] [--drop-first-reply]
+                        [--nav2 none|jazzy|humble] [--nav2-late]
+                        [--drop-first-reply | --wrong-first-reply]
                         [--map-yaml MAP.yaml --start X Y YAW --speed M_PER_S]
 
 With --map-yaml the robot lives in that map_server map: /map is the map, tf follows the robot,
@@ -275,7 +277,7 @@ def world_grid(world):
     return grid
 
 
-def occupancy_grid(side):
+def occupancy_grid(side, height=None):
     sec, nanosec = stamp_now()
     grid = OccupancyGrid()
     grid.header.stamp.sec = sec
@@ -283,7 +285,7 @@ def occupancy_grid(side):
     grid.header.frame_id = "map"
     grid.info.resolution = 0.05
     grid.info.width = side
-    grid.info.height = side // 2 + 1
+    grid.info.height = height or side // 2 + 1
     grid.info.origin.position.x = -2.5
     grid.info.origin.position.y = -1.0
     grid.info.origin.orientation.w = 1.0
@@ -373,8 +375,9 @@ def parse_attachment(query):
 class Nav2:
     """bt_navigator's NavigateToPose action server, as rmw_zenoh carries it."""
 
-    def __init__(self, session, domain, distro, drop_first_reply, jazzy, body):
+    def __init__(self, session, domain, distro, drop_first_reply, jazzy, body, wrong_first_reply=False):
         self.session = session
+        self.wrong_first_reply = wrong_first_reply
         self.body = body
         self.distro = distro
         self.store = nav2_types.typestore(distro)
@@ -493,6 +496,11 @@ class Nav2:
         if first and self.drop_first_reply:
             say(reply_dropped=uuid)
             return
+        if first and self.wrong_first_reply:
+            # Another request's sequence number: a reply to a request the client never sent.
+            sequence = struct.unpack("<q", attachment[:8])[0] + 1000
+            attachment = struct.pack("<q", sequence) + attachment[8:]
+            say(reply_mismatched=uuid)
         self.reply(
             query,
             attachment,
@@ -729,9 +737,11 @@ def main():
     parser.add_argument("--domain", type=int, default=0)
     parser.add_argument("--mode", choices=["slam", "map_server"], default="slam")
     parser.add_argument("--side", type=int, default=64, help="map width in cells")
+    parser.add_argument("--height", type=int, help="map height in cells (default side / 2 + 1)")
     parser.add_argument("--nav2", choices=["none", "jazzy", "humble"], default="none")
     parser.add_argument("--nav2-late", action="store_true")
     parser.add_argument("--drop-first-reply", action="store_true")
+    parser.add_argument("--wrong-first-reply", action="store_true")
     parser.add_argument("--map-yaml", help="a map_server map: the world the robot drives in")
     parser.add_argument("--start", type=float, nargs=3, metavar=("X", "Y", "YAW"))
     parser.add_argument("--speed", type=float, default=1.0, help="m/s")
@@ -785,14 +795,17 @@ def main():
     nav2 = None
 
     def start_nav2():
-        return Nav2(session, args.domain, args.nav2, args.drop_first_reply, jazzy, body)
+        return Nav2(
+            session, args.domain, args.nav2, args.drop_first_reply, jazzy, body,
+            args.wrong_first_reply,
+        )
 
     if args.nav2 != "none" and not args.nav2_late:
         nav2 = start_nav2()
 
     published = 0
     if args.mode == "map_server":
-        maps.put(serialize_message(world_grid(world) if world else occupancy_grid(args.side)))
+        maps.put(serialize_message(world_grid(world) if world else occupancy_grid(args.side, args.height)))
         published = 1
         say(map_published=published)
         # Let the publisher's sporadic heartbeat (0.5 s, sent only after a change) go out
@@ -838,7 +851,7 @@ def main():
             with robot.lock:
                 wanted = bool(map_subscribers)
             if wanted:
-                grid = world_grid(world) if world else occupancy_grid(args.side)
+                grid = world_grid(world) if world else occupancy_grid(args.side, args.height)
                 maps.put(serialize_message(grid))
                 published += 1
                 say(map_published=published)
