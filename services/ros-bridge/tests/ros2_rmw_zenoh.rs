@@ -958,3 +958,134 @@ fn nav2_type_hashes_are_ros_2s_own() {
         assert_eq!(hashes[name], ours, "{name}");
     }
 }
+
+#[test]
+fn what_the_bridge_writes_is_what_rclpy_writes() {
+    use tapmap_ros_bridge::ros2::{material, msgs};
+    let scan = msgs::LaserScan {
+        header: msgs::Header {
+            stamp: Time {
+                sec: SEC,
+                nanosec: 7,
+            },
+            frame_id: "laser".into(),
+        },
+        angle_min: -3.0,
+        angle_max: 3.0,
+        angle_increment: 0.5,
+        range_min: 0.1,
+        range_max: 12.0,
+        ranges: vec![1.0, 2.5, 11.5],
+        intensities: vec![7.0],
+        ..Default::default()
+    };
+    let goal_info = msgs::GoalInfo {
+        goal_id: tapmap_ros_bridge::ros2::nav2::goal_uuid(12),
+        stamp: Time { sec: 5, nanosec: 6 },
+    };
+    let statuses = msgs::GoalStatusArray {
+        status_list: vec![
+            msgs::GoalStatus {
+                goal_info: goal_info.clone(),
+                status: msgs::GoalStatus::EXECUTING,
+            },
+            msgs::GoalStatus {
+                goal_info: goal_info.clone(),
+                status: msgs::GoalStatus::ABORTED,
+            },
+        ],
+    };
+    let cancel_request = msgs::CancelGoalRequest {
+        goal_info: goal_info.clone(),
+    };
+    let cancel_response = msgs::CancelGoalResponse {
+        return_code: 2,
+        goals_canceling: vec![goal_info.clone(), goal_info],
+    };
+    let goal = tapmap_ros_bridge::ros2::nav2::navigate_to_pose(
+        &NavGoal {
+            goal_id: 3,
+            stamp_ns: 0,
+            target: Pose2D::new(1.5, -2.0, 0.7),
+            position_tolerance_m: 0.1,
+            yaw_tolerance_rad: 0.1,
+        },
+        "map",
+        1_765_000_000_123_000_000,
+    );
+    let map = {
+        let mut map = tapmap_schemas::MaterialMap::default();
+        let stored = |seq: u64, x: f64, label: Material| tapmap_schemas::StoredObservation {
+            seq,
+            observation: observation(seq as u32, x, label),
+        };
+        map.observations = vec![
+            stored(1, 0.2, Material::Metal),
+            stored(2, 0.9, Material::Glass),
+        ];
+        map.segments = vec![tapmap_schemas::FusedSegment {
+            segment_id: 1,
+            start: Point2::new(0.0, 0.0),
+            end: Point2::new(1.5, 0.0),
+            spans: vec![tapmap_schemas::MaterialSpan {
+                from_m: 0.0,
+                to_m: 0.6,
+                material: Material::Metal,
+                confidence: 0.8,
+                taps: 1,
+            }],
+        }];
+        map
+    };
+    let markers = material::marker_array(&map, "map", 1_765_000_000_000_000_007);
+    fn case<T: serde::Serialize>(name: &str, message: &T) -> (String, serde_json::Value, Vec<u8>) {
+        (
+            name.to_string(),
+            serde_json::to_value(message).unwrap(),
+            wire::encode(message).unwrap(),
+        )
+    }
+    let cases = [
+        case("sensor_msgs/msg/LaserScan", &scan),
+        case("nav_msgs/msg/OccupancyGrid", &fixture_grid()),
+        case("geometry_msgs/msg/PoseStamped", &goal.pose),
+        case("action_msgs/msg/GoalStatusArray", &statuses),
+        case("action_msgs/srv/CancelGoal_Request", &cancel_request),
+        case("action_msgs/srv/CancelGoal_Response", &cancel_response),
+        case("visualization_msgs/msg/MarkerArray", &markers),
+    ];
+    let mut input = String::new();
+    for (name, fields, cdr) in &cases {
+        let hex: String = cdr.iter().map(|b| format!("{b:02x}")).collect();
+        input += &serde_json::json!({ "type": name, "fields": fields, "cdr": hex }).to_string();
+        input.push('\n');
+    }
+    let mut child = Command::new(ros2_python())
+        .arg(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/tests/ros2_rclpy_bytes.py"
+        ))
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("rclpy's check runs (./test makes target/ros2-venv)");
+    child
+        .stdin
+        .take()
+        .expect("stdin")
+        .write_all(input.as_bytes())
+        .expect("written");
+    let output = child.wait_with_output().expect("rclpy's check ends");
+    assert!(output.status.success());
+    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&output.stdout)
+        .lines()
+        .map(|line| serde_json::from_str(line).expect("JSON"))
+        .collect();
+    assert_eq!(lines.len(), cases.len());
+    for line in &lines {
+        assert_eq!(line["equal"], true, "{line}");
+        assert_eq!(line["same_length"], true, "{line}");
+        assert_eq!(line["differing"], serde_json::json!([]), "{line}");
+    }
+}
