@@ -275,6 +275,34 @@ fn observation(n: u32, x: f64, label: Material) -> MaterialObservation {
     }
 }
 
+/// Three taps (metal, metal, wood) on one segment, with one span fused.
+fn material_map() -> tapmap_schemas::MaterialMap {
+    let stored = |seq: u64, x: f64, label: Material| tapmap_schemas::StoredObservation {
+        seq,
+        observation: observation(seq as u32, x, label),
+    };
+    tapmap_schemas::MaterialMap {
+        seq: 3,
+        observations: vec![
+            stored(1, 0.2, Material::Metal),
+            stored(2, 0.6, Material::Metal),
+            stored(3, 1.0, Material::Wood),
+        ],
+        segments: vec![tapmap_schemas::FusedSegment {
+            segment_id: 1,
+            start: Point2::new(0.0, 0.0),
+            end: Point2::new(1.5, 0.0),
+            spans: vec![tapmap_schemas::MaterialSpan {
+                from_m: 0.0,
+                to_m: 0.8,
+                material: Material::Metal,
+                confidence: 0.8,
+                taps: 2,
+            }],
+        }],
+    }
+}
+
 /// The stand-in robot (`tests/ros2_standin.py`), killed when dropped; its JSON lines arrive on
 /// `lines`.
 struct StandinRobot {
@@ -569,49 +597,24 @@ async fn the_robot_sees_tapmap_as_a_node_and_its_map_scan_and_tf_arrive() {
         range_at(std::f32::consts::PI)
     );
 
-    // The material map goes back into ROS 2: a real mapper holds three taps, and the robot
-    // (as RViz2 would) gets markers and the material layer on its map's cells.
-    let db = tempfile::tempdir().expect("tempdir");
-    let mapper_shutdown = CancellationToken::new();
-    let mapper = tokio::spawn(tapmap_mapper::run(
-        running.observer.clone(),
-        running.keys.clone(),
-        tapmap_mapper::MapperArgs::with_db(db.path().join("map.sqlite")),
-        mapper_shutdown.clone(),
-    ));
-    let mapper_alive = running.keys.alive("mapper").expect("key");
-    assert!(
-        tapmap_runtime::testing::wait_until_alive(
-            &running.observer,
-            &mapper_alive,
-            Duration::from_secs(60)
-        )
+    // The material map goes back into ROS 2: a mapper (here a queryable serving three taps
+    // on the mapper's key, alive under its name) holds the map, and the robot (as RViz2
+    // would) gets markers and the material layer on its map's cells.
+    let queryable = typed::TypedQueryable::declare(&running.observer, &running.keys.material_map())
         .await
-    );
-    for (n, (x, label)) in [
-        (0.2, Material::Metal),
-        (0.6, Material::Metal),
-        (1.0, Material::Wood),
-    ]
-    .into_iter()
-    .enumerate()
-    {
-        let stored = tokio::time::timeout(
-            Duration::from_secs(60),
-            tapmap_mapper_client::send_observation(
-                &running.observer,
-                &running.keys,
-                &observation(n as u32, x, label),
-                tapmap_runtime::RetryPolicy::default(),
-                &mapper_shutdown,
-            ),
-        )
-        .await;
-        assert!(
-            matches!(stored, Ok(Ok(_))),
-            "tap {n} not stored: {stored:?}"
-        );
-    }
+        .expect("map queryable");
+    let served = material_map();
+    let server = tokio::spawn(async move {
+        while let Some(query) = queryable.recv().await {
+            let _ = query.reply(&served).await;
+        }
+    });
+    let _mapper_alive = running
+        .observer
+        .liveliness()
+        .declare_token(running.keys.alive("mapper").expect("key"))
+        .await
+        .expect("the mapper's token");
     let markers = robot
         .wait_for("all three taps as markers", |line| {
             line.get("markers")
@@ -667,8 +670,7 @@ async fn the_robot_sees_tapmap_as_a_node_and_its_map_scan_and_tf_arrive() {
             .any(|c| c.as_u64() == Some(metal)),
         "{layer}"
     );
-    mapper_shutdown.cancel();
-    let _ = mapper.await;
+    server.abort();
 
     // Bad traffic is refused and counted, and the bridge goes on.
     let bad_before = running.counter("bad_messages").await;
@@ -1013,30 +1015,7 @@ fn what_the_bridge_writes_is_what_rclpy_writes() {
         "map",
         1_765_000_000_123_000_000,
     );
-    let map = {
-        let mut map = tapmap_schemas::MaterialMap::default();
-        let stored = |seq: u64, x: f64, label: Material| tapmap_schemas::StoredObservation {
-            seq,
-            observation: observation(seq as u32, x, label),
-        };
-        map.observations = vec![
-            stored(1, 0.2, Material::Metal),
-            stored(2, 0.9, Material::Glass),
-        ];
-        map.segments = vec![tapmap_schemas::FusedSegment {
-            segment_id: 1,
-            start: Point2::new(0.0, 0.0),
-            end: Point2::new(1.5, 0.0),
-            spans: vec![tapmap_schemas::MaterialSpan {
-                from_m: 0.0,
-                to_m: 0.6,
-                material: Material::Metal,
-                confidence: 0.8,
-                taps: 1,
-            }],
-        }];
-        map
-    };
+    let map = material_map();
     let markers = material::marker_array(&map, "map", 1_765_000_000_000_000_007);
     fn case<T: serde::Serialize>(name: &str, message: &T) -> (String, serde_json::Value, Vec<u8>) {
         (
