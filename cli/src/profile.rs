@@ -132,16 +132,6 @@ impl Profile {
         }
         let mut seen = std::collections::HashSet::new();
         for service in &self.services {
-            if service.name == tapmap_schemas::services::ROS_BRIDGE
-                && !ServiceCommand::NAMES.contains(&service.name.as_str())
-            {
-                bail!(
-                    "service {:?} is not in this build: it needs the `ros` feature \
-                     (roslibrust), left out of the default build to keep it quick; run \
-                     `cargo run --release --features ros -- up --profile …`",
-                    service.name
-                );
-            }
             if !ServiceCommand::NAMES.contains(&service.name.as_str()) {
                 bail!(
                     "unknown service {:?} (known: {})",
@@ -149,7 +139,7 @@ impl Profile {
                     ServiceCommand::NAMES.join(", ")
                 );
             }
-            ServiceCommand::parse(&service.name, &service.args).map_err(|err| {
+            let command = ServiceCommand::parse(&service.name, &service.args).map_err(|err| {
                 anyhow::anyhow!(
                     "service {:?}: its args are not what `tapmap service {}` takes:\n{}",
                     service.name,
@@ -157,6 +147,19 @@ impl Profile {
                     err.render()
                 )
             })?;
+            if let ServiceCommand::RosBridge(bridge) = &command {
+                if bridge.ros_version == tapmap_ros_bridge::RosVersion::Ros1
+                    && !cfg!(feature = "ros")
+                {
+                    bail!(
+                        "service {:?} speaks ROS 1 here, which is not in this build: it needs \
+                         the `ros` feature (roslibrust), left out of the default build to keep \
+                         it quick; run `cargo run --release --features ros -- up --profile …` \
+                         (a ROS 2 robot needs no feature: `--ros-version 2`)",
+                        service.name
+                    );
+                }
+            }
             if !seen.insert(&service.name) {
                 bail!("service {:?} is listed twice", service.name);
             }
@@ -214,11 +217,12 @@ mod tests {
         let operator = Profile::load(&deploy.join("operator.toml")).unwrap();
         assert!(base.services.iter().any(|s| s.name == "dashboard"));
         assert!(!operator.router.client_of.is_empty());
-        // The ROS 1 robot's profile needs the ros-bridge (the `ros` feature) and the tap
-        // head's ALSA backend (`hardware`).
-        for name in ["robot-ros1.toml", "robot-ros2.toml"] {
+        // The ROS 1 robot's profile needs ROS 1 in the ros-bridge (the `ros` feature), both
+        // robot profiles the tap head's ALSA backend (`hardware`).
+        for (name, needs_ros1) in [("robot-ros1.toml", true), ("robot-ros2.toml", false)] {
             let ros = Profile::load(&deploy.join(name));
-            if cfg!(all(feature = "ros", feature = "hardware")) {
+            let has_ros = cfg!(feature = "ros") || !needs_ros1;
+            if has_ros && cfg!(feature = "hardware") {
                 let ros = ros.unwrap();
                 assert!(
                     ros.services.iter().any(|s| s.name == "ros-bridge"),
@@ -226,11 +230,7 @@ mod tests {
                 );
             } else {
                 let error = format!("{:#}", ros.unwrap_err());
-                let expected = if cfg!(feature = "ros") {
-                    "alsa"
-                } else {
-                    "--features ros"
-                };
+                let expected = if has_ros { "alsa" } else { "--features ros" };
                 assert!(error.contains(expected), "{name}: {error}");
             }
         }

@@ -76,8 +76,8 @@ registry! {
     Dashboard => tapmap_dashboard::DashboardArgs;
     /// The mission in Foxglove: a Foxglove WebSocket server, and an MCAP recording.
     Foxglove => tapmap_foxglove::FoxgloveArgs;
-    /// A ROS 1 robot in place of the sim: GMapping's map and tf, move_base, the LiDAR.
-    #[cfg(feature = "ros")]
+    /// A real robot in place of the sim: a ROS 2 node over rmw_zenoh (slam_toolbox, Nav2), or
+    /// ROS 1 (GMapping, move_base; the `ros` feature). The map and tf, the LiDAR, the goals.
     RosBridge => tapmap_ros_bridge::RosBridgeArgs;
 }
 
@@ -107,7 +107,7 @@ mod tests {
         names.sort_unstable();
         names.dedup();
         assert_eq!(names.len(), ServiceCommand::NAMES.len());
-        assert_eq!(names.len(), if cfg!(feature = "ros") { 10 } else { 9 });
+        assert_eq!(names.len(), 10);
         let command = ServiceCommand::augment_subcommands(clap::Command::new("service"));
         let subcommands: Vec<&str> = command.get_subcommands().map(|c| c.get_name()).collect();
         assert_eq!(subcommands, ServiceCommand::NAMES);

@@ -9,7 +9,6 @@ use std::{
 use nix::sys::signal::{kill, Signal};
 use nix::unistd::Pid;
 
-#[cfg(feature = "ros")]
 pub mod ros;
 
 /// A `tapmap` process a test started: SIGTERMed (then killed) when dropped, so it and its

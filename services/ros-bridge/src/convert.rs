@@ -1,12 +1,18 @@
-//! ROS 1 messages to tapmap's and back: maps, poses, scans, goals and goal states.
+//! ROS messages to tapmap's and back: maps, poses, scans, goals and goal states. What any ROS
+//! shares (a map's parts, a sweep) is here for both; the ROS 1 message types' conversions come
+//! with the `ros1` feature.
 
+#[cfg(feature = "ros1")]
 use roslibrust::codegen::integral_types::Time;
-use tapmap_schemas::{InvalidMessage, LaserScan, NavGoal, NavState, OccupancyGrid, Pose2D};
+use tapmap_schemas::{InvalidMessage, LaserScan, OccupancyGrid, Pose2D};
+#[cfg(feature = "ros1")]
+use tapmap_schemas::{NavGoal, NavState};
 
-use crate::{
-    ros1::msgs::{actionlib_msgs, geometry_msgs, move_base_msgs, nav_msgs, sensor_msgs, std_msgs},
-    tf::Transform3,
+#[cfg(feature = "ros1")]
+use crate::ros1::msgs::{
+    actionlib_msgs, geometry_msgs, move_base_msgs, nav_msgs, sensor_msgs, std_msgs,
 };
+use crate::tf::Transform3;
 
 #[derive(Debug, thiserror::Error)]
 pub enum ConvertError {
@@ -28,6 +34,7 @@ pub enum ConvertError {
 
 /// ROS time (seconds and nanoseconds since the epoch) as nanoseconds; times before the epoch
 /// (which ROS does not use) are 0.
+#[cfg(feature = "ros1")]
 pub fn time_to_ns(time: &Time) -> u64 {
     if time.secs < 0 || time.nsecs < 0 {
         return 0;
@@ -35,6 +42,7 @@ pub fn time_to_ns(time: &Time) -> u64 {
     time.secs as u64 * 1_000_000_000 + time.nsecs as u64
 }
 
+#[cfg(feature = "ros1")]
 pub fn ns_to_time(ns: u64) -> Time {
     Time {
         secs: (ns / 1_000_000_000).min(i32::MAX as u64) as i32,
@@ -42,6 +50,7 @@ pub fn ns_to_time(ns: u64) -> Time {
     }
 }
 
+#[cfg(feature = "ros1")]
 pub fn transform_from_pose(pose: &geometry_msgs::Pose) -> Transform3 {
     Transform3 {
         translation: [pose.position.x, pose.position.y, pose.position.z],
@@ -54,6 +63,7 @@ pub fn transform_from_pose(pose: &geometry_msgs::Pose) -> Transform3 {
     }
 }
 
+#[cfg(feature = "ros1")]
 pub fn transform_from_ros(transform: &geometry_msgs::Transform) -> Transform3 {
     Transform3 {
         translation: [
@@ -78,6 +88,7 @@ pub fn pose_from_transform(transform: &Transform3) -> Pose2D {
     )
 }
 
+#[cfg(feature = "ros1")]
 fn ros_pose(pose: &Pose2D) -> geometry_msgs::Pose {
     let half = pose.yaw_rad / 2.0;
     geometry_msgs::Pose {
@@ -143,6 +154,7 @@ pub fn grid_from_parts(map: MapParts, map_frame: &str) -> Result<OccupancyGrid, 
 }
 
 /// GMapping's map (ROS 1) as tapmap's grid.
+#[cfg(feature = "ros1")]
 pub fn grid_from_ros(
     map: nav_msgs::OccupancyGrid,
     map_frame: &str,
@@ -160,6 +172,7 @@ pub fn grid_from_ros(
 }
 
 /// tapmap's grid as a nav_msgs/OccupancyGrid (for tests and for a bridge that publishes maps).
+#[cfg(feature = "ros1")]
 pub fn grid_to_ros(grid: &OccupancyGrid, map_frame: &str) -> nav_msgs::OccupancyGrid {
     nav_msgs::OccupancyGrid {
         header: std_msgs::Header {
@@ -184,6 +197,7 @@ pub fn grid_to_ros(grid: &OccupancyGrid, map_frame: &str) -> nav_msgs::Occupancy
 /// When the laser sits at base_link's origin (turned or not) the beams are only re-labelled.
 /// Otherwise each return is moved into base_link and binned again on the same angular grid,
 /// keeping the nearest return per beam.
+#[cfg(feature = "ros1")]
 pub fn scan_to_base_link(scan: &sensor_msgs::LaserScan, base_from_laser: &Transform3) -> LaserScan {
     sweep_to_base_link(
         &Sweep {
@@ -280,15 +294,18 @@ pub fn sweep_to_base_link(scan: &Sweep<'_>, base_from_laser: &Transform3) -> Las
 
 /// The actionlib goal id tapmap's goal travels under. One per tapmap goal, so a re-send is
 /// recognised by the action server as the same goal (and ignored when it already has it).
+#[cfg(feature = "ros1")]
 pub fn ros_goal_id(goal_id: u64) -> String {
     format!("tapmap-{goal_id}")
 }
 
 /// tapmap's goal id back from an actionlib id; `None` for other clients' goals (RViz's, say).
+#[cfg(feature = "ros1")]
 pub fn tapmap_goal_id(ros_id: &str) -> Option<u64> {
     ros_id.strip_prefix("tapmap-")?.parse().ok()
 }
 
+#[cfg(feature = "ros1")]
 pub fn move_base_goal(
     goal: &NavGoal,
     map_frame: &str,
@@ -318,6 +335,7 @@ pub fn move_base_goal(
     }
 }
 
+#[cfg(feature = "ros1")]
 pub fn cancel_of(goal_id: u64) -> actionlib_msgs::GoalID {
     actionlib_msgs::GoalID {
         stamp: Time::default(),
@@ -327,6 +345,7 @@ pub fn cancel_of(goal_id: u64) -> actionlib_msgs::GoalID {
 
 /// An actionlib status as tapmap's state (PREEMPTING and RECALLING are still active; LOST is
 /// a failure); `None` for a code actionlib does not define.
+#[cfg(feature = "ros1")]
 pub fn nav_state(status: u8) -> Option<NavState> {
     use actionlib_msgs::GoalStatus as S;
     Some(match status {
@@ -340,7 +359,7 @@ pub fn nav_state(status: u8) -> Option<NavState> {
     })
 }
 
-#[cfg(test)]
+#[cfg(all(test, feature = "ros1"))]
 mod tests {
     use super::*;
 

@@ -18,6 +18,7 @@ use std::{
 
 use tapmap_schemas::{NavGoal, NavState, NavStatus};
 
+#[cfg(feature = "ros1")]
 use crate::convert::{nav_state, tapmap_goal_id};
 
 /// What the bridge must do after an event.
@@ -158,6 +159,7 @@ impl GoalTracker {
     }
 
     /// One entry of move_base's status array, or the status carried by a result.
+    #[cfg(feature = "ros1")]
     pub fn observed(
         &mut self,
         ros_goal_id: &str,
@@ -305,7 +307,7 @@ impl GoalTracker {
     }
 }
 
-#[cfg(test)]
+#[cfg(all(test, feature = "ros1"))]
 mod tests {
     use super::*;
     use crate::{convert::ros_goal_id, ros1::msgs::actionlib_msgs::GoalStatus};

@@ -22,6 +22,7 @@
 pub mod convert;
 pub mod goals;
 pub mod pose;
+#[cfg(feature = "ros1")]
 pub mod ros1;
 pub mod ros2;
 pub mod testing;
@@ -32,6 +33,11 @@ use std::time::Duration;
 
 use tapmap_runtime::{CancellationToken, RuntimeError, Session};
 use tapmap_schemas::Keys;
+
+/// What a build without ROS 1 says when asked for it.
+pub const NO_ROS1: &str = "this tapmap is built without ROS 1 (roslibrust, left out of the \
+    default build to keep it quick): rebuild with `--features ros`, or use `--ros-version 2` \
+    for a ROS 2 robot on rmw_zenoh";
 
 /// The service's name: its liveliness token is `alive/ros-bridge`.
 pub const SERVICE: &str = tapmap_schemas::services::ROS_BRIDGE;
@@ -194,7 +200,10 @@ pub async fn run(
 ) -> Result<(), BridgeError> {
     let policy = args.check()?;
     match args.ros_version {
+        #[cfg(feature = "ros1")]
         RosVersion::Ros1 => ros1::run(session, keys, args, policy, shutdown).await,
+        #[cfg(not(feature = "ros1"))]
+        RosVersion::Ros1 => Err(BridgeError::Args(NO_ROS1.into())),
         RosVersion::Ros2 => ros2::run(session, keys, args, policy, shutdown).await,
     }
 }
