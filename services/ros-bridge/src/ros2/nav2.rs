@@ -210,12 +210,6 @@ pub(crate) enum Outcome {
     },
 }
 
-/// The server, as its send_goal token shows it.
-#[derive(Debug, Clone)]
-struct Server {
-    distro: Distro,
-}
-
 /// The bridge's NavigateToPose client.
 pub(crate) struct Nav2 {
     ros: Session,
@@ -225,9 +219,10 @@ pub(crate) struct Nav2 {
     send_goal: Client,
     get_result: Client,
     cancel_goal: Client,
-    /// The server's send_goal tokens now alive, and what the last one said.
+    /// The send_goal tokens of servers the bridge speaks to now alive, and the distribution
+    /// the last one showed.
     server_tokens: HashSet<String>,
-    server: Option<Server>,
+    server: Option<Distro>,
     awaiting_result: HashSet<u64>,
     outcomes_tx: mpsc::UnboundedSender<Outcome>,
 }
@@ -344,7 +339,7 @@ impl Nav2 {
     }
 
     pub(crate) fn server_distro(&self) -> Option<Distro> {
-        self.server.as_ref().map(|s| s.distro)
+        self.server
     }
 
     /// A send_goal token came or went.
@@ -357,21 +352,19 @@ impl Nav2 {
             return ServerChange::None;
         };
         match sample.kind() {
-            SampleKind::Put => {
-                self.server_tokens.insert(key);
-                match Distro::of_hash(&hash) {
-                    Some(distro) => {
-                        let joined = self.server.is_none();
-                        self.server = Some(Server { distro });
-                        if joined {
-                            ServerChange::Joined(distro)
-                        } else {
-                            ServerChange::None
-                        }
+            SampleKind::Put => match Distro::of_hash(&hash) {
+                Some(distro) => {
+                    self.server_tokens.insert(key);
+                    let joined = self.server.is_none();
+                    self.server = Some(distro);
+                    if joined {
+                        ServerChange::Joined(distro)
+                    } else {
+                        ServerChange::None
                     }
-                    None => ServerChange::Unknown(hash),
                 }
-            }
+                None => ServerChange::Unknown(hash),
+            },
             SampleKind::Delete => {
                 self.server_tokens.remove(&key);
                 if self.server_tokens.is_empty() && self.server.take().is_some() {
@@ -387,7 +380,7 @@ impl Nav2 {
     /// The key of the server's service `S`: its own type hash, as the server's distribution
     /// writes it.
     fn key<S: Ros2Service>(&self, service: &str) -> Option<String> {
-        let hash = match self.server.as_ref()?.distro {
+        let hash = match self.server? {
             Distro::Jazzy => S::TYPE_HASH,
             Distro::Humble => HASH_NOT_SUPPORTED,
         };
