@@ -436,6 +436,8 @@ async fn start_bridge_unwaited(endpoint: &str, domain: u32) -> Running {
     let mut args = RosBridgeArgs::for_master("http://127.0.0.1:11311");
     args.ros_version = RosVersion::Ros2;
     args.ros2_domain = domain;
+    // A listed goal that goes unmentioned this long would be given up as lost.
+    args.goal_lost_s = 2.0;
     let shutdown = CancellationToken::new();
     let bridge = tokio::spawn(tapmap_ros_bridge::run(
         session,
@@ -821,7 +823,7 @@ async fn nav2_goals_succeed_fail_and_cancel_and_none_reaches_nav2_twice() {
     let mut robot = StandinRobot::start_with(
         &endpoint,
         domain,
-        &["--nav2", "jazzy", "--drop-first-reply"],
+        &["--nav2", "jazzy", "--drop-first-reply", "--no-feedback"],
     )
     .await;
     let running = start_bridge(&endpoint, domain).await;
@@ -843,8 +845,11 @@ async fn nav2_goals_succeed_fail_and_cancel_and_none_reaches_nav2_twice() {
         aborted.detail
     );
 
+    // A long goal: Nav2 says nothing more about it (no feedback, and its status is sent only on
+    // a change), which must not read as a lost goal while its server is in the graph.
     nav.send(4, 6.0, 0.0).await;
     nav.wait("goal 4 active", |n| n.active.contains(&4)).await;
+    tokio::time::sleep(Duration::from_secs(4)).await;
     nav.cancel(4).await;
     nav.assert_ended(4, NavState::Preempted).await;
 

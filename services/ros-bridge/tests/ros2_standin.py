@@ -24,7 +24,8 @@ Humble's empty result. A goal succeeds 0.3 s after it starts, is rejected when x
 (error 9000, "no valid path") when y < 0, and runs until cancelled when x >= 5. A send_goal for a
 goal id it already has is what crashes rclcpp_action's server: it prints {"duplicate_goal": id}.
 `--drop-first-reply` accepts the first goal but never answers its send_goal;
-`--wrong-first-reply` answers it with another request's sequence number; `--nav2-late`
+`--wrong-first-reply` answers it with another request's sequence number; `--no-feedback` sends
+none (the status topic then says nothing while a goal runs); `--nav2-late`
 starts the server only on "start_nav2"; "restart_nav2" drops the server with its goals (its
 tokens go) and starts a new one.
 
@@ -375,8 +376,12 @@ def parse_attachment(query):
 class Nav2:
     """bt_navigator's NavigateToPose action server, as rmw_zenoh carries it."""
 
-    def __init__(self, session, domain, distro, drop_first_reply, jazzy, body, wrong_first_reply=False):
+    def __init__(
+        self, session, domain, distro, drop_first_reply, jazzy, body, wrong_first_reply=False,
+        feedback=True,
+    ):
         self.session = session
+        self.sends_feedback = feedback
         self.wrong_first_reply = wrong_first_reply
         self.body = body
         self.distro = distro
@@ -613,7 +618,7 @@ class Nav2:
                 elif status == GoalStatus.STATUS_CANCELING:
                     goal["status"] = GoalStatus.STATUS_CANCELED
                     changed = True
-                if goal["status"] == GoalStatus.STATUS_EXECUTING:
+                if goal["status"] == GoalStatus.STATUS_EXECUTING and self.sends_feedback:
                     feedback = T["nav2_msgs/action/NavigateToPose_FeedbackMessage"](
                         goal_id=T["unique_identifier_msgs/msg/UUID"](
                             uuid=np.frombuffer(goal["uuid"], dtype=np.uint8)
@@ -742,6 +747,7 @@ def main():
     parser.add_argument("--nav2-late", action="store_true")
     parser.add_argument("--drop-first-reply", action="store_true")
     parser.add_argument("--wrong-first-reply", action="store_true")
+    parser.add_argument("--no-feedback", action="store_true")
     parser.add_argument("--map-yaml", help="a map_server map: the world the robot drives in")
     parser.add_argument("--start", type=float, nargs=3, metavar=("X", "Y", "YAW"))
     parser.add_argument("--speed", type=float, default=1.0, help="m/s")
@@ -797,7 +803,7 @@ def main():
     def start_nav2():
         return Nav2(
             session, args.domain, args.nav2, args.drop_first_reply, jazzy, body,
-            args.wrong_first_reply,
+            args.wrong_first_reply, not args.no_feedback,
         )
 
     if args.nav2 != "none" and not args.nav2_late:

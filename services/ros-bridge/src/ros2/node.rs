@@ -11,7 +11,7 @@
 //! | `/scan` sensor_msgs/msg/LaserScan, into base_link  | sensor data (best effort, 5)  | `scan` |
 
 use std::{
-    collections::HashMap,
+    collections::{HashMap, HashSet},
     sync::Arc,
     time::{Duration, Instant},
 };
@@ -326,6 +326,9 @@ struct Bridge {
     material_changed: Option<Instant>,
     material_sent: Option<Instant>,
     material_sent_count: u64,
+    /// tapmap's unfinished goals in Nav2's last status array. Nav2 sends its status only when
+    /// a goal changes state, so while its server is in the graph these count as seen.
+    listed: HashSet<u64>,
     /// Endings the status topic told while the goal's get_result, which says why, was still
     /// out: told from the result, or from here if the result does not come.
     endings: HashMap<u64, (NavState, u64)>,
@@ -479,6 +482,7 @@ impl Bridge {
                 self.status
                     .set_state(ServiceState::Degraded, detail.clone())
                     .await;
+                self.listed.clear();
                 let actions = self.goals.abort_open(&detail, wall_clock_ns());
                 self.carry_out(actions).await;
             }
@@ -492,11 +496,15 @@ impl Bridge {
         };
         let now = Instant::now();
         let mut actions = Vec::new();
+        self.listed.clear();
         for status in &array.status_list {
             let Some(goal_id) = nav2::goal_of_uuid(&status.goal_info.goal_id) else {
                 continue;
             };
             let mut state = nav2::nav_state(status.status);
+            if !state.is_some_and(NavState::is_final) {
+                self.listed.insert(goal_id);
+            }
             let stamp_ns = time_to_ns(&status.goal_info.stamp);
             match state {
                 Some(ending) if ending.is_final() && self.nav2.awaits_result(goal_id) => {
@@ -639,7 +647,15 @@ impl Bridge {
     }
 
     async fn on_tick(&mut self) {
-        let actions = self.goals.tick(wall_clock_ns(), Instant::now());
+        let now = Instant::now();
+        if self.nav2.server_distro().is_some() {
+            for goal_id in &self.listed {
+                let _ = self
+                    .goals
+                    .observed_state(*goal_id, None, "", wall_clock_ns(), now);
+            }
+        }
+        let actions = self.goals.tick(wall_clock_ns(), now);
         self.carry_out(actions).await;
         let republish = Duration::from_millis(self.args.map_republish_ms);
         if let Some((grid, at)) = self.last_grid.as_mut() {
@@ -744,6 +760,7 @@ pub(crate) async fn run(
         goals: GoalTracker::new(policy),
         nav2,
         endings: HashMap::new(),
+        listed: HashSet::new(),
         markers_out,
         layer_out,
         material_changed: None,
