@@ -1073,3 +1073,85 @@ fn what_the_bridge_writes_is_what_rclpy_writes() {
         assert_eq!(line["differing"], serde_json::json!([]), "{line}");
     }
 }
+
+/// A router on `endpoint` (the robot's rmw_zenohd), as the test restarts it.
+async fn router_on(endpoint: &str) -> zenoh::Session {
+    let args = tapmap_runtime::CommonArgs {
+        mode: tapmap_runtime::Mode::Router,
+        listen: vec![endpoint.to_string()],
+        connect: vec![],
+        ..tapmap_runtime::CommonArgs::client_of(endpoint, "test")
+    };
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(30);
+    loop {
+        match tapmap_runtime::open_session(&args).await {
+            Ok(session) => return session,
+            // The old router's port may take a moment to be free again.
+            Err(err) if tokio::time::Instant::now() < deadline => {
+                eprintln!("router not up yet: {err}");
+                tokio::time::sleep(Duration::from_millis(200)).await;
+            }
+            Err(err) => panic!("no router on {endpoint}: {err}"),
+        }
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_bridge_is_back_in_the_graph_after_the_robots_router_restarts() {
+    // tapmap's own network, and the robot's rmw_zenohd apart from it.
+    let (_tapmap_router, tapmap_endpoint) = loopback_router().await.expect("tapmap's router");
+    let (rmw_zenohd, rmw_endpoint) = loopback_router().await.expect("the robot's router");
+    let domain = 11;
+    let mut robot = StandinRobot::start(&rmw_endpoint, domain, "slam", 64).await;
+    let keys = Keys::new("ros2restart").expect("keys");
+    let session = loopback_client(&tapmap_endpoint)
+        .await
+        .expect("bridge session");
+    let observer = loopback_client(&tapmap_endpoint).await.expect("observer");
+    let mut args = RosBridgeArgs::for_master("http://127.0.0.1:11311");
+    args.ros_version = RosVersion::Ros2;
+    args.ros2_domain = domain;
+    args.ros2_connect = vec![rmw_endpoint.clone()];
+    let shutdown = CancellationToken::new();
+    let bridge = tokio::spawn(tapmap_ros_bridge::run(
+        session,
+        keys.clone(),
+        args,
+        shutdown.clone(),
+    ));
+    let running = Running {
+        keys,
+        observer,
+        shutdown,
+        bridge,
+    };
+    // slam_toolbox publishes its map once it sees the bridge's subscription token.
+    robot
+        .wait_for("a map", |line| line.get("map_published").is_some())
+        .await;
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(60);
+    while running.counter("maps").await == 0 {
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "no map through the bridge"
+        );
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+
+    // The robot's router restarts: every token goes, and slam_toolbox stops publishing. Both
+    // sides reconnect to the new router; the bridge's node and subscriptions come back, and
+    // with them the map.
+    rmw_zenohd.close().await.expect("router closed");
+    let _new_rmw_zenohd = router_on(&rmw_endpoint).await;
+    let before = running.counter("maps").await;
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(90);
+    while running.counter("maps").await <= before + 1 {
+        assert!(
+            tokio::time::Instant::now() < deadline,
+            "no map after the robot's router restarted (maps: {before})"
+        );
+        tokio::time::sleep(Duration::from_millis(200)).await;
+    }
+    robot.send("quit");
+    running.stop().await;
+}
