@@ -6,7 +6,7 @@
 
 use crate::common;
 
-use std::{path::PathBuf, process::Command, time::Duration};
+use std::{path::PathBuf, time::Duration};
 
 use common::{copy_zenoh_files, login, profile, up_with_env};
 use tapmap_runtime::testing::free_loopback_port;
@@ -20,18 +20,7 @@ async fn the_ros1_profile_plans_drives_and_taps_from_the_ros_map() {
     let ros_logs = dir.join("ros");
     std::fs::create_dir_all(&ros_logs).unwrap();
 
-    // Tapping sounds to replay: one clip per class, as a tap head would record them.
-    let wavs = dir.join("wavs");
-    let synth = Command::new(env!("CARGO_BIN_EXE_tapmap"))
-        .args(["synth", "--per-class", "1", "--out"])
-        .arg(&wavs)
-        .output()
-        .expect("tapmap synth runs");
-    assert!(
-        synth.status.success(),
-        "{}",
-        String::from_utf8_lossy(&synth.stderr)
-    );
+    let tap_head = common::ros::replayed_tap_head(dir);
 
     let map_yaml =
         PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/maps/tb3_world_gmapping.yaml");
@@ -51,18 +40,7 @@ async fn the_ros1_profile_plans_drives_and_taps_from_the_ros_map() {
     )
     .unwrap_or_else(|err| panic!("{err}"));
 
-    let robot_profile = profile(
-        dir,
-        "robot-ros1.toml",
-        &[(
-            "\"--backend\", \"alsa\", \"--solenoid\", \"gpio\", \"--gpio-chip\", \
-             \"/dev/gpiochip0\", \"--gpio-line\", \"17\"",
-            format!(
-                "\"--backend\", \"replay\", \"--replay-dir\", {:?}",
-                wavs.display().to_string()
-            ),
-        )],
-    );
+    let robot_profile = profile(dir, "robot-ros1.toml", &[tap_head]);
     let endpoint = format!("tcp/127.0.0.1:{}", free_loopback_port());
     let ros_logs = ros_logs.to_str().unwrap();
     let _robot = up_with_env(

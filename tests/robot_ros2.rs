@@ -7,7 +7,7 @@
 
 use crate::common;
 
-use std::{path::PathBuf, process::Command, time::Duration};
+use std::{path::PathBuf, time::Duration};
 
 use common::{copy_zenoh_files, login, profile, ros::counter, up_with_env};
 use tapmap_runtime::testing::{free_loopback_port, loopback_router};
@@ -19,17 +19,7 @@ async fn the_ros2_profile_plans_drives_through_nav2_and_taps_from_the_ros2_map()
     let dir = dir.path();
     copy_zenoh_files(dir);
 
-    let wavs = dir.join("wavs");
-    let synth = Command::new(env!("CARGO_BIN_EXE_tapmap"))
-        .args(["synth", "--per-class", "1", "--out"])
-        .arg(&wavs)
-        .output()
-        .expect("tapmap synth runs");
-    assert!(
-        synth.status.success(),
-        "{}",
-        String::from_utf8_lossy(&synth.stderr)
-    );
+    let tap_head = common::ros::replayed_tap_head(dir);
 
     // The robot's rmw_zenohd, and the ROS 2 nodes on it.
     let (_rmw_zenohd, rmw_endpoint) = loopback_router().await.expect("rmw_zenoh's router");
@@ -59,14 +49,7 @@ async fn the_ros2_profile_plans_drives_through_nav2_and_taps_from_the_ros2_map()
         dir,
         "robot-ros2.toml",
         &[
-            (
-                "\"--backend\", \"alsa\", \"--solenoid\", \"gpio\", \"--gpio-chip\", \
-                 \"/dev/gpiochip0\", \"--gpio-line\", \"17\"",
-                format!(
-                    "\"--backend\", \"replay\", \"--replay-dir\", {:?}",
-                    wavs.display().to_string()
-                ),
-            ),
+            tap_head,
             ("\"tcp/127.0.0.1:7447\"", format!("{rmw_endpoint:?}")),
         ],
     );

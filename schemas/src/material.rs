@@ -410,6 +410,18 @@ pub struct FusedSegment {
 }
 
 impl FusedSegment {
+    /// The point `distance_m` along the segment from its start, clamped to its ends.
+    pub fn point_at(&self, distance_m: f64) -> Point2 {
+        let (dx, dy) = (self.end.x_m - self.start.x_m, self.end.y_m - self.start.y_m);
+        let length = dx.hypot(dy);
+        let t = if length > 0.0 {
+            (distance_m / length).clamp(0.0, 1.0)
+        } else {
+            0.0
+        };
+        Point2::new(self.start.x_m + dx * t, self.start.y_m + dy * t)
+    }
+
     /// The material covering most of the segment's length and its confidence, if any tap hit.
     pub fn dominant(&self) -> Option<(Material, f32)> {
         let mut lengths: Vec<(Material, f64)> = Vec::new();

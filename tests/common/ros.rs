@@ -2,12 +2,39 @@
 //! stand-in robot: the ROS map reaches the mapper, the executor taps, and the bridge counts
 //! the goals the navigation reached.
 
-use std::time::Duration;
+use std::{path::Path, process::Command, time::Duration};
 
 use tapmap_runtime::typed;
 use tapmap_schemas::{Keys, MissionProgress, OccupancyGrid, ServiceStatus};
 
 use super::wait_for;
+
+/// The robot profiles' tap head on the sound card and solenoid, as they ship it.
+const HARDWARE_TAP_HEAD: &str = "\"--backend\", \"alsa\", \"--solenoid\", \"gpio\", \
+    \"--gpio-chip\", \"/dev/gpiochip0\", \"--gpio-line\", \"17\"";
+
+/// Tapping sounds to replay in `dir` (one clip per class, as a tap head would record them), and
+/// the robot profile's edit that makes its tap head replay them.
+pub fn replayed_tap_head(dir: &Path) -> (&'static str, String) {
+    let wavs = dir.join("wavs");
+    let synth = Command::new(env!("CARGO_BIN_EXE_tapmap"))
+        .args(["synth", "--per-class", "1", "--out"])
+        .arg(&wavs)
+        .output()
+        .expect("tapmap synth runs");
+    assert!(
+        synth.status.success(),
+        "{}",
+        String::from_utf8_lossy(&synth.stderr)
+    );
+    (
+        HARDWARE_TAP_HEAD,
+        format!(
+            "\"--backend\", \"replay\", \"--replay-dir\", {:?}",
+            wavs.display().to_string()
+        ),
+    )
+}
 
 pub fn counter(status: &ServiceStatus, name: &str) -> u64 {
     status

@@ -207,21 +207,7 @@ pub fn tap_marker(stored: &StoredObservation, stamp_ns: u64) -> SceneUpdate {
 }
 
 fn along(segment: &FusedSegment, distance_m: f64) -> Point3 {
-    let (dx, dy) = (
-        segment.end.x_m - segment.start.x_m,
-        segment.end.y_m - segment.start.y_m,
-    );
-    let length = dx.hypot(dy);
-    let t = if length > 0.0 {
-        (distance_m / length).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    Point3 {
-        x: segment.start.x_m + dx * t,
-        y: segment.start.y_m + dy * t,
-        z: 0.0,
-    }
+    point3(&segment.point_at(distance_m))
 }
 
 /// The fused segments: each one an entity (`segment/<id>`) whose spans are lines in their

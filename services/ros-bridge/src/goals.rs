@@ -16,6 +16,7 @@ use std::{
     time::{Duration, Instant},
 };
 
+use tapmap_runtime::{typed::TypedPublisher, StatusReporter};
 use tapmap_schemas::{NavGoal, NavState, NavStatus};
 
 #[cfg(feature = "ros1")]
@@ -87,6 +88,31 @@ pub struct GoalCounters {
     pub resent: u64,
     pub succeeded: u64,
     pub failed: u64,
+}
+
+impl GoalCounters {
+    /// Puts the counts in the bridge's status (`goals_sent`, `goals_resent`, ...).
+    pub fn report(&self, status: &StatusReporter) {
+        status.set_counter("goals_sent", self.sent);
+        status.set_counter("goals_resent", self.resent);
+        status.set_counter("goals_succeeded", self.succeeded);
+        status.set_counter("goals_failed", self.failed);
+    }
+}
+
+/// Tells tapmap a goal's state, and says in the log how a goal ended.
+pub async fn tell_tapmap(nav_status: &TypedPublisher<NavStatus>, status: &NavStatus) {
+    if status.state.is_final() {
+        tracing::info!(
+            "goal {} {:?} {}",
+            status.goal_id,
+            status.state,
+            status.detail
+        );
+    }
+    if let Err(err) = nav_status.put(status).await {
+        tracing::warn!("nav status {} not published: {err}", status.goal_id);
+    }
 }
 
 #[derive(Debug)]

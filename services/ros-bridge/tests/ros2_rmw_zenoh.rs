@@ -415,8 +415,34 @@ struct Running {
     bridge: tokio::task::JoinHandle<Result<(), tapmap_ros_bridge::BridgeError>>,
 }
 
+/// The bridge on the Zenoh network at `endpoint`, joining the ROS 2 domain there (or on
+/// the robot's own router at `ros2_connect`), once it is alive.
 async fn start_bridge(endpoint: &str, domain: u32) -> Running {
-    let running = start_bridge_unwaited(endpoint, domain).await;
+    start_bridge_with(endpoint, domain, &[]).await
+}
+
+async fn start_bridge_with(endpoint: &str, domain: u32, ros2_connect: &[String]) -> Running {
+    let keys = Keys::new("ros2standin").expect("keys");
+    let session = loopback_client(endpoint).await.expect("bridge session");
+    let mut args = RosBridgeArgs::for_master("http://127.0.0.1:11311");
+    args.ros_version = RosVersion::Ros2;
+    args.ros2_domain = domain;
+    args.ros2_connect = ros2_connect.to_vec();
+    // A listed goal that goes unmentioned this long would be given up as lost.
+    args.goal_lost_s = 2.0;
+    let shutdown = CancellationToken::new();
+    let bridge = tokio::spawn(tapmap_ros_bridge::run(
+        session,
+        keys.clone(),
+        args,
+        shutdown.clone(),
+    ));
+    let running = Running {
+        keys,
+        observer: loopback_client(endpoint).await.expect("observer"),
+        shutdown,
+        bridge,
+    };
     let alive = running.keys.alive(tapmap_ros_bridge::SERVICE).expect("key");
     assert!(
         tapmap_runtime::testing::wait_until_alive(
@@ -428,29 +454,6 @@ async fn start_bridge(endpoint: &str, domain: u32) -> Running {
         "the bridge did not come up"
     );
     running
-}
-
-async fn start_bridge_unwaited(endpoint: &str, domain: u32) -> Running {
-    let keys = Keys::new("ros2standin").expect("keys");
-    let session = loopback_client(endpoint).await.expect("bridge session");
-    let mut args = RosBridgeArgs::for_master("http://127.0.0.1:11311");
-    args.ros_version = RosVersion::Ros2;
-    args.ros2_domain = domain;
-    // A listed goal that goes unmentioned this long would be given up as lost.
-    args.goal_lost_s = 2.0;
-    let shutdown = CancellationToken::new();
-    let bridge = tokio::spawn(tapmap_ros_bridge::run(
-        session,
-        keys.clone(),
-        args,
-        shutdown.clone(),
-    ));
-    Running {
-        keys,
-        observer: loopback_client(endpoint).await.expect("observer"),
-        shutdown,
-        bridge,
-    }
 }
 
 impl Running {
@@ -1103,28 +1106,12 @@ async fn the_bridge_is_back_in_the_graph_after_the_robots_router_restarts() {
     let (rmw_zenohd, rmw_endpoint) = loopback_router().await.expect("the robot's router");
     let domain = 11;
     let mut robot = StandinRobot::start(&rmw_endpoint, domain, "slam", 64).await;
-    let keys = Keys::new("ros2restart").expect("keys");
-    let session = loopback_client(&tapmap_endpoint)
-        .await
-        .expect("bridge session");
-    let observer = loopback_client(&tapmap_endpoint).await.expect("observer");
-    let mut args = RosBridgeArgs::for_master("http://127.0.0.1:11311");
-    args.ros_version = RosVersion::Ros2;
-    args.ros2_domain = domain;
-    args.ros2_connect = vec![rmw_endpoint.clone()];
-    let shutdown = CancellationToken::new();
-    let bridge = tokio::spawn(tapmap_ros_bridge::run(
-        session,
-        keys.clone(),
-        args,
-        shutdown.clone(),
-    ));
-    let running = Running {
-        keys,
-        observer,
-        shutdown,
-        bridge,
-    };
+    let running = start_bridge_with(
+        &tapmap_endpoint,
+        domain,
+        std::slice::from_ref(&rmw_endpoint),
+    )
+    .await;
     // slam_toolbox publishes its map once it sees the bridge's subscription token.
     robot
         .wait_for("a map", |line| line.get("map_published").is_some())

@@ -19,7 +19,7 @@ use tapmap_schemas::{
 use super::msgs::{actionlib_msgs, move_base_msgs, nav_msgs, sensor_msgs, tf2_msgs};
 use crate::{
     convert::{self, time_to_ns},
-    goals::{Action, GoalPolicy, GoalTracker},
+    goals::{tell_tapmap, Action, GoalPolicy, GoalTracker},
     pose::PoseFollower,
     trouble::Trouble,
     BridgeError, RosBridgeArgs, SERVICE,
@@ -348,12 +348,7 @@ impl Bridge {
     async fn carry_out(&mut self, actions: Vec<Action>) {
         // The counts first: whoever hears a goal's end and then asks for the status sees it
         // counted.
-        let counters = self.goals.counters();
-        self.status.set_counter("goals_sent", counters.sent);
-        self.status.set_counter("goals_resent", counters.resent);
-        self.status
-            .set_counter("goals_succeeded", counters.succeeded);
-        self.status.set_counter("goals_failed", counters.failed);
+        self.goals.counters().report(&self.status);
         for action in actions {
             match action {
                 Action::SendGoal { goal, stamp_ns } => {
@@ -368,19 +363,7 @@ impl Bridge {
                         self.trouble.report("cannot publish a cancel", err);
                     }
                 }
-                Action::Report(status) => {
-                    if status.state.is_final() {
-                        tracing::info!(
-                            "goal {} {:?} {}",
-                            status.goal_id,
-                            status.state,
-                            status.detail
-                        );
-                    }
-                    if let Err(err) = self.tapmap.nav_status.put(&status).await {
-                        tracing::warn!("nav status {} not published: {err}", status.goal_id);
-                    }
-                }
+                Action::Report(status) => tell_tapmap(&self.tapmap.nav_status, &status).await,
             }
         }
     }

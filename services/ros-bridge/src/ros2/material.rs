@@ -52,20 +52,12 @@ fn at(point: &Point2, z_m: f64) -> Pose {
     pose
 }
 
+/// A point along a segment, a little above the map so the line shows over the wall.
 fn along(segment: &FusedSegment, distance_m: f64) -> Point {
-    let (dx, dy) = (
-        segment.end.x_m - segment.start.x_m,
-        segment.end.y_m - segment.start.y_m,
-    );
-    let length = dx.hypot(dy);
-    let t = if length > 0.0 {
-        (distance_m / length).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
+    let point = segment.point_at(distance_m);
     Point {
-        x: segment.start.x_m + dx * t,
-        y: segment.start.y_m + dy * t,
+        x: point.x_m,
+        y: point.y_m,
         z: 0.02,
     }
 }

@@ -46,7 +46,7 @@ use super::{
 };
 use crate::{
     convert::{self, MapParts, Sweep},
-    goals::{Action, GoalPolicy, GoalTracker},
+    goals::{tell_tapmap, Action, GoalPolicy, GoalTracker},
     pose::PoseFollower,
     tf::Transform3,
     trouble::Trouble,
@@ -413,12 +413,7 @@ impl Bridge {
     async fn carry_out(&mut self, actions: Vec<Action>) {
         // The counts first: whoever hears a goal's end and then asks for the status sees it
         // counted.
-        let counters = self.goals.counters();
-        self.status.set_counter("goals_sent", counters.sent);
-        self.status.set_counter("goals_resent", counters.resent);
-        self.status
-            .set_counter("goals_succeeded", counters.succeeded);
-        self.status.set_counter("goals_failed", counters.failed);
+        self.goals.counters().report(&self.status);
         for action in actions {
             match action {
                 Action::SendGoal { goal, stamp_ns } => {
@@ -433,19 +428,7 @@ impl Bridge {
                 Action::SendCancel { goal_id } => {
                     self.nav2.cancel(goal_id);
                 }
-                Action::Report(status) => {
-                    if status.state.is_final() {
-                        tracing::info!(
-                            "goal {} {:?} {}",
-                            status.goal_id,
-                            status.state,
-                            status.detail
-                        );
-                    }
-                    if let Err(err) = self.nav_status.put(&status).await {
-                        tracing::warn!("nav status {} not published: {err}", status.goal_id);
-                    }
-                }
+                Action::Report(status) => tell_tapmap(&self.nav_status, &status).await,
             }
         }
     }
