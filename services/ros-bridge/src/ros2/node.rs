@@ -779,8 +779,11 @@ pub(crate) async fn run(
             Ok(sample) = nav2_inputs.statuses.recv_async() => bridge.on_goal_statuses(sample).await,
             Ok(sample) = nav2_inputs.feedback.recv_async() => bridge.on_feedback(sample),
             Some(outcome) = nav2_inputs.outcomes.recv() => bridge.on_outcome(outcome).await,
-            Some(_) = material.next_change() => {
-                bridge.material_changed.get_or_insert_with(Instant::now);
+            // `event` is cancel-safe, `handle` (which may fetch the map) runs to the end here.
+            Some(event) = material.event() => {
+                if material.handle(event).await.is_some() {
+                    bridge.material_changed.get_or_insert_with(Instant::now);
+                }
             }
             _ = tick.tick() => {
                 bridge.on_tick().await;
