@@ -170,6 +170,49 @@ impl Builder {
         output
     }
 
+    /// The front of the varied networks: `input` less a per-row mean, times a per-channel
+    /// `scale`, a padded and strided Conv to `channels`, leaky ReLU and batch norm.
+    fn normalised_conv(
+        &mut self,
+        shape: &[usize; 4],
+        scale: f32,
+        channels: i64,
+        strides: &[i64],
+    ) -> String {
+        let (c_in, rows) = (shape[1] as i64, shape[2] as i64);
+        let mean = self.weights(&[1, 1, rows, 1], 3.0);
+        let x = self.node("Sub", &["input", &mean], vec![]);
+        let scale = self.weights(&[1, c_in, 1, 1], scale);
+        let x = self.node("Mul", &[&x, &scale], vec![]);
+        let w = self.weights(&[channels, c_in, 3, 3], 0.5);
+        let bias = self.weights(&[channels], 0.1);
+        let x = self.node(
+            "Conv",
+            &[&x, &w, &bias],
+            vec![ints("pads", &[1, 0, 2, 1]), ints("strides", strides)],
+        );
+        let x = self.node("LeakyRelu", &[&x], vec![float("alpha", 0.1)]);
+        let gamma = self.weights(&[channels], 1.0);
+        let beta = self.weights(&[channels], 0.5);
+        let bn_mean = self.weights(&[channels], 0.5);
+        // Variances must be positive.
+        let var = self.name("bn_var");
+        self.initializers.push(TensorProto {
+            dims: vec![channels],
+            data_type: FLOAT,
+            name: var.clone(),
+            raw_data: (0..channels)
+                .flat_map(|i| (0.5f32 + i as f32).to_le_bytes())
+                .collect(),
+            ..Default::default()
+        });
+        self.node(
+            "BatchNormalization",
+            &[&x, &gamma, &beta, &bn_mean, &var],
+            vec![float("epsilon", 1e-3)],
+        )
+    }
+
     fn model(self, input: &str, input_shape: &[usize], output: &str) -> Vec<u8> {
         let typed = |name: &str, dims: &[usize]| TypedValue {
             name: name.into(),
@@ -210,36 +253,7 @@ impl Builder {
 fn varied_network(seed: u64) -> (Vec<u8>, Vec<usize>) {
     let mut b = Builder::new(seed);
     let shape = [1usize, 2, 20, 23];
-    let mean = b.weights(&[1, 1, 20, 1], 3.0);
-    let x = b.node("Sub", &["input", &mean], vec![]);
-    let scale = b.weights(&[1, 2, 1, 1], 1.0);
-    let x = b.node("Mul", &[&x, &scale], vec![]);
-    let w1 = b.weights(&[6, 2, 3, 3], 0.5);
-    let b1 = b.weights(&[6], 0.1);
-    let x = b.node(
-        "Conv",
-        &[&x, &w1, &b1],
-        vec![ints("pads", &[1, 0, 2, 1]), ints("strides", &[1, 2])],
-    );
-    let x = b.node("LeakyRelu", &[&x], vec![float("alpha", 0.1)]);
-    let gamma = b.weights(&[6], 1.0);
-    let beta = b.weights(&[6], 0.5);
-    let bn_mean = b.weights(&[6], 0.5);
-    let var: Vec<u8> = (0..6)
-        .flat_map(|i| (0.5f32 + i as f32).to_le_bytes())
-        .collect();
-    b.initializers.push(TensorProto {
-        dims: vec![6],
-        data_type: FLOAT,
-        name: "bn_var".into(),
-        raw_data: var,
-        ..Default::default()
-    });
-    let x = b.node(
-        "BatchNormalization",
-        &[&x, &gamma, &beta, &bn_mean, "bn_var"],
-        vec![float("epsilon", 1e-3)],
-    );
+    let x = b.normalised_conv(&shape, 1.0, 6, &[1, 2]);
     let x = b.node(
         "MaxPool",
         &[&x],
@@ -385,4 +399,69 @@ fn graphs_the_engine_cannot_run_are_refused_naming_the_operator() {
     let (bytes, shape) = paper_network(7);
     let network = Network::from_onnx(&bytes, &shape).unwrap();
     assert!(network.run(&[0.0; 10]).is_err());
+}
+
+/// `metadata_props` alone: appended to a model's bytes, protobuf merges it into the model.
+#[derive(Clone, PartialEq, prost::Message)]
+struct MetadataOnly {
+    #[prost(message, repeated, tag = "14")]
+    metadata_props: Vec<super::onnx::StringStringEntryProto>,
+}
+
+/// A few-KB network on the classifier's input with most of the operators and attributes the
+/// engine takes.
+fn small_classifier_network(seed: u64) -> Vec<u8> {
+    let mut b = Builder::new(seed);
+    let shape = [1usize, 1, 40, 45];
+    let x = b.normalised_conv(&shape, 0.1, 3, &[2, 2]);
+    let x = b.node(
+        "MaxPool",
+        &[&x],
+        vec![ints("kernel_shape", &[3, 2]), ints("strides", &[2, 1])],
+    );
+    let w2 = b.weights(&[4, 3, 2, 2], 0.4);
+    let x = b.node("Conv", &[&x, &w2], vec![ints("dilations", &[2, 1])]);
+    let x = b.node("Relu", &[&x], vec![]);
+    let x = b.node(
+        "AveragePool",
+        &[&x],
+        vec![ints("kernel_shape", &[2, 2]), ints("strides", &[2, 2])],
+    );
+    let x = b.node("GlobalAveragePool", &[&x], vec![]);
+    let x = b.node("Flatten", &[&x], vec![int("axis", 1)]);
+    let wd = b.weights(&[8, 4], 0.3);
+    let bd = b.weights(&[8], 0.2);
+    let x = b.node("Gemm", &[&x, &wd, &bd], vec![int("transB", 1)]);
+    let x = b.node("Softmax", &[&x], vec![int("axis", -1)]);
+    b.model("input", &shape, &x)
+}
+
+/// The `model_file` fuzz target's seeds beside the 230 KB shipped model: small networks on the
+/// classifier's input, with the shipped model's metadata, so that libFuzzer reaches the
+/// engine's compiler and the metadata reader many times faster. They must load and match
+/// tract; `TAPMAP_MODEL_FUZZ_SEEDS=DIR cargo test -p tapmap-model small_` writes them to DIR.
+#[test]
+fn small_classifier_networks_match_tract() {
+    let shipped = include_bytes!("../../../../models/tapmap-default.onnx");
+    let metadata = MetadataOnly::decode(&shipped[..]).unwrap().encode_to_vec();
+    let shape = [1usize, 1, 40, 45];
+    let mut rng = ChaCha8Rng::seed_from_u64(11);
+    for seed in 0..3 {
+        let mut bytes = small_classifier_network(seed);
+        bytes.extend_from_slice(&metadata);
+        assert!(bytes.len() < 8192, "{} bytes", bytes.len());
+        crate::metadata::read_metadata(&bytes, "small.onnx").unwrap();
+        let network = Network::from_onnx(&bytes, &shape).unwrap();
+        let mut session = ort_session(&bytes, &Backend::Tract).unwrap();
+        let input: Vec<f32> = (0..40 * 45)
+            .map(|_| rng.gen_range(-30.0f32..30.0))
+            .collect();
+        let ours = network.run(&input).unwrap();
+        let reference = ort_run(&mut session, &shape, &input).unwrap();
+        assert_close(&ours, &reference, &format!("small network {seed}"));
+        if let Some(dir) = std::env::var_os("TAPMAP_MODEL_FUZZ_SEEDS") {
+            let path = std::path::Path::new(&dir).join(format!("small_network_{seed}.onnx"));
+            std::fs::write(&path, &bytes).unwrap();
+        }
+    }
 }
