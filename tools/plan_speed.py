@@ -22,9 +22,11 @@ it is plain that they did the same work. Paired runs alternate which side goes f
 figure is the median of the per-pair ratios.
 
 **The tour**: `tapmap plan --tour-matrix` on the shared maps (γ 0.5 and 1, and the racecar
-building at γ 0.3 for 1 000+ stops); LKH-3 (the `elkai` package) solves the same matrix as an open path from the
-robot; printed: stops, tapmap's tour time (its `tour` stage: path distances and solving), both
-lengths and their ratio.
+building at γ 0.3 for 1 000+ stops). LKH-3 (the `elkai` package) solves the exact path-distance
+matrix as an open path from the robot; tapmap solves its own (the same exact matrix up to 300
+stops, the hub matrix of `tapmap_planning::distances` beyond), and both tours are measured on the
+exact one. Printed: stops, tapmap's tour time (its `distances` and `tour` stages), both lengths
+and their ratio.
 
 The Python packages are installed from PyPI into a venv the script makes
 (target/plan-speed-venv) the first time.
@@ -324,7 +326,9 @@ def tour_quality(tapmap, runs):
             matrix = Path(folder) / "matrix.json"
             plan = run_tapmap(tapmap, yaml, robot, gamma, matrix)
             data = json.loads(matrix.read_text())
-            d = data["distances_m"]
+            # tapmap solves on its own matrix (through hubs past 300 stops); both tours are
+            # scored on the exact one, which LKH-3 is given.
+            d = data["exact_distances_m"]
             if len(d) < 4:
                 continue
             from compare_tsp import lkh_open_path, open_path_length

@@ -48,8 +48,9 @@ pub struct PlanArgs {
     /// Draw the plan over the map into this PNG.
     #[arg(long)]
     pub png: Option<PathBuf>,
-    /// Write the tour's path-distance matrix (node 0 the robot, then each reachable tap) and the
-    /// tour found on it, as JSON, to compare with another TSP solver.
+    /// Write the tour's path-distance matrix (node 0 the robot, then each reachable tap), the
+    /// exact matrix (past 300 stops the tour is solved on one through hubs) and the tour found,
+    /// as JSON, to compare with another TSP solver.
     #[arg(long)]
     pub tour_matrix: Option<PathBuf>,
 }
@@ -150,7 +151,7 @@ pub fn run(args: &PlanArgs) -> anyhow::Result<()> {
         draw(&grid, &plan, robot, png)?;
     }
     if let Some(path) = &args.tour_matrix {
-        write_tour_matrix(&plan, path)?;
+        write_tour_matrix(&plan, &classified.bridged(), robot, path)?;
     }
     let free_cells = classified
         .classes()
@@ -210,9 +211,14 @@ fn few_walls_hint(segments_m: f64, free_area_m2: f64) -> Option<String> {
     })
 }
 
-/// The tour's matrix and the node order found on it (node 0 the robot, node k the k-th tap
-/// with an approach pose).
-fn write_tour_matrix(plan: &Plan, path: &Path) -> anyhow::Result<()> {
+/// The tour's matrix, the exact one, and the node order found (node 0 the robot, node k the
+/// k-th tap with an approach pose).
+fn write_tour_matrix(
+    plan: &Plan,
+    classified: &ClassifiedGrid,
+    robot: Pose2D,
+    path: &Path,
+) -> anyhow::Result<()> {
     let visitable: Vec<usize> = (0..plan.planning.taps.len())
         .filter(|i| plan.planning.taps[*i].approach.is_some())
         .collect();
@@ -224,8 +230,16 @@ fn write_tour_matrix(plan: &Plan, path: &Path) -> anyhow::Result<()> {
                 .map(|position| position + 1)
         }))
         .collect();
+    let stops: Vec<Point2> = std::iter::once(robot.position())
+        .chain(
+            visitable
+                .iter()
+                .filter_map(|i| plan.planning.taps[*i].approach.map(|a| a.position())),
+        )
+        .collect();
     let value = json!({
         "distances_m": plan.tour_distances_m,
+        "exact_distances_m": tapmap_planning::distances::exact_path_distances(classified, &stops),
         "order": order,
         "tour_length_m": plan.tour_length_m,
     });

@@ -69,40 +69,82 @@ fn snr_db(clean: &[f32], signal: &[f32]) -> f32 {
     10.0 * (power / residual).log10()
 }
 
-#[test]
-fn the_filter_is_the_textbook_update_when_double_talk_detection_is_off() {
-    let params = NlmsParams {
-        filter_len: 16,
-        step_size: 0.1,
-        regularisation: 1e-3,
-        double_talk_ratio: 0.0,
-        power_window: 64,
-    };
-    let source = robot_noise(2000, 3);
-    let rear = convolve(&source, &REAR_PATH);
-    let front = convolve(&source, &FRONT_PATH);
-    let mut filter = Nlms::new(params).unwrap();
-    let ours = filter.process(&front, &rear).unwrap();
-    // y(n) = Σ w_k u(n−k); e(n) = d(n) − y(n); w ← w + μ e(n) u(n) / (ε + u(n)·u(n)).
-    let mut w = vec![0.0f64; 16];
+/// The update equations as written, in f64: y(n) = Σ w_k u(n−k); e(n) = d(n) − y(n);
+/// w ← w + μ e(n) u(n) / (ε + u(n)·u(n)), except while the front's power over the last
+/// `power_window` samples exceeds `double_talk_ratio` times the rear's. The outputs and the
+/// final weights.
+fn textbook(params: NlmsParams, front: &[f32], rear: &[f32]) -> (Vec<f64>, Vec<f64>) {
+    let l = params.filter_len;
+    let mut w = vec![0.0f64; l];
+    let mut out = Vec::new();
     for n in 0..front.len() {
-        let u: Vec<f64> = (0..16)
+        let u: Vec<f64> = (0..l)
             .map(|k| if k <= n { rear[n - k] as f64 } else { 0.0 })
             .collect();
         let y: f64 = w.iter().zip(&u).map(|(w, u)| w * u).sum();
         let e = front[n] as f64 - y;
-        assert!(
-            (ours.samples[n] as f64 - e).abs() < 1e-4,
-            "sample {n}: ours {} direct {e}",
-            ours.samples[n]
-        );
+        out.push(e);
+        let recent = n + 1 - (n + 1).min(params.power_window);
+        let power = |x: &[f32]| {
+            x[recent..=n]
+                .iter()
+                .map(|s| (*s as f64).powi(2))
+                .sum::<f64>()
+        };
+        let ratio = params.double_talk_ratio as f64;
+        if ratio > 0.0 && power(front) > ratio * power(rear).max(f64::MIN_POSITIVE) {
+            continue;
+        }
         let norm: f64 = u.iter().map(|u| u * u).sum();
         for (w, u) in w.iter_mut().zip(&u) {
-            *w += 0.1 * e * u / (1e-3 + norm);
+            *w += params.step_size as f64 * e * u / (params.regularisation as f64 + norm);
         }
     }
-    for (ours, direct) in filter.weights().iter().zip(&w) {
-        assert!((*ours as f64 - direct).abs() < 1e-3, "{ours} vs {direct}");
+    (out, w)
+}
+
+#[test]
+fn the_filter_is_the_textbook_update() {
+    // Filter lengths on and off the vector width, odd and even clips (the filter runs two
+    // samples at a time), a one-sample clip, and double talk on and off.
+    for (filter_len, len, double_talk_ratio, tap_at) in [
+        (16, 2000, 0.0, None),
+        (13, 1999, 0.0, None),
+        (64, 777, 0.0, None),
+        (5, 1, 0.0, None),
+        (24, 1500, 4.0, Some(600)),
+        (7, 1201, 4.0, Some(300)),
+    ] {
+        let params = NlmsParams {
+            filter_len,
+            step_size: 0.1,
+            regularisation: 1e-3,
+            double_talk_ratio,
+            power_window: 64,
+        };
+        let source = robot_noise(len, 3 + filter_len as u64);
+        let rear = convolve(&source, &REAR_PATH);
+        let mut front = convolve(&source, &FRONT_PATH);
+        if let Some(onset) = tap_at {
+            for (f, t) in front.iter_mut().zip(tap(len, onset, 1.0)) {
+                *f += t;
+            }
+        }
+        let mut filter = Nlms::new(params).unwrap();
+        let ours = filter.process(&front, &rear).unwrap();
+        let (direct, weights) = textbook(params, &front, &rear);
+        if tap_at.is_some() {
+            assert!(ours.double_talk_samples > 0, "the tap pauses adaptation");
+        }
+        for (n, (ours, direct)) in ours.samples.iter().zip(&direct).enumerate() {
+            assert!(
+                (*ours as f64 - direct).abs() < 1e-4,
+                "L {filter_len}, {len} samples, sample {n}: ours {ours} direct {direct}"
+            );
+        }
+        for (ours, direct) in filter.weights().iter().zip(&weights) {
+            assert!((*ours as f64 - direct).abs() < 1e-3, "{ours} vs {direct}");
+        }
     }
 }
 

@@ -75,7 +75,11 @@ impl RobotFit {
             self.passable(clearance, false)
                 || start.is_some_and(|start| {
                     let (x, y) = grid.coords(index);
-                    grid.centre(x as f64, y as f64).distance_to(&start) < self.near_m
+                    let centre = grid.centre(x as f64, y as f64);
+                    // The box test first spares the square root for all but a few cells.
+                    (centre.x_m - start.x_m).abs() < self.near_m
+                        && (centre.y_m - start.y_m).abs() < self.near_m
+                        && centre.distance_to(&start) < self.near_m
                         && self.passable(clearance, true)
                 })
         })
@@ -83,7 +87,13 @@ impl RobotFit {
 }
 
 /// For every cell, the distance (m) to the nearest cell where `solid` holds, capped at
-/// `cap_m` (cells farther than that get `cap_m`). Runs a two-pass chamfer transform.
+/// `cap_m` (cells farther than that get `cap_m`). Runs a two-pass chamfer transform (steps 1
+/// and √2 cells).
+///
+/// Each pass takes a row in two steps: from the row before it (independent per cell, so the
+/// compiler vectorises it), then along the row (a running minimum). That is the same
+/// arithmetic as the textbook single loop, bit for bit. The first pass also reads `solid`, and
+/// the second also scales to metres, so the grid is swept twice, not four times.
 pub fn solid_distance(
     width: u32,
     height: u32,
@@ -93,59 +103,195 @@ pub fn solid_distance(
 ) -> Vec<f64> {
     let (w, h) = (width as usize, height as usize);
     let big = cap_m / resolution_m;
-    let mut d: Vec<f64> = (0..w * h)
-        .map(|i| if solid(i) { 0.0 } else { big })
-        .collect();
-    let diag = std::f64::consts::SQRT_2;
+    let mut d = vec![0.0f64; w * h];
     if w == 0 {
         return d;
     }
-    // Forward: from the left and the row below; row slices keep the loops free of bounds checks.
+    // Forward: from the row below, then from the left.
     for y in 0..h {
         let (done, rest) = d.split_at_mut(y * w);
         let row = &mut rest[..w];
-        let below = (y > 0).then(|| &done[(y - 1) * w..]);
-        for x in 0..w {
-            let mut best = row[x];
-            if x > 0 {
-                best = best.min(row[x - 1] + 1.0);
-            }
-            if let Some(below) = below {
-                best = best.min(below[x] + 1.0);
-                if x > 0 {
-                    best = best.min(below[x - 1] + diag);
-                }
-                if x + 1 < w {
-                    best = best.min(below[x + 1] + diag);
-                }
-            }
-            row[x] = best;
+        for (x, cell) in row.iter_mut().enumerate() {
+            *cell = if solid(y * w + x) { 0.0 } else { big };
         }
+        if y > 0 {
+            from_row(row, &done[(y - 1) * w..]);
+        }
+        running_min(row);
     }
-    // Backward: from the right and the row above.
+    // Backward: from the row above (its values before scaling), then from the right; then to
+    // metres.
+    let mut above = vec![0.0f64; w];
+    let mut current = vec![0.0f64; w];
     for y in (0..h).rev() {
-        let (row_part, done) = d.split_at_mut((y + 1) * w);
-        let row = &mut row_part[y * w..];
-        let above = (y + 1 < h).then(|| &done[..w]);
-        for x in (0..w).rev() {
-            let mut best = row[x];
-            if x + 1 < w {
-                best = best.min(row[x + 1] + 1.0);
-            }
-            if let Some(above) = above {
-                best = best.min(above[x] + 1.0);
-                if x + 1 < w {
-                    best = best.min(above[x + 1] + diag);
-                }
-                if x > 0 {
-                    best = best.min(above[x - 1] + diag);
-                }
-            }
-            row[x] = best;
+        let row = &mut d[y * w..(y + 1) * w];
+        current.copy_from_slice(row);
+        if y + 1 < h {
+            from_row(&mut current, &above);
         }
-    }
-    for cells in &mut d {
-        *cells = (*cells * resolution_m).min(cap_m);
+        current.reverse();
+        running_min(&mut current);
+        current.reverse();
+        for (out, cells) in row.iter_mut().zip(&current) {
+            *out = smaller(*cells * resolution_m, cap_m);
+        }
+        std::mem::swap(&mut above, &mut current);
     }
     d
+}
+
+/// `row[x] = min(row[x], row[x - 1] + 1)` from left to right.
+///
+/// The running minimum is one long chain of dependent steps. It is run on four quarters of the
+/// row at once (four independent chains), each as if nothing came before it; then what each
+/// quarter's left neighbour carries in is merged, `min(own, carried + 1 + 1 …)`. That equals
+/// the single chain exactly, because rounding is monotonic (`fl(min(a, b) + 1) = min(fl(a + 1),
+/// fl(b + 1))`). The carry stops where it no longer wins: from there on it never does again
+/// (the row's own values grow by at most 1 a cell, the carry by exactly 1), which with capped
+/// values is a few cells in.
+fn running_min(row: &mut [f64]) {
+    const CHAINS: usize = 4;
+    let w = row.len();
+    let quarter = w / CHAINS;
+    if quarter < 64 {
+        for x in 1..w {
+            row[x] = smaller(row[x], row[x - 1] + 1.0);
+        }
+        return;
+    }
+    // Quarters 0..3 are `quarter` long; the last also takes the remainder.
+    {
+        let (a, rest) = row.split_at_mut(quarter);
+        let (b, rest) = rest.split_at_mut(quarter);
+        let (c, d) = rest.split_at_mut(quarter);
+        for x in 1..quarter {
+            a[x] = smaller(a[x], a[x - 1] + 1.0);
+            b[x] = smaller(b[x], b[x - 1] + 1.0);
+            c[x] = smaller(c[x], c[x - 1] + 1.0);
+            d[x] = smaller(d[x], d[x - 1] + 1.0);
+        }
+        for x in quarter.max(1)..d.len() {
+            d[x] = smaller(d[x], d[x - 1] + 1.0);
+        }
+    }
+    for start in (1..CHAINS).map(|k| k * quarter) {
+        let mut carried = row[start - 1];
+        for cell in &mut row[start..] {
+            carried += 1.0;
+            if carried >= *cell {
+                break;
+            }
+            *cell = carried;
+        }
+    }
+}
+
+/// `row[x] = min(row[x], next[x] + 1, next[x ± 1] + √2)`: a chamfer step from a neighbouring
+/// row.
+fn from_row(row: &mut [f64], next: &[f64]) {
+    let diag = std::f64::consts::SQRT_2;
+    let w = row.len();
+    if w == 1 {
+        row[0] = smaller(row[0], next[0] + 1.0);
+        return;
+    }
+    row[0] = smaller(smaller(row[0], next[0] + 1.0), next[1] + diag);
+    for (cell, three) in row[1..w - 1].iter_mut().zip(next.windows(3)) {
+        let straight = three[1] + 1.0;
+        let diagonal = smaller(three[0] + diag, three[2] + diag);
+        *cell = smaller(*cell, smaller(straight, diagonal));
+    }
+    row[w - 1] = smaller(smaller(row[w - 1], next[w - 1] + 1.0), next[w - 2] + diag);
+}
+
+/// The smaller of two distances (never NaN here); a plain comparison, which vectorises.
+#[inline(always)]
+fn smaller(a: f64, b: f64) -> f64 {
+    if b < a {
+        b
+    } else {
+        a
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The textbook two-pass chamfer transform, one loop per pass.
+    fn textbook(w: usize, h: usize, res: f64, solid: &[bool], cap_m: f64) -> Vec<f64> {
+        let big = cap_m / res;
+        let diag = std::f64::consts::SQRT_2;
+        let mut d: Vec<f64> = solid.iter().map(|s| if *s { 0.0 } else { big }).collect();
+        for y in 0..h {
+            for x in 0..w {
+                let mut best = d[y * w + x];
+                if x > 0 {
+                    best = best.min(d[y * w + x - 1] + 1.0);
+                }
+                if y > 0 {
+                    best = best.min(d[(y - 1) * w + x] + 1.0);
+                    if x > 0 {
+                        best = best.min(d[(y - 1) * w + x - 1] + diag);
+                    }
+                    if x + 1 < w {
+                        best = best.min(d[(y - 1) * w + x + 1] + diag);
+                    }
+                }
+                d[y * w + x] = best;
+            }
+        }
+        for y in (0..h).rev() {
+            for x in (0..w).rev() {
+                let mut best = d[y * w + x];
+                if x + 1 < w {
+                    best = best.min(d[y * w + x + 1] + 1.0);
+                }
+                if y + 1 < h {
+                    best = best.min(d[(y + 1) * w + x] + 1.0);
+                    if x + 1 < w {
+                        best = best.min(d[(y + 1) * w + x + 1] + diag);
+                    }
+                    if x > 0 {
+                        best = best.min(d[(y + 1) * w + x - 1] + diag);
+                    }
+                }
+                d[y * w + x] = best;
+            }
+        }
+        d.iter().map(|c| (c * res).min(cap_m)).collect()
+    }
+
+    #[test]
+    fn the_transform_equals_the_textbook_one_bit_for_bit() {
+        let mut seed = 0x2545_F491_4F6C_DD1Du64;
+        let mut random = move |bound: u64| {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            seed % bound
+        };
+        for case in 0..80 {
+            // Narrow grids, and wide ones whose rows are run in quarters.
+            let (w, h) = if case % 2 == 0 {
+                (1 + random(40) as usize, 1 + random(40) as usize)
+            } else {
+                (200 + random(600) as usize, 1 + random(12) as usize)
+            };
+            // From empty to dense: the cap and the edges both matter.
+            let density = random(100);
+            let solid: Vec<bool> = (0..w * h).map(|_| random(100) < density / 4).collect();
+            let res = [0.05, 0.1, 0.025][case % 3];
+            let cap_m = [0.45, 0.2, 3.0][case % 3];
+            let ours = solid_distance(w as u32, h as u32, res, |i| solid[i], cap_m);
+            let reference = textbook(w, h, res, &solid, cap_m);
+            for (i, (a, b)) in ours.iter().zip(&reference).enumerate() {
+                assert_eq!(
+                    a.to_bits(),
+                    b.to_bits(),
+                    "{w}x{h}, cell {i}: {a} against {b}"
+                );
+            }
+        }
+    }
 }

@@ -14,6 +14,7 @@
 
 pub mod boundary;
 pub mod corners;
+pub mod distances;
 pub mod fit;
 pub mod frontiers;
 pub mod grid;
@@ -204,7 +205,7 @@ pub fn plan(
     );
     // On the classified grid: its coarse cells (a block is blocked when any cell is) would
     // close the narrow passages of the fit grid; the distances only order the stops.
-    let distances = tour::path_distances(&classified, &stops);
+    let distances = distances::path_distances(&classified, &stops);
     planning
         .timings_ms
         .push(("distances", clock.elapsed().as_secs_f64() * 1e3));

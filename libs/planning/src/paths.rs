@@ -1,19 +1,16 @@
-//! Path distances through free space: Dijkstra (with Dial's bucket queue) on the 8-connected
-//! free cells, with buffers kept between searches (a tour runs one search per stop) and a
-//! search that stops as soon as the cells it was asked about are settled.
+//! Path distances through free space: Dijkstra on the 8-connected free cells (with two FIFO
+//! queues for its priority queue, see [`DistanceField::search`]), with buffers kept between searches (a tour runs one search per stop), a search
+//! that stops as soon as the cells it was asked about are settled, and one that stops at a
+//! radius.
 
 use crate::grid::{CellClass, ClassifiedGrid};
 
-/// Step costs: straight 70, diagonal 99 (99 / 70 = 1.41429, √2 within 0.005 %). Small integer
-/// costs let the queue be a ring of buckets (Dial's algorithm): every push and pop is O(1).
+/// Step costs: straight 70, diagonal 99 (99 / 70 = 1.41429, √2 within 0.005 %), integers so
+/// that costs compare exactly.
 const STRAIGHT: u32 = 70;
 const DIAGONAL: u32 = 99;
-/// A ring of buckets wider than the largest step, a power of two so that a bit mask of the
-/// non-empty ones skips the (many) empty costs in one instruction.
-const BUCKETS: usize = 128;
 const BLOCKED: u32 = 0;
 const UNREACHED: u32 = u32::MAX;
-const _: () = assert!(BUCKETS > DIAGONAL as usize && BUCKETS == u128::BITS as usize);
 
 /// One search's result and the buffers for the next. Cells the last search did not reach read
 /// as unreachable. Internally the grid has a one-cell frame of blocked cells, so a neighbour is
@@ -27,13 +24,16 @@ pub struct DistanceField {
     /// comparison: nothing improves on `BLOCKED`, anything improves on `UNREACHED`.
     cost: Vec<u32>,
     touched: Vec<u32>,
-    /// Bucket `c % BUCKETS` holds the cells pushed with cost `c` (costs in flight never span
-    /// more than one step, so the ring never mixes two costs in one bucket).
-    buckets: Vec<Vec<u32>>,
+    /// The cells reached by a straight step and by a diagonal one, as (cost, framed cell) in
+    /// the order pushed, which is also the order of cost.
+    straight_queue: Vec<(u32, u32)>,
+    diagonal_queue: Vec<(u32, u32)>,
     /// Per framed cell: the number of the search for which it is a target (a stamp, so no
     /// clearing between searches).
     target_of: Vec<u32>,
     search_number: u32,
+    /// The last search settled every cell up to this cost (`u32::MAX`: no radius).
+    limit: u32,
     resolution_m: f64,
 }
 
@@ -62,9 +62,11 @@ impl DistanceField {
             padded_width,
             cost,
             touched: Vec::new(),
-            buckets: vec![Vec::new(); BUCKETS],
+            straight_queue: Vec::new(),
+            diagonal_queue: Vec::new(),
             target_of: Vec::new(),
             search_number: 0,
+            limit: u32::MAX,
             resolution_m: grid.resolution_m,
         }
     }
@@ -83,12 +85,25 @@ impl DistanceField {
     /// Searches from `start` through free cells until every cell of `targets` (grid indices)
     /// is settled or nothing is left to reach; an empty `targets` searches everything.
     pub fn search(&mut self, grid: &ClassifiedGrid, start: (i32, i32), targets: &[usize]) {
+        self.run(grid, start, targets, u32::MAX);
+    }
+
+    /// Searches from `start` through free cells out to a path length of `radius_m`: afterwards
+    /// [`Self::metres`] answers for the cells within it and reads the rest as unreached.
+    pub fn search_within(&mut self, grid: &ClassifiedGrid, start: (i32, i32), radius_m: f64) {
+        // A hair over, so that a radius of whole steps keeps its last cells despite rounding.
+        let limit =
+            (radius_m / self.resolution_m * STRAIGHT as f64 + 1e-6).clamp(0.0, u32::MAX as f64);
+        self.run(grid, start, &[], limit as u32);
+    }
+
+    fn run(&mut self, grid: &ClassifiedGrid, start: (i32, i32), targets: &[usize], limit: u32) {
+        self.limit = limit;
         for index in self.touched.drain(..) {
             self.cost[index as usize] = UNREACHED;
         }
-        for bucket in &mut self.buckets {
-            bucket.clear();
-        }
+        self.straight_queue.clear();
+        self.diagonal_queue.clear();
         if grid.class(start.0, start.1) != CellClass::Free {
             return;
         }
@@ -123,35 +138,41 @@ impl DistanceField {
         let number = self.search_number;
         let cost_of = &mut self.cost;
         let touched = &mut self.touched;
-        let buckets = &mut self.buckets;
+        let (straight_queue, diagonal_queue) = (&mut self.straight_queue, &mut self.diagonal_queue);
         let target_of = &self.target_of;
         cost_of[start_index as usize] = 1;
         touched.push(start_index);
-        buckets[0].push(start_index);
-        // Bit b: bucket b may hold entries.
-        let mut nonempty: u128 = 1;
+        straight_queue.push((0, start_index));
         let row = self.padded_width;
-        let steps = [
-            (1, STRAIGHT),
-            (row - 1, DIAGONAL),
-            (row, STRAIGHT),
-            (row + 1, DIAGONAL),
-        ];
-        let mut cost = 0u32;
+        // With two step costs, cells are settled in order of cost, so each queue is pushed in
+        // order of cost too: the cheapest entry is the cheaper of the two queues' heads. Every
+        // push and pop is O(1) (no heap, no buckets to scan).
+        let (mut straight_head, mut diagonal_head) = (0usize, 0usize);
         loop {
-            let slot = cost as usize & (BUCKETS - 1);
-            let Some(index) = buckets[slot].pop() else {
-                nonempty &= !(1u128 << slot);
-                if nonempty == 0 {
-                    return;
+            let (cost, index) = match (
+                straight_queue.get(straight_head),
+                diagonal_queue.get(diagonal_head),
+            ) {
+                (Some(&straight), Some(&diagonal)) if straight.0 <= diagonal.0 => {
+                    straight_head += 1;
+                    straight
                 }
-                // On to the next cost that has entries (costs in flight span less than the ring).
-                cost += nonempty.rotate_right(slot as u32).trailing_zeros();
-                continue;
+                (_, Some(&diagonal)) => {
+                    diagonal_head += 1;
+                    diagonal
+                }
+                (Some(&straight), None) => {
+                    straight_head += 1;
+                    straight
+                }
+                (None, None) => return,
             };
             let index = index as usize;
             if cost + 1 > cost_of[index] {
                 continue; // a stale entry: the cell was settled cheaper
+            }
+            if cost > limit {
+                return; // every cell within the radius is settled
             }
             if !searching_all && target_of[index] == number {
                 targets_left -= 1;
@@ -160,36 +181,70 @@ impl DistanceField {
                 }
             }
             // The frame keeps index ± row ± 1 inside the arrays for every interior cell.
-            for (offset, step) in steps {
-                for next in [index + offset, index - offset] {
-                    let candidate = cost + step;
+            for (neighbours, step, queue) in [
+                (
+                    [index + 1, index - 1, index + row, index - row],
+                    STRAIGHT,
+                    &mut *straight_queue,
+                ),
+                (
+                    [
+                        index + row + 1,
+                        index + row - 1,
+                        index - row + 1,
+                        index - row - 1,
+                    ],
+                    DIAGONAL,
+                    &mut *diagonal_queue,
+                ),
+            ] {
+                let candidate = cost + step;
+                for next in neighbours {
                     let known = cost_of[next];
                     if candidate + 1 < known {
                         if known == UNREACHED {
                             touched.push(next as u32);
                         }
                         cost_of[next] = candidate + 1;
-                        let slot = candidate as usize & (BUCKETS - 1);
-                        buckets[slot].push(next as u32);
-                        nonempty |= 1u128 << slot;
+                        queue.push((candidate, next as u32));
                     }
                 }
             }
         }
     }
 
+    /// The cells the last search reached (grid indices) with their path distances (metres), in
+    /// no particular order. (With targets, only the targets' distances are final.)
+    pub fn reached_cells(&self) -> impl Iterator<Item = (usize, f64)> + '_ {
+        self.touched.iter().filter_map(|&framed| {
+            let framed = framed as usize;
+            let stored = self.cost[framed];
+            (stored != UNREACHED && stored - 1 <= self.limit).then(|| {
+                let (x, y) = (
+                    framed % self.padded_width - 1,
+                    framed / self.padded_width - 1,
+                );
+                (
+                    y * self.width + x,
+                    (stored - 1) as f64 / STRAIGHT as f64 * self.resolution_m,
+                )
+            })
+        })
+    }
+
     /// Whether the last search reached cell `index` (a grid index).
     pub fn reached(&self, index: usize) -> bool {
         self.cost
             .get(self.padded(index))
-            .is_some_and(|c| *c != BLOCKED && *c != UNREACHED)
+            .is_some_and(|c| *c != BLOCKED && *c != UNREACHED && *c - 1 <= self.limit)
     }
 
     /// Path distance (metres) from the last search's start to cell `index`, if it was reached.
-    /// (With targets, only the targets' distances are final.)
+    /// (With targets, only the targets' distances are final; with a radius, only those within
+    /// it count as reached.)
     pub fn metres(&self, index: usize) -> Option<f64> {
         let stored = *self.cost.get(self.padded(index))?;
-        (stored != BLOCKED && stored != UNREACHED)
+        self.reached(index)
             .then(|| (stored - 1) as f64 / STRAIGHT as f64 * self.resolution_m)
     }
 }
@@ -198,6 +253,96 @@ impl DistanceField {
 mod tests {
     use super::*;
     use crate::boundary::tests::draw;
+
+    /// Dijkstra with a binary heap on the same steps and costs: the reference.
+    fn reference(grid: &ClassifiedGrid, start: (i32, i32)) -> Vec<Option<u32>> {
+        use std::{cmp::Reverse, collections::BinaryHeap};
+        let (w, h) = (grid.width as i32, grid.height as i32);
+        let mut best = vec![None; (w * h) as usize];
+        let mut heap = BinaryHeap::from([Reverse((0u32, start))]);
+        while let Some(Reverse((cost, (x, y)))) = heap.pop() {
+            let index = grid.index(x, y);
+            if best[index].is_some() {
+                continue;
+            }
+            best[index] = Some(cost);
+            for (dx, dy) in [
+                (-1, -1),
+                (-1, 0),
+                (-1, 1),
+                (0, -1),
+                (0, 1),
+                (1, -1),
+                (1, 0),
+                (1, 1),
+            ] {
+                let (nx, ny) = (x + dx, y + dy);
+                if grid.class(nx, ny) == CellClass::Free && best[grid.index(nx, ny)].is_none() {
+                    let step = if dx != 0 && dy != 0 {
+                        DIAGONAL
+                    } else {
+                        STRAIGHT
+                    };
+                    heap.push(Reverse((cost + step, (nx, ny))));
+                }
+            }
+        }
+        best
+    }
+
+    #[test]
+    fn searches_match_a_binary_heap_dijkstra_and_radii_cut_exactly() {
+        let mut seed = 0x9E37_79B9_7F4A_7C15u64;
+        let mut random = move |bound: u64| {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            seed % bound
+        };
+        for _ in 0..30 {
+            let (w, h) = (5 + random(60) as usize, 5 + random(60) as usize);
+            let density = random(45);
+            let rows: Vec<String> = (0..h)
+                .map(|_| {
+                    (0..w)
+                        .map(|_| if random(100) < density { '#' } else { '.' })
+                        .collect()
+                })
+                .collect();
+            let rows: Vec<&str> = rows.iter().map(String::as_str).collect();
+            let grid = draw(&rows);
+            let free: Vec<usize> = (0..w * h)
+                .filter(|i| grid.classes()[*i] == CellClass::Free)
+                .collect();
+            let Some(&start) = free.get(random(free.len().max(1) as u64) as usize) else {
+                continue;
+            };
+            let start = grid.coords(start);
+            let expected = reference(&grid, start);
+            let mut field = DistanceField::new(&grid);
+            field.search(&grid, start, &[]);
+            let metres = |cost: u32| cost as f64 / STRAIGHT as f64 * grid.resolution_m;
+            for (i, cost) in expected.iter().enumerate() {
+                assert_eq!(field.metres(i), cost.map(metres), "cell {i}");
+            }
+            // Out to a radius: the cells within it, exactly, and nothing beyond.
+            let radius_m = random(30) as f64 * grid.resolution_m;
+            field.search_within(&grid, start, radius_m);
+            let mut within: Vec<(usize, f64)> = field.reached_cells().collect();
+            within.sort_by_key(|(i, _)| *i);
+            let expected_within: Vec<(usize, f64)> = expected
+                .iter()
+                .enumerate()
+                .filter_map(|(i, cost)| Some((i, metres((*cost)?))))
+                .filter(|(_, m)| *m <= radius_m + 1e-9)
+                .collect();
+            assert_eq!(within, expected_within);
+            for (i, cost) in expected.iter().enumerate() {
+                let inside = cost.is_some_and(|c| metres(c) <= radius_m + 1e-9);
+                assert_eq!(field.reached(i), inside, "cell {i} at radius {radius_m}");
+            }
+        }
+    }
 
     #[test]
     fn distances_go_around_walls_and_stop_at_targets() {

@@ -1,120 +1,9 @@
 //! The order of the taps: an open tour from the robot through every approach pose, by path
-//! length through free space (not straight lines through walls).
+//! length through free space (not straight lines through walls; [`crate::distances`]).
 //!
-//! Distances come from Dijkstra on a coarsened grid (cells of about 0.2 m: one that holds any
-//! occupied cell is blocked), one search per stop that ends when the later stops are settled;
-//! the tour is built nearest-neighbour first, then improved by 2-opt and Or-opt moves until
-//! neither finds a shorter one. `tools/compare_tsp.py` compares it with LKH-3.
-
-use tapmap_schemas::Point2;
-
-use crate::{
-    grid::{CellClass, ClassifiedGrid},
-    paths::DistanceField,
-};
-
-/// Coarse cells of about this size (metres) for path distances.
-pub const COARSE_CELL_M: f64 = 0.2;
-
-/// The symmetric matrix of path distances between `stops` (metres). Pairs no path joins get the
-/// straight-line distance times `UNREACHABLE_PENALTY`, so a tour still exists. The searches run
-/// on every core.
-pub fn path_distances(grid: &ClassifiedGrid, stops: &[Point2]) -> Vec<Vec<f64>> {
-    // A coarse cell is blocked if any of its cells is occupied.
-    let coarse = grid.coarsened_by_max((COARSE_CELL_M / grid.resolution_m).round().max(1.0) as u32);
-    let cells: Vec<Option<(i32, i32)>> = stops.iter().map(|p| nearest_free(&coarse, *p)).collect();
-    let n = stops.len();
-    // Row i holds the distances from stop i to the stops after it (the matrix is symmetric).
-    // Early rows search the most, so rows are dealt out to the threads in turn.
-    let threads = std::thread::available_parallelism()
-        .map_or(1, |count| count.get())
-        .min(n.div_ceil(16))
-        .max(1);
-    let (coarse, cells) = (&coarse, &cells);
-    let rows: Vec<(usize, Vec<f64>)> = std::thread::scope(|scope| {
-        let workers: Vec<_> = (0..threads)
-            .map(|first| {
-                scope.spawn(move || {
-                    let mut field = DistanceField::new(coarse);
-                    (first..n)
-                        .step_by(threads)
-                        .map(|i| (i, row_after(coarse, &mut field, stops, cells, i)))
-                        .collect::<Vec<_>>()
-                })
-            })
-            .collect();
-        workers
-            .into_iter()
-            .flat_map(|worker| {
-                worker
-                    .join()
-                    .unwrap_or_else(|panic| std::panic::resume_unwind(panic))
-            })
-            .collect()
-    });
-    let mut matrix = vec![vec![0.0; n]; n];
-    for (i, row) in rows {
-        for (k, d) in row.into_iter().enumerate() {
-            let j = i + 1 + k;
-            matrix[i][j] = d;
-            matrix[j][i] = d;
-        }
-    }
-    matrix
-}
-
-/// Distances from stop `i` to stops `i + 1..`, by one search that stops once they are settled.
-fn row_after(
-    coarse: &ClassifiedGrid,
-    field: &mut DistanceField,
-    stops: &[Point2],
-    cells: &[Option<(i32, i32)>],
-    i: usize,
-) -> Vec<f64> {
-    const UNREACHABLE_PENALTY: f64 = 10.0;
-    let targets: Vec<usize> = cells[i + 1..]
-        .iter()
-        .flatten()
-        .map(|(x, y)| coarse.index(*x, *y))
-        .collect();
-    let start = match cells[i] {
-        Some(start) if !targets.is_empty() => Some(start),
-        _ => None,
-    };
-    if let Some(start) = start {
-        field.search(coarse, start, &targets);
-    }
-    (i + 1..stops.len())
-        .map(|j| {
-            let straight = stops[i].distance_to(&stops[j]);
-            let through = start
-                .and(cells[j])
-                .and_then(|(x, y)| field.metres(coarse.index(x, y)));
-            match through {
-                // Coarse distances run between cell centres; never shorter than straight.
-                Some(through) => through.max(straight),
-                None => straight * UNREACHABLE_PENALTY,
-            }
-        })
-        .collect()
-}
-
-/// The free coarse cell holding `point`, or the nearest free one within two cells.
-fn nearest_free(grid: &ClassifiedGrid, point: Point2) -> Option<(i32, i32)> {
-    let (x, y) = grid.cell_of(point)?;
-    let mut best: Option<((i32, i32), i32)> = None;
-    for dy in -2..=2 {
-        for dx in -2..=2 {
-            if grid.class(x + dx, y + dy) == CellClass::Free {
-                let d = dx * dx + dy * dy;
-                if best.is_none_or(|(_, bd)| d < bd) {
-                    best = Some(((x + dx, y + dy), d));
-                }
-            }
-        }
-    }
-    best.map(|(cell, _)| cell)
-}
+//! The tour is built nearest-neighbour first, then improved by 2-opt and Or-opt moves until
+//! neither finds a shorter one, then by an iterated local search. `tools/plan_speed.py
+//! --tour-only` compares it with LKH-3.
 
 /// Length of the open path `order` (node indices) under `distances`.
 pub fn length(distances: &[Vec<f64>], order: &[usize]) -> f64 {
@@ -131,13 +20,16 @@ const NEIGHBOURS: usize = 10;
 const KICKS_PER_STOP: usize = 4;
 const MIN_KICKS: usize = 2000;
 
-/// Cut points of a kick lie within this many positions of each other.
+/// Cut points of a local kick lie within this many positions of each other.
 const KICK_SPAN: usize = 30;
+
+/// Up to this many stops every kick cuts anywhere.
+const ALL_KICKS_GLOBAL_UP_TO: usize = 300;
 
 /// An open tour over nodes 0..n starting at node 0 (the robot): nearest neighbour, then 2-opt
 /// and Or-opt on neighbour lists with don't-look bits to a local optimum, then an iterated local
-/// search (local double-bridge kicks, each repaired by the same local search around its cuts and
-/// kept only when the path got shorter). Deterministic. Returns the node order, starting with 0.
+/// search (double-bridge kicks, some with a side reversed, each repaired by the same local
+/// search around its cuts and kept only when the path got shorter). Deterministic. Returns the node order, starting with 0.
 pub fn solve(distances: &[Vec<f64>]) -> Vec<usize> {
     let n = distances.len();
     if n <= 2 {
@@ -162,12 +54,16 @@ pub fn solve(distances: &[Vec<f64>]) -> Vec<usize> {
         (seed % bound.max(1) as u64) as usize
     };
     let kicks = (KICKS_PER_STOP * n).max(MIN_KICKS);
+    // On short paths every kick cuts anywhere; on long ones every fourth, since repairing a
+    // kick that cuts anywhere costs the local search more the longer the path.
+    let global_every = if n <= ALL_KICKS_GLOBAL_UP_TO { 1 } else { 4 };
     let span = KICK_SPAN.min((n - 1) / 3).max(1);
     for kick in 0..kicks {
-        // Double bridge on positions 1..n: A B C D -> A C B D. Most kicks keep B and C short
-        // (a local change the local search repairs around); every fourth one cuts anywhere, for
-        // the changes of order no short move reaches (a cluster of stops visited elsewhere).
-        let (a, b, c) = if kick % 4 == 3 {
+        // Double bridge on positions 1..n: A B C D -> A C B D, B and C now and then reversed.
+        // Kicks that cut anywhere make the changes of order no short move reaches (a cluster of
+        // stops visited elsewhere, two wings visited in the other order); on long paths most
+        // kicks keep B and C short, a local change the local search repairs around.
+        let (a, b, c) = if kick % global_every == global_every - 1 {
             let mut cuts = [1 + random(n - 1), 1 + random(n - 1), 1 + random(n)];
             cuts.sort_unstable();
             (cuts[0], cuts[1], cuts[2])
@@ -179,7 +75,7 @@ pub fn solve(distances: &[Vec<f64>]) -> Vec<usize> {
         if a >= b || b >= c || c > n {
             continue;
         }
-        path.double_bridge(a, b, c);
+        path.double_bridge(a, b, c, kick % 3 == 1, kick % 5 == 2);
         let middle = a + c - b;
         for position in [a - 1, a, middle - 1, middle, c - 1, c] {
             if let Some(&node) = path.order.get(position) {
@@ -372,16 +268,35 @@ impl<'a> Path<'a> {
         }
     }
 
-    /// A → C B → D on the positions `[a, b)` and `[b, c)`.
-    fn double_bridge(&mut self, a: usize, b: usize, c: usize) {
+    /// A B C D → A C B D on the positions `[a, b)` (B) and `[b, c)` (C), with B and C each
+    /// reversed or not (the double bridge, and the 3-opt reconnections that reverse).
+    fn double_bridge(&mut self, a: usize, b: usize, c: usize, reverse_b: bool, reverse_c: bool) {
+        let ends = |first: usize, last: usize, reversed: bool| {
+            if reversed {
+                (last, first)
+            } else {
+                (first, last)
+            }
+        };
         let (before_a, first_b, last_b) = (self.order[a - 1], self.order[a], self.order[b - 1]);
         let (first_c, last_c, after) = (self.order[b], self.order[c - 1], self.at(c));
-        self.length_m +=
-            self.d[before_a][first_c] + self.d[last_c][first_b] + self.cost(last_b, after)
-                - self.d[before_a][first_b]
-                - self.d[last_b][first_c]
-                - self.cost(last_c, after);
+        let (new_first_b, new_last_b) = ends(first_b, last_b, reverse_b);
+        let (new_first_c, new_last_c) = ends(first_c, last_c, reverse_c);
+        self.length_m += self.d[before_a][new_first_c]
+            + self.d[new_last_c][new_first_b]
+            + self.cost(new_last_b, after)
+            - self.d[before_a][first_b]
+            - self.d[last_b][first_c]
+            - self.cost(last_c, after);
         self.order[a..c].rotate_left(b - a);
+        // Now C is at [a, a + (c - b)) and B after it.
+        let middle = a + c - b;
+        if reverse_c {
+            self.order[a..middle].reverse();
+        }
+        if reverse_b {
+            self.order[middle..c].reverse();
+        }
         self.renumber(a, c - 1);
     }
 
@@ -504,6 +419,7 @@ impl<'a> Path<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use tapmap_schemas::Point2;
 
     /// The optimal open tour from node 0 (Held-Karp), for checking the heuristic.
     fn optimal(d: &[Vec<f64>]) -> f64 {
