@@ -1,7 +1,9 @@
-//! Path distances through free space: Dijkstra on the 8-connected free cells (with two FIFO
-//! queues for its priority queue, see [`DistanceField::search`]), with buffers kept between searches (a tour runs one search per stop), a search
-//! that stops as soon as the cells it was asked about are settled, and one that stops at a
-//! radius.
+//! Path distances through free space: Dijkstra on the 8-connected free cells (its priority
+//! queue two FIFO queues, one per step cost), with buffers kept between searches (a tour runs
+//! one search per stop), a search that stops as soon as the cells it was asked about are
+//! settled, and one that stops at a radius.
+
+use std::collections::VecDeque;
 
 use crate::grid::{CellClass, ClassifiedGrid};
 
@@ -25,9 +27,10 @@ pub struct DistanceField {
     cost: Vec<u32>,
     touched: Vec<u32>,
     /// The cells reached by a straight step and by a diagonal one, as (cost, framed cell) in
-    /// the order pushed, which is also the order of cost.
-    straight_queue: Vec<(u32, u32)>,
-    diagonal_queue: Vec<(u32, u32)>,
+    /// the order pushed, which is also the order of cost. Rings, so that they hold only the
+    /// search's front.
+    straight_queue: VecDeque<(u32, u32)>,
+    diagonal_queue: VecDeque<(u32, u32)>,
     /// Per framed cell: the number of the search for which it is a target (a stamp, so no
     /// clearing between searches).
     target_of: Vec<u32>,
@@ -62,8 +65,8 @@ impl DistanceField {
             padded_width,
             cost,
             touched: Vec::new(),
-            straight_queue: Vec::new(),
-            diagonal_queue: Vec::new(),
+            straight_queue: VecDeque::new(),
+            diagonal_queue: VecDeque::new(),
             target_of: Vec::new(),
             search_number: 0,
             limit: u32::MAX,
@@ -142,30 +145,25 @@ impl DistanceField {
         let target_of = &self.target_of;
         cost_of[start_index as usize] = 1;
         touched.push(start_index);
-        straight_queue.push((0, start_index));
+        straight_queue.push_back((0, start_index));
         let row = self.padded_width;
         // With two step costs, cells are settled in order of cost, so each queue is pushed in
         // order of cost too: the cheapest entry is the cheaper of the two queues' heads. Every
         // push and pop is O(1) (no heap, no buckets to scan).
-        let (mut straight_head, mut diagonal_head) = (0usize, 0usize);
         loop {
-            let (cost, index) = match (
-                straight_queue.get(straight_head),
-                diagonal_queue.get(diagonal_head),
-            ) {
-                (Some(&straight), Some(&diagonal)) if straight.0 <= diagonal.0 => {
-                    straight_head += 1;
-                    straight
-                }
-                (_, Some(&diagonal)) => {
-                    diagonal_head += 1;
-                    diagonal
-                }
-                (Some(&straight), None) => {
-                    straight_head += 1;
-                    straight
-                }
+            let from_straight = match (straight_queue.front(), diagonal_queue.front()) {
+                (Some(straight), Some(diagonal)) => straight.0 <= diagonal.0,
+                (Some(_), None) => true,
+                (None, Some(_)) => false,
                 (None, None) => return,
+            };
+            let next = if from_straight {
+                straight_queue.pop_front()
+            } else {
+                diagonal_queue.pop_front()
+            };
+            let Some((cost, index)) = next else {
+                return;
             };
             let index = index as usize;
             if cost + 1 > cost_of[index] {
@@ -206,7 +204,7 @@ impl DistanceField {
                             touched.push(next as u32);
                         }
                         cost_of[next] = candidate + 1;
-                        queue.push((candidate, next as u32));
+                        queue.push_back((candidate, next as u32));
                     }
                 }
             }
