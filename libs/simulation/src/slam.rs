@@ -139,13 +139,12 @@ impl OccupancyMapper {
             self.height,
             Pose2D::new(self.origin.x_m, self.origin.y_m, 0.0),
         );
-        for (i, value) in cells.into_iter().enumerate() {
-            if value != -1 {
-                grid.set_cell(
-                    (i % self.width as usize) as u32,
-                    (i / self.width as usize) as u32,
-                    value,
-                );
+        // Row by row: no division per cell (this runs on the whole map at every leg of a drive).
+        for (y, row) in cells.chunks_exact(self.width.max(1) as usize).enumerate() {
+            for (x, value) in row.iter().enumerate() {
+                if *value != -1 {
+                    grid.set_cell(x as u32, y as u32, *value);
+                }
             }
         }
         grid
