@@ -439,7 +439,8 @@ fn small_classifier_network(seed: u64) -> Vec<u8> {
 /// The `model_file` fuzz target's seeds beside the 230 KB shipped model: small networks on the
 /// classifier's input, with the shipped model's metadata, so that libFuzzer reaches the
 /// engine's compiler and the metadata reader many times faster. They must load and match
-/// tract; `TAPMAP_MODEL_FUZZ_SEEDS=DIR cargo test -p tapmap-model small_` writes them to DIR.
+/// tract; `TAPMAP_MODEL_FUZZ_SEEDS=DIR cargo test -p tapmap-model --features tract small_`
+/// writes them to DIR.
 #[test]
 fn small_classifier_networks_match_tract() {
     let shipped = include_bytes!("../../../../models/tapmap-default.onnx");
