@@ -75,6 +75,11 @@ impl<'a> Stops<'a> {
         }
     }
 
+    /// Makes one core's search buffers.
+    fn buffers(&self) -> impl Fn() -> DistanceField + Sync + '_ {
+        || DistanceField::new(&self.coarse)
+    }
+
     fn cell_index(&self, stop: usize) -> Option<usize> {
         self.cells[stop].map(|(x, y)| self.coarse.index(x, y))
     }
@@ -101,7 +106,7 @@ impl<'a> Stops<'a> {
                     .collect::<Vec<_>>()
             })
             .collect();
-        let rows = on_every_core(&self.coarse, n, |field, i| match self.cells[i] {
+        let rows = on_every_core(n, self.buffers(), |field, i| match self.cells[i] {
             Some(start) if !later[i].is_empty() => {
                 field.search(&self.coarse, start, &later[i]);
                 self.row(field)
@@ -131,7 +136,7 @@ impl<'a> Stops<'a> {
             }
         }
         // Each stop's neighbourhood: (stop, exact distance) for the stops within NEAR_M.
-        let near: Vec<Vec<(usize, f64)>> = on_every_core(&self.coarse, n, |field, i| {
+        let near: Vec<Vec<(usize, f64)>> = on_every_core(n, self.buffers(), |field, i| {
             let Some(start) = self.cells[i] else {
                 return Vec::new();
             };
@@ -164,27 +169,31 @@ impl<'a> Stops<'a> {
         }
         // Each hub's distances to every stop (a search that ends when all are settled).
         let all_cells: Vec<usize> = (0..n).filter_map(|j| self.cell_index(j)).collect();
-        let hub_rows = on_every_core(&self.coarse, hubs.len(), |field, k| {
+        let hub_rows = on_every_core(hubs.len(), self.buffers(), |field, k| {
             if let Some(start) = self.cells[hubs[k]] {
                 field.search(&self.coarse, start, &all_cells);
             }
             self.row(field)
         });
         // Row i: through each hub near i, then the exact distances near it.
-        let rows: Vec<Vec<f64>> = on_every_core(&self.coarse, n, |_, i| {
-            let mut row = vec![f64::INFINITY; n];
-            for &(h, to_hub) in &near[i] {
-                if let Some(k) = hub_number[h] {
-                    for (best, from_hub) in row.iter_mut().zip(&hub_rows[k]) {
-                        *best = best.min(to_hub + from_hub);
+        let rows: Vec<Vec<f64>> = on_every_core(
+            n,
+            || (),
+            |_, i| {
+                let mut row = vec![f64::INFINITY; n];
+                for &(h, to_hub) in &near[i] {
+                    if let Some(k) = hub_number[h] {
+                        for (best, from_hub) in row.iter_mut().zip(&hub_rows[k]) {
+                            *best = best.min(to_hub + from_hub);
+                        }
                     }
                 }
-            }
-            for &(j, d) in &near[i] {
-                row[j] = d;
-            }
-            row
-        });
+                for &(j, d) in &near[i] {
+                    row[j] = d;
+                }
+                row
+            },
+        );
         self.finish(rows)
     }
 
@@ -222,26 +231,27 @@ impl<'a> Stops<'a> {
     }
 }
 
-/// `work(field, k)` for k in 0..count on every core, each with its own search buffers; the
-/// results in order. Items are dealt out in turn (early ones tend to be the larger).
-fn on_every_core<T: Send>(
-    coarse: &ClassifiedGrid,
+/// `work(state, k)` for k in 0..count on every core, each core with its own `state()` (search
+/// buffers, where the work searches); the results in order. Items are dealt out in turn (early
+/// ones tend to be the larger).
+fn on_every_core<S, T: Send>(
     count: usize,
-    work: impl Fn(&mut DistanceField, usize) -> T + Sync,
+    state: impl Fn() -> S + Sync,
+    work: impl Fn(&mut S, usize) -> T + Sync,
 ) -> Vec<T> {
     let threads = std::thread::available_parallelism()
         .map_or(1, |cores| cores.get())
         .min(count.div_ceil(16))
         .max(1);
-    let work = &work;
+    let (state, work) = (&state, &work);
     let mut done: Vec<(usize, T)> = std::thread::scope(|scope| {
         let workers: Vec<_> = (0..threads)
             .map(|first| {
                 scope.spawn(move || {
-                    let mut field = DistanceField::new(coarse);
+                    let mut own = state();
                     (first..count)
                         .step_by(threads)
-                        .map(|k| (k, work(&mut field, k)))
+                        .map(|k| (k, work(&mut own, k)))
                         .collect::<Vec<_>>()
                 })
             })
