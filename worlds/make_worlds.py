@@ -210,7 +210,75 @@ def small():
     return w
 
 
+def campus(cols=15, blocks=5, seed=1):
+    """A large floor for scaling runs, not shipped: `blocks` double-loaded corridors, each with
+    `cols` rooms above and below, joined by corridors at both ends and in the middle. Every room
+    has a doorway (1.6 m) onto its corridor, walls of a material drawn per room, and one to three pieces
+    of furniture drawn from the palette. `--campus COLS BLOCKS --seed S --out DIR` draws one."""
+    import random
+
+    rng = random.Random(seed)
+    room_w, room_h, corridor, door = 5.0, 4.0, 2.2, 1.6
+    block_h = 2 * room_h + corridor
+    x0, y0 = 0.5, 0.5
+    side = 2.4  # the corridors at both ends
+    x1 = x0 + 2 * side + cols * room_w
+    y1 = y0 + blocks * block_h
+    w = World(f"campus-{cols}x{blocks}-s{seed}", x1 + 0.5, y1 + 0.5, (x0 + side / 2, y0 + room_h + corridor / 2, 0.0),
+              f"Scaling floor: {blocks} corridors of {2 * cols} rooms, furniture drawn with seed {seed}")
+    w.room(x0, y0, x1, y1, "concrete")
+    walls = ["wall", "wall", "concrete", "wood", "glass"]
+    furniture = ["metal", "wood", "plastic", "cardboard", "metal", "wood"]
+    middle = cols // 2
+    for b in range(blocks):
+        by = y0 + b * block_h
+        cy0, cy1 = by + room_h, by + room_h + corridor
+        for row, (ry0, ry1, door_y) in enumerate([(by, cy0, cy0), (cy1, by + block_h, cy1)]):
+            for c in range(cols):
+                if c == middle:
+                    continue  # the middle corridor runs through this column
+                rx0 = x0 + side + c * room_w
+                rx1 = rx0 + room_w
+                material = rng.choice(walls)
+                # Side walls (shared with the neighbour: drawn once per room, west side).
+                w.rect(rx0 - T / 2, ry0, rx0 + T / 2, ry1, material)
+                w.rect(rx1 - T / 2, ry0, rx1 + T / 2, ry1, rng.choice(walls))
+                # The wall onto the corridor, with a doorway at a drawn place.
+                dx = rng.uniform(rx0 + 0.5, rx1 - 0.5 - door)
+                wy0 = door_y - T / 2
+                w.rect(rx0, wy0, dx, wy0 + T, material)
+                w.rect(dx + door, wy0, rx1, wy0 + T, material)
+                # The back wall between this row and the next block's (blocks share it).
+                back = ry0 if row == 0 else ry1
+                w.rect(rx0, back - T / 2, rx1, back + T / 2, material)
+                for k in range(rng.randint(1, 3)):
+                    name = f"b{b}r{row}c{c}-{k}"
+                    mat = rng.choice(furniture)
+                    fw, fh = rng.uniform(0.4, 1.4), rng.uniform(0.4, 0.9)
+                    far = ry0 + 0.2 if row == 0 else ry1 - 0.2 - fh
+                    fx = rng.uniform(rx0 + 0.3, rx1 - 0.3 - fw)
+                    if rng.random() < 0.3:
+                        w.disc(fx + fw / 2, far + fh / 2, min(fw, fh) / 2, mat, name, round(rng.uniform(0.7, 1.3), 2))
+                    else:
+                        w.rect(fx, far, fx + fw, far + fh, mat, name, round(rng.uniform(0.7, 1.3), 2))
+    return w
+
+
 if __name__ == "__main__":
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--campus", nargs=2, type=int, metavar=("COLS", "BLOCKS"),
+                        help="draw only a scaling floor of BLOCKS corridors with 2 x COLS rooms each")
+    parser.add_argument("--seed", type=int, default=1, help="the campus's furniture and materials")
+    parser.add_argument("--out", help="the campus's folder (default: worlds/)")
+    options = parser.parse_args()
+    if options.campus:
+        world = campus(options.campus[0], options.campus[1], options.seed)
+        os.makedirs(options.out or ".", exist_ok=True)
+        world.save(options.out or os.path.dirname(os.path.abspath(__file__)))
+        print(f"{world.name}: {world.w} x {world.h} px, {len(world.objects)} objects")
+        raise SystemExit(0)
     folder = os.path.dirname(os.path.abspath(__file__))
     for make in (hallway, gateway, office, warehouse, small):
         world = make()

@@ -67,6 +67,10 @@ pub struct MissionArgs {
     /// Give up after this long (wall clock), seconds.
     #[arg(long, default_value_t = 1800)]
     pub timeout_s: u64,
+    /// Give up after this many plan rounds (the executor's `--max-rounds`; a floor of hundreds
+    /// of rooms needs more than the default).
+    #[arg(long, default_value_t = 400)]
+    pub max_rounds: u32,
     /// Print report.json to stdout at the end.
     #[arg(long)]
     pub json: bool,
@@ -235,6 +239,8 @@ pub fn mission_profile(
                 args.strategy.name().into(),
                 "--min-gap-m".into(),
                 s(&args.min_gap_m),
+                "--max-rounds".into(),
+                s(&args.max_rounds),
                 "--state".into(),
                 path(&out.join("executor.json")),
             ],

@@ -18,6 +18,7 @@ pub mod distances;
 pub mod fit;
 pub mod frontiers;
 pub mod grid;
+pub mod near;
 pub mod paths;
 pub mod segments;
 pub mod taps;

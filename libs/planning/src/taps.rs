@@ -4,6 +4,7 @@ use tapmap_schemas::{Point2, Pose2D};
 
 use crate::{
     grid::{CellClass, ClassifiedGrid, NEIGHBOURS_8},
+    near::NearPoints,
     paths::DistanceField,
     segments::Segment,
 };
@@ -89,15 +90,33 @@ pub fn anchors(
     tolerance_m: f64,
 ) -> Vec<Vec<f64>> {
     let mut anchors = vec![Vec::new(); segments.len()];
+    // Every boundary cell, in segment and path order, bucketed: a tap is compared with the
+    // cells near it only, in that same order (so ties go as they would over all of them).
+    let cells: Vec<(usize, Point2, f64)> = segments
+        .iter()
+        .enumerate()
+        .flat_map(|(s, segment)| {
+            segment
+                .path
+                .iter()
+                .zip(&segment.along_m)
+                .map(move |(cell, along)| {
+                    let (x, y) = grid.coords(*cell);
+                    (s, grid.centre(x as f64, y as f64), *along)
+                })
+        })
+        .collect();
+    let near = NearPoints::new(cells.iter().map(|(_, p, _)| *p), tolerance_m);
+    let mut candidates = Vec::new();
     for point in tapped {
+        candidates.clear();
+        candidates.extend(near.around(*point, tolerance_m));
+        candidates.sort_unstable();
         let mut best: Option<(f64, usize, f64)> = None;
-        for (s, segment) in segments.iter().enumerate() {
-            for (cell, along) in segment.path.iter().zip(&segment.along_m) {
-                let (x, y) = grid.coords(*cell);
-                let d = grid.centre(x as f64, y as f64).distance_to(point);
-                if d <= tolerance_m && best.is_none_or(|b| d < b.0) {
-                    best = Some((d, s, *along));
-                }
+        for &(s, centre, along) in candidates.iter().map(|i| &cells[*i]) {
+            let d = centre.distance_to(point);
+            if d <= tolerance_m && best.is_none_or(|b| d < b.0) {
+                best = Some((d, s, along));
             }
         }
         if let Some((_, s, along)) = best {
@@ -126,6 +145,8 @@ pub fn place(
         tapped,
         ANCHOR_TOLERANCE_M.max(grid.resolution_m * 2.0),
     );
+    let covered_m = COVERED_FRACTION * params.gamma_m;
+    let near_tapped = NearPoints::new(tapped.iter().copied(), covered_m);
     let mut taps = Vec::new();
     for (segment, anchors) in segments.iter().zip(&anchors) {
         for along in extension_offsets(segment.length_m, params.gamma_m, anchors) {
@@ -141,9 +162,9 @@ pub fn place(
             // A tap already made nearby covers this point, whatever segment it was planned on:
             // as the map grows, the same boundary is cut into segments differently, and a
             // piece that holds no anchor of its own would otherwise be tapped again.
-            if tapped
-                .iter()
-                .any(|t| t.distance_to(&surface) < COVERED_FRACTION * params.gamma_m)
+            if near_tapped
+                .around(surface, covered_m)
+                .any(|t| tapped[t].distance_to(&surface) < covered_m)
             {
                 continue;
             }

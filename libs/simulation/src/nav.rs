@@ -7,7 +7,7 @@ use pathfinding::directed::astar::astar;
 use tapmap_planning::fit::RobotFit;
 use tapmap_schemas::{OccupancyGrid, Point2};
 
-use crate::{raster::traverse, world::solid_distance};
+use crate::{raster::traverse, slam::CellRect, world::solid_distance};
 
 /// Occupancy at or above this is an obstacle, at or below `FREE_MAX` free (never `== 0`).
 const OCCUPIED_MIN: i8 = 65;
@@ -18,6 +18,7 @@ const FREE_MAX: i8 = 25;
 pub type PathParams = RobotFit;
 
 /// The map prepared for planning: free cells and their clearance from obstacles.
+#[derive(Debug, Clone, PartialEq)]
 pub struct NavMap {
     width: i64,
     height: i64,
@@ -32,35 +33,90 @@ const FREE: u8 = 0;
 const UNKNOWN: u8 = 1;
 const BLOCKED: u8 = 2;
 
+/// How far clearance is measured, metres: beyond it every cell is as clear as any (the robot's
+/// radius and the near-goal allowance are well under it).
+const CLEARANCE_CAP_M: f64 = 1.0;
+
+fn class_of(cell: i8) -> u8 {
+    if (0..=FREE_MAX).contains(&cell) {
+        FREE
+    } else if cell >= OCCUPIED_MIN {
+        BLOCKED
+    } else {
+        UNKNOWN
+    }
+}
+
 impl NavMap {
     pub fn new(grid: &OccupancyGrid) -> Self {
         let cells: Vec<i8> = grid.cells_i8().collect();
-        let class = cells
-            .iter()
-            .map(|c| {
-                if (0..=FREE_MAX).contains(c) {
-                    FREE
-                } else if *c >= OCCUPIED_MIN {
-                    BLOCKED
-                } else {
-                    UNKNOWN
-                }
-            })
-            .collect();
-        let clearance_m = solid_distance(
+        Self::from_cells(
             grid.width,
             grid.height,
             grid.resolution_m as f64,
+            grid.origin.position(),
+            &cells,
+        )
+    }
+
+    /// The map of `cells` (row by row, `width` x `height`, occupancy −1 or 0–100).
+    pub fn from_cells(width: u32, height: u32, res: f64, origin: Point2, cells: &[i8]) -> Self {
+        let class = cells.iter().map(|c| class_of(*c)).collect();
+        let clearance_m = solid_distance(
+            width,
+            height,
+            res,
             |i| cells[i] >= OCCUPIED_MIN,
-            1.0,
+            CLEARANCE_CAP_M,
         );
         Self {
-            width: grid.width as i64,
-            height: grid.height as i64,
-            res: grid.resolution_m as f64,
-            origin: grid.origin.position(),
+            width: width as i64,
+            height: height as i64,
+            res,
+            origin,
             class,
             clearance_m,
+        }
+    }
+
+    /// Takes in `cells` where they changed: only inside `changed`, whose clearance (and that
+    /// of cells within the clearance's reach of it) is measured again on a window around it.
+    /// The result is the same, bit for bit, as [`from_cells`](Self::from_cells) on the new
+    /// cells: a cell's capped clearance depends only on cells within the cap, and the chamfer
+    /// transform's shortest paths stay in the box between a cell and its nearest obstacle.
+    pub fn update(&mut self, cells: &[i8], changed: CellRect) {
+        let (width, height) = (self.width as u32, self.height as u32);
+        if cells.len() != self.class.len() || changed.x_max >= width || changed.y_max >= height {
+            *self = Self::from_cells(width, height, self.res, self.origin, cells);
+            return;
+        }
+        let w = width as usize;
+        for y in changed.y_min..=changed.y_max {
+            let row = y as usize * w;
+            for x in changed.x_min as usize..=changed.x_max as usize {
+                self.class[row + x] = class_of(cells[row + x]);
+            }
+        }
+        let reach = (CLEARANCE_CAP_M / self.res).ceil() as u32 + 1;
+        let affected = changed.grown(reach, width, height);
+        let window = affected.grown(reach, width, height);
+        let (ww, wx, wy) = (
+            window.width() as usize,
+            window.x_min as usize,
+            window.y_min as usize,
+        );
+        let clearance = solid_distance(
+            window.width(),
+            window.height(),
+            self.res,
+            |i| cells[(wy + i / ww) * w + wx + i % ww] >= OCCUPIED_MIN,
+            CLEARANCE_CAP_M,
+        );
+        for y in affected.y_min as usize..=affected.y_max as usize {
+            let from = (y - wy) * ww + affected.x_min as usize - wx;
+            let to = y * w + affected.x_min as usize;
+            let n = affected.width() as usize;
+            self.clearance_m[to..to + n].copy_from_slice(&clearance[from..from + n]);
         }
     }
 
@@ -280,5 +336,58 @@ mod tests {
             .plan(Point2::new(-1.0, 0.5), Point2::new(5.0, 0.5), 0.05, &params)
             .unwrap_err();
         assert!(err.contains("outside"), "{err}");
+    }
+
+    #[test]
+    fn a_map_brought_up_to_date_where_it_changed_equals_one_built_afresh() {
+        // Random maps, then random patches of change (walls appear, cells clear, unknown
+        // turns free), near the edges too; after each, the updated map must equal a new one
+        // bit for bit (clearances included).
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = move |n: u32| {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state % n as u64) as u32
+        };
+        // Walls one cell in `sparse`: sparse maps have cells a metre and more from any wall.
+        for (w, h, res, sparse) in [
+            (90u32, 70u32, 0.05, 10u32),
+            (160, 45, 0.05, 400),
+            (64, 64, 0.1, 50),
+            (33, 120, 0.025, 2000),
+            (120, 120, 0.05, 3000),
+        ] {
+            let mut cells: Vec<i8> = (0..w * h)
+                .map(|_| match next(sparse) {
+                    0 => 100,
+                    1..=3 => -1,
+                    _ => 0,
+                })
+                .collect();
+            let mut map = NavMap::from_cells(w, h, res, Point2::new(-1.0, 2.0), &cells);
+            for _ in 0..40 {
+                let (x0, y0) = (next(w), next(h));
+                let (x1, y1) = ((x0 + next(12)).min(w - 1), (y0 + next(12)).min(h - 1));
+                let mut changed = None::<CellRect>;
+                for y in y0..=y1 {
+                    for x in x0..=x1 {
+                        if next(3) == 0 {
+                            cells[(y * w + x) as usize] = [100, 0, 0, -1, 50][next(5) as usize];
+                            changed =
+                                Some(changed.map_or(CellRect::cell(x, y), |r| r.including(x, y)));
+                        }
+                    }
+                }
+                if let Some(changed) = changed {
+                    map.update(&cells, changed);
+                }
+                let fresh = NavMap::from_cells(w, h, res, Point2::new(-1.0, 2.0), &cells);
+                assert!(
+                    map == fresh,
+                    "{w} x {h}: the updated map differs after a change in {changed:?}"
+                );
+            }
+        }
     }
 }

@@ -92,12 +92,15 @@ const SCAN_EVERY_RAD: f64 = 0.6;
 /// Motion is simulated in steps of at most this.
 const STEP_M: f64 = 0.05;
 const STEP_RAD: f64 = 0.2;
+/// How far the robot backs off after a bump.
+const BACK_OFF_M: f64 = 0.15;
 /// A drive longer than this ends with a fresh localisation error.
 const RELOCALISE_AFTER_M: f64 = 0.5;
 /// Drive this far on one plan before planning again on the grown map.
 pub const REPLAN_EVERY_M: f64 = 0.5;
 
 pub mod snapshot;
+pub mod store;
 
 pub struct Simulation {
     pub world: World,
@@ -106,6 +109,8 @@ pub struct Simulation {
     pub lidar: LidarParams,
     pub path: PathParams,
     mapper: OccupancyMapper,
+    /// The navigation's view of `mapper`'s map, brought up to date where it changed.
+    nav: NavMap,
     /// Where the SLAM believes the robot is; the controller drives this exactly to goals.
     estimate: Pose2D,
     /// true = estimate + error (x, y, yaw), in the map frame.
@@ -121,6 +126,8 @@ pub struct Simulation {
     rng: ChaCha8Rng,
     since_scan_m: f64,
     since_scan_rad: f64,
+    /// What changed since the last save, once a store records it.
+    unsaved: Option<store::Unsaved>,
 }
 
 impl Simulation {
@@ -138,6 +145,14 @@ impl Simulation {
         };
         let mapper =
             OccupancyMapper::new(world.resolution_m, world.origin, world.width, world.height);
+        // At the published grid's resolution (f32), as the planner sees the map.
+        let nav = NavMap::from_cells(
+            mapper.width,
+            mapper.height,
+            mapper.resolution_m as f32 as f64,
+            mapper.origin,
+            mapper.trinary_cells(),
+        );
         let world_clearance_m = world.clearance_m();
         let world_fingerprint = snapshot::world_fingerprint(&world);
         Self {
@@ -152,6 +167,7 @@ impl Simulation {
                 ..PathParams::default()
             },
             mapper,
+            nav,
             clock_ns: 0,
             distance_m: 0.0,
             rotation_rad: 0.0,
@@ -162,7 +178,18 @@ impl Simulation {
             rng: ChaCha8Rng::seed_from_u64(seed),
             since_scan_m: 0.0,
             since_scan_rad: 0.0,
+            unsaved: None,
         }
+    }
+
+    /// From now on, keeps what changes for [`store::SimStore`] to journal.
+    fn start_recording(&mut self) {
+        self.unsaved = Some(store::Unsaved::default());
+    }
+
+    /// What changed since the last call (`None`: nothing was recorded).
+    fn take_unsaved(&mut self) -> Option<store::Unsaved> {
+        self.unsaved.as_mut().map(std::mem::take)
     }
 
     pub fn clock_ns(&self) -> u64 {
@@ -209,6 +236,12 @@ impl Simulation {
             &mut self.rng,
         );
         self.mapper.insert(&scan, self.estimate);
+        if let Some(unsaved) = &mut self.unsaved {
+            unsaved.scans.push(snapshot::JournalScan {
+                scan: scan.clone(),
+                at: self.estimate,
+            });
+        }
         self.since_scan_m = 0.0;
         self.since_scan_rad = 0.0;
         scan
@@ -218,16 +251,29 @@ impl Simulation {
         self.clock_ns += (seconds.max(0.0) * 1e9) as u64;
     }
 
-    /// True when the robot's real body would overlap an obstacle at estimated pose `at` (its
-    /// bumper, or the LiDAR's last look, stops it first).
-    fn would_collide(&self, at: Pose2D) -> bool {
+    /// The true clearance (m) of the robot's centre at estimated pose `at`; `None` off the world.
+    fn true_clearance_m(&self, at: Pose2D) -> Option<f64> {
         let truth = Point2::new(at.x_m + self.error.x_m, at.y_m + self.error.y_m);
         let (x, y) = self.world.cell_coords(truth);
         if x < 0 || y < 0 || x >= self.world.width as i64 || y >= self.world.height as i64 {
-            return true;
+            return None;
         }
-        let clearance = self.world_clearance_m[(y * self.world.width as i64 + x) as usize];
-        clearance < self.robot.radius_m * 0.5
+        Some(self.world_clearance_m[(y * self.world.width as i64 + x) as usize])
+    }
+
+    /// True when the robot's real body would overlap an obstacle at estimated pose `at` (its
+    /// bumper, or the LiDAR's last look, stops it first). A step that takes it farther from
+    /// the obstacle than it is now is never stopped: a robot that ended up too close (its
+    /// belief was off) can back away, as a real one's recovery does.
+    fn would_collide(&self, at: Pose2D) -> bool {
+        let Some(clearance) = self.true_clearance_m(at) else {
+            return true;
+        };
+        let limit = self.robot.radius_m * 0.5;
+        clearance < limit
+            && self
+                .true_clearance_m(self.estimate)
+                .is_none_or(|now| clearance < now)
     }
 
     /// One motion step; `events` gets a pose and, every so often, a scan.
@@ -286,6 +332,7 @@ impl Simulation {
                 self.estimate.yaw_rad,
             );
             if self.would_collide(next) {
+                self.back_off(from, to, events);
                 return Err(format!(
                     "stopped before an obstacle at ({:.2}, {:.2})",
                     next.x_m, next.y_m
@@ -296,14 +343,37 @@ impl Simulation {
         Ok(())
     }
 
+    /// After a bump on the way from `from` to `to`: backs off the way it came by up to
+    /// [`BACK_OFF_M`] (as far as it can without a bump), as a real base's recovery does, so the
+    /// next goal does not start pressed against the obstacle.
+    fn back_off(&mut self, from: Point2, to: Point2, events: &mut Vec<SimEvent>) {
+        let length = from.distance_to(&to);
+        if length < 1e-9 {
+            return;
+        }
+        let (ux, uy) = ((from.x_m - to.x_m) / length, (from.y_m - to.y_m) / length);
+        let steps = (BACK_OFF_M / STEP_M).round() as usize;
+        for _ in 0..steps {
+            let next = Pose2D::new(
+                self.estimate.x_m + ux * STEP_M,
+                self.estimate.y_m + uy * STEP_M,
+                self.estimate.yaw_rad,
+            );
+            if self.would_collide(next) {
+                return;
+            }
+            self.step(next, events);
+        }
+    }
+
     /// Drives to `goal` on the map built so far, replanning every [`REPLAN_EVERY_M`] as the map
     /// grows. After each leg, `between(events, sim)` may take the events so far (to publish
-    /// them, pace the clock, snapshot the robot); it returns true to cancel.
+    /// them, pace the clock, save the robot); it returns true to cancel.
     pub fn navigate(
         &mut self,
         goal: &NavGoal,
         events: &mut Vec<SimEvent>,
-        mut between: impl FnMut(&mut Vec<SimEvent>, &Simulation) -> bool,
+        mut between: impl FnMut(&mut Vec<SimEvent>, &mut Simulation) -> bool,
     ) -> NavOutcome {
         self.goals += 1;
         let start_distance = self.distance_m;
@@ -316,8 +386,10 @@ impl Simulation {
             20 + (4.0 * (self.world.width_m() + self.world.height_m()) / REPLAN_EVERY_M) as usize;
         let mut arrived = false;
         for _ in 0..max_legs {
-            let map = NavMap::new(&self.mapper.to_grid(self.clock_ns));
-            let waypoints = match map.plan(
+            if let Some(changed) = self.mapper.take_changed() {
+                self.nav.update(self.mapper.trinary_cells(), changed);
+            }
+            let waypoints = match self.nav.plan(
                 self.estimate.position(),
                 goal.target.position(),
                 goal.position_tolerance_m as f64,
@@ -468,6 +540,9 @@ impl Simulation {
             true_map_from_base_link: truth,
         };
         self.contacts.insert(tap_id.clone(), contact.clone());
+        if let Some(unsaved) = &mut self.unsaved {
+            unsaved.contacts.push(contact.clone());
+        }
         contact
     }
 }
@@ -550,5 +625,21 @@ mod tests {
         let outcome = sim.navigate(&goal(0.0, 2.0, 0.0, 0.05), &mut events, |_, _| false);
         assert_eq!(outcome.state, NavState::Aborted);
         assert!(!outcome.detail.is_empty());
+    }
+
+    #[test]
+    fn a_robot_too_close_to_a_wall_backs_away_but_never_into_it() {
+        // It believes it is 20 cm from the bottom wall; it is really 8 cm from it.
+        let mut sim = Simulation::new(room(), RobotParams::default(), NoiseParams::scaled(0.0), 1);
+        sim.estimate = Pose2D::new(1.0, 0.2, std::f64::consts::FRAC_PI_2);
+        sim.error = Pose2D::new(0.0, -0.12, 0.0);
+        // Into the wall is stopped; along it (as close as now) or away from it is not.
+        assert!(sim.would_collide(Pose2D::new(1.0, 0.15, 0.0)));
+        assert!(!sim.would_collide(Pose2D::new(1.3, 0.2, 0.0)));
+        assert!(!sim.would_collide(Pose2D::new(1.0, 0.25, 0.0)));
+        let mut events = Vec::new();
+        let away = sim.navigate(&goal(1.0, 1.2, 0.0, 0.05), &mut events, |_, _| false);
+        assert_eq!(away.state, NavState::Succeeded, "{}", away.detail);
+        assert!(sim.true_pose().y_m > 1.0, "{:?}", sim.true_pose());
     }
 }

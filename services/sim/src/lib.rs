@@ -38,14 +38,18 @@ use tokio::sync::mpsc;
 use tapmap_simulation::{
     simulation::{
         snapshot::{SimSnapshot, FINISHED_GOALS_KEPT},
+        store::{ServiceGoals, SimStore},
         NavOutcome, NoiseParams, RobotParams, SimEvent, Simulation,
     },
     world::{World, WorldError},
 };
 
-/// While driving, the wall time between two snapshots is at least this many times what the
-/// last one took to write (so saving costs at most a fifth of the drive).
+/// While driving, the wall time between two saves is at least this many times what the last one
+/// took to write (so saving costs at most a fifth of the drive), and at least
+/// [`MIN_SAVE_INTERVAL`]. Saves that must not wait (a tap fired, a goal begun or ended) are
+/// made at once.
 const SAVE_SPACING: u32 = 4;
+const MIN_SAVE_INTERVAL: Duration = Duration::from_millis(500);
 
 pub const SERVICE: &str = tapmap_schemas::services::SIM;
 
@@ -116,10 +120,13 @@ fn lock<T>(shared: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
         .unwrap_or_else(|poisoned| poisoned.into_inner())
 }
 
-/// Writes the robot's snapshot to `--state`, with the service's goals.
+/// Writes the robot's state to `--state` (a snapshot and a journal of what changed since),
+/// with the service's goals.
 struct Persister {
-    path: Option<PathBuf>,
+    store: Option<SimStore>,
     finished: VecDeque<NavStatus>,
+    /// How many of `finished`, at its end, ended since the last save.
+    newly_finished: usize,
     in_flight: Option<NavGoal>,
     last_save: Option<Instant>,
     /// How long the last write took.
@@ -131,27 +138,33 @@ struct Persister {
 type SharedPersister = Arc<Mutex<Persister>>;
 
 impl Persister {
-    /// Saves now, or (unless `force`) only when the last save is [`SAVE_SPACING`] times its
-    /// own writing time old.
-    fn save(&mut self, sim: &Simulation, force: bool) {
-        let Some(path) = &self.path else { return };
+    /// Saves now, or (unless `force`) only when the last save is [`MIN_SAVE_INTERVAL`] old and
+    /// [`SAVE_SPACING`] times its own writing time.
+    fn save(&mut self, sim: &mut Simulation, force: bool) {
+        let Some(store) = &mut self.store else { return };
         if !force
-            && self
-                .last_save
-                .is_some_and(|at| at.elapsed() < self.last_save_took * SAVE_SPACING)
+            && self.last_save.is_some_and(|at| {
+                at.elapsed() < (self.last_save_took * SAVE_SPACING).max(MIN_SAVE_INTERVAL)
+            })
         {
             return;
         }
         let started = Instant::now();
-        let mut snapshot = sim.snapshot();
-        snapshot.finished_goals = self.finished.iter().cloned().collect();
-        snapshot.goal_in_flight = self.in_flight.clone();
-        match snapshot.save(path) {
-            Ok(()) => {
+        let goals = ServiceGoals {
+            finished: &self.finished,
+            newly_finished: self.newly_finished,
+            in_flight: self.in_flight.as_ref(),
+        };
+        match store.save(sim, &goals) {
+            Ok(_) => {
                 if self.failing {
-                    tracing::info!("the robot's state is written to {} again", path.display());
+                    tracing::info!(
+                        "the robot's state is written to {} again",
+                        store.path().display()
+                    );
                 }
                 self.failing = false;
+                self.newly_finished = 0;
                 self.last_save = Some(Instant::now());
                 self.last_save_took = started.elapsed();
             }
@@ -168,6 +181,7 @@ impl Persister {
         self.finished
             .retain(|known| known.goal_id != status.goal_id);
         self.finished.push_back(status);
+        self.newly_finished += 1;
         while self.finished.len() > FINISHED_GOALS_KEPT {
             self.finished.pop_front();
         }
@@ -188,10 +202,19 @@ fn start_robot(
         Ok(None) => None,
         Ok(Some(snapshot)) => match Simulation::resume(world, robot, noise, &snapshot) {
             Ok(sim) => {
+                if snapshot.journal_torn_bytes > 0 {
+                    tracing::warn!(
+                        "the last {} bytes of the journal beside {} are a torn record (a save \
+                         cut short); left out",
+                        snapshot.journal_torn_bytes,
+                        path.display()
+                    );
+                }
                 tracing::info!(
-                    "resumed the robot from {}: sim time {:.1} s, {} taps fired, {} goals \
-                     finished{}",
+                    "resumed the robot from {} and {} journal records: sim time {:.1} s, {} taps \
+                     fired, {} goals finished{}",
                     path.display(),
+                    snapshot.journal_records,
                     snapshot.sim_time_ns() as f64 / 1e9,
                     snapshot.taps(),
                     snapshot.finished_goals.len(),
@@ -294,7 +317,11 @@ pub async fn run(
     );
     let world_name = world.name.clone();
     let persister: SharedPersister = Arc::new(Mutex::new(Persister {
-        path: args.state.clone(),
+        store: args
+            .state
+            .clone()
+            .map(|path| SimStore::new(path, resumed.as_ref())),
+        newly_finished: 0,
         finished: resumed
             .as_ref()
             .map(|snapshot| snapshot.finished_goals.iter().cloned().collect())
@@ -309,8 +336,8 @@ pub async fn run(
     // The first snapshot: a fresh robot's state is on disk before anyone drives it.
     // Locks are taken sim first, then the persister, everywhere.
     {
-        let sim = lock(&sim);
-        lock(&persister).save(&sim, true);
+        let mut sim = lock(&sim);
+        lock(&persister).save(&mut sim, true);
     }
     let outputs = Outputs {
         grid: TypedPublisher::declare(&session, &keys.occupancy()).await?,
@@ -397,10 +424,10 @@ pub async fn run(
                     tracing::warn!("sim state not published: {err}");
                 }
                 {
-                    let sim = lock(&sim);
+                    let mut sim = lock(&sim);
                     let mut persister = lock(&persister);
                     persister.finish(final_status.clone());
-                    persister.save(&sim, true);
+                    persister.save(&mut sim, true);
                 }
                 finished.insert(done.goal_id, final_status);
                 if let Some(next) = pending.take() {
@@ -479,10 +506,10 @@ async fn start_goal(
         })
         .await;
     {
-        let sim = lock(sim);
+        let mut sim = lock(sim);
         let mut persister = lock(persister);
         persister.in_flight = Some(goal.clone());
-        persister.save(&sim, true);
+        persister.save(&mut sim, true);
     }
     let cancel = Arc::new(AtomicBool::new(false));
     let goal_id = goal.goal_id;
@@ -541,7 +568,7 @@ async fn answer_contact(
     let contact = {
         let mut sim = lock(sim);
         let contact = sim.contact(&request.context.tap_id);
-        lock(persister).save(&sim, true);
+        lock(persister).save(&mut sim, true);
         contact
     };
     match query.reply(&contact).await {

@@ -13,13 +13,14 @@ use std::path::{Path, PathBuf};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use tapmap_schemas::{NavGoal, NavStatus, Pose2D, TapContact, TapId};
+use tapmap_schemas::{LaserScan, NavGoal, NavStatus, Pose2D, TapContact, TapId};
 
 use super::{NoiseParams, RobotParams, Simulation};
 use crate::world::{Cell, World};
 
 const MAGIC: &[u8; 6] = b"TAPSIM";
-const FORMAT_VERSION: u8 = 1;
+/// 2: the state and the map apart, a generation for the journal.
+const FORMAT_VERSION: u8 = 2;
 /// The most finished goals a snapshot keeps (to answer a resend with its status).
 pub const FINISHED_GOALS_KEPT: usize = 1024;
 
@@ -42,35 +43,59 @@ pub enum SnapshotError {
     OtherWorld,
 }
 
-/// The simulation's own state.
+/// The simulation's state but for its map and its taps: small enough to journal at every save.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-struct SavedSim {
-    world_fingerprint: u64,
+pub(super) struct SavedState {
     estimate: Pose2D,
     error: Pose2D,
     clock_ns: u64,
     distance_m: f64,
     rotation_rad: f64,
     goals: u64,
-    contacts: Vec<TapContact>,
     rng_seed: [u8; 32],
     rng_stream: u64,
     rng_word_pos: u128,
     since_scan_m: f64,
     since_scan_rad: f64,
+}
+
+/// The simulation's own state.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+struct SavedSim {
+    world_fingerprint: u64,
+    state: SavedState,
+    contacts: Vec<TapContact>,
     log_odds: Vec<f32>,
     /// One bit per cell: has any beam touched it.
     seen: Vec<u8>,
 }
 
+/// A sweep as the SLAM inserted it: replayed onto the snapshot's map, it gives the map again,
+/// bit for bit.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct JournalScan {
+    pub scan: LaserScan,
+    pub at: Pose2D,
+}
+
 /// A restartable picture of the simulated robot and its service's goals.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SimSnapshot {
+    /// Counts the snapshots written at one path: a journal belongs to the generation it names.
+    pub generation: u64,
     sim: SavedSim,
     /// Goals that ended, with their final status (the latest [`FINISHED_GOALS_KEPT`]).
     pub finished_goals: Vec<NavStatus>,
     /// The goal being driven when the snapshot was taken.
     pub goal_in_flight: Option<NavGoal>,
+    /// Sweeps from the journal, to insert after the map is restored.
+    #[serde(skip)]
+    pub(super) replay: Vec<JournalScan>,
+    /// Journal records read over the snapshot, and bytes of a torn last record left out.
+    #[serde(skip)]
+    pub journal_records: usize,
+    #[serde(skip)]
+    pub journal_torn_bytes: usize,
 }
 
 /// A stable fingerprint of a world's geometry and cells (FNV-1a: the same in every build).
@@ -111,25 +136,35 @@ impl Simulation {
         let mut contacts: Vec<TapContact> = self.contacts.values().cloned().collect();
         contacts.sort_by(|a, b| a.stamp_ns.cmp(&b.stamp_ns).then(a.tap_id.cmp(&b.tap_id)));
         SimSnapshot {
+            generation: 0,
             sim: SavedSim {
                 world_fingerprint: self.world_fingerprint,
-                estimate: self.estimate,
-                error: self.error,
-                clock_ns: self.clock_ns,
-                distance_m: self.distance_m,
-                rotation_rad: self.rotation_rad,
-                goals: self.goals,
+                state: self.saved_state(),
                 contacts,
-                rng_seed: self.rng.get_seed(),
-                rng_stream: self.rng.get_stream(),
-                rng_word_pos: self.rng.get_word_pos(),
-                since_scan_m: self.since_scan_m,
-                since_scan_rad: self.since_scan_rad,
                 log_odds: log_odds.to_vec(),
                 seen: seen_bits,
             },
             finished_goals: Vec::new(),
             goal_in_flight: None,
+            replay: Vec::new(),
+            journal_records: 0,
+            journal_torn_bytes: 0,
+        }
+    }
+
+    pub(super) fn saved_state(&self) -> SavedState {
+        SavedState {
+            estimate: self.estimate,
+            error: self.error,
+            clock_ns: self.clock_ns,
+            distance_m: self.distance_m,
+            rotation_rad: self.rotation_rad,
+            goals: self.goals,
+            rng_seed: self.rng.get_seed(),
+            rng_stream: self.rng.get_stream(),
+            rng_word_pos: self.rng.get_word_pos(),
+            since_scan_m: self.since_scan_m,
+            since_scan_rad: self.since_scan_rad,
         }
     }
 
@@ -152,17 +187,18 @@ impl Simulation {
                 saved.log_odds.len()
             )));
         }
+        let state = &saved.state;
         let finite = [
-            saved.estimate.x_m,
-            saved.estimate.y_m,
-            saved.estimate.yaw_rad,
-            saved.error.x_m,
-            saved.error.y_m,
-            saved.error.yaw_rad,
-            saved.distance_m,
-            saved.rotation_rad,
-            saved.since_scan_m,
-            saved.since_scan_rad,
+            state.estimate.x_m,
+            state.estimate.y_m,
+            state.estimate.yaw_rad,
+            state.error.x_m,
+            state.error.y_m,
+            state.error.yaw_rad,
+            state.distance_m,
+            state.rotation_rad,
+            state.since_scan_m,
+            state.since_scan_rad,
         ];
         if finite.iter().any(|v| !v.is_finite()) || saved.log_odds.iter().any(|v| !v.is_finite()) {
             return Err(SnapshotError::Malformed("a value is not finite".into()));
@@ -171,34 +207,45 @@ impl Simulation {
             .map(|index| saved.seen[index / 8] & (1 << (index % 8)) != 0)
             .collect();
         sim.mapper.restore_cells(saved.log_odds.clone(), seen);
-        sim.estimate = saved.estimate;
-        sim.error = saved.error;
-        sim.clock_ns = saved.clock_ns;
-        sim.distance_m = saved.distance_m;
-        sim.rotation_rad = saved.rotation_rad;
-        sim.goals = saved.goals;
+        for replayed in &snapshot.replay {
+            sim.mapper.insert(&replayed.scan, replayed.at);
+        }
+        sim.estimate = state.estimate;
+        sim.error = state.error;
+        sim.clock_ns = state.clock_ns;
+        sim.distance_m = state.distance_m;
+        sim.rotation_rad = state.rotation_rad;
+        sim.goals = state.goals;
         sim.contacts = saved
             .contacts
             .iter()
             .map(|contact| (contact.tap_id.clone(), contact.clone()))
             .collect::<std::collections::HashMap<TapId, TapContact>>();
-        let mut rng = ChaCha8Rng::from_seed(saved.rng_seed);
-        rng.set_stream(saved.rng_stream);
-        rng.set_word_pos(saved.rng_word_pos);
+        let mut rng = ChaCha8Rng::from_seed(state.rng_seed);
+        rng.set_stream(state.rng_stream);
+        rng.set_word_pos(state.rng_word_pos);
         sim.rng = rng;
-        sim.since_scan_m = saved.since_scan_m;
-        sim.since_scan_rad = saved.since_scan_rad;
+        sim.since_scan_m = state.since_scan_m;
+        sim.since_scan_rad = state.since_scan_rad;
         Ok(sim)
     }
 }
 
 impl SimSnapshot {
     pub fn sim_time_ns(&self) -> u64 {
-        self.sim.clock_ns
+        self.sim.state.clock_ns
     }
 
     pub fn taps(&self) -> usize {
         self.sim.contacts.len()
+    }
+
+    pub(super) fn set_state(&mut self, state: SavedState) {
+        self.sim.state = state;
+    }
+
+    pub(super) fn add_contacts(&mut self, contacts: Vec<TapContact>) {
+        self.sim.contacts.extend(contacts);
     }
 
     pub fn to_bytes(&self) -> Vec<u8> {
@@ -228,7 +275,8 @@ impl SimSnapshot {
     }
 
     /// Writes the snapshot to `path` atomically: the old file stays whole until the new one is.
-    pub fn save(&self, path: &Path) -> Result<(), SnapshotError> {
+    /// Returns the bytes written.
+    pub fn save(&self, path: &Path) -> Result<u64, SnapshotError> {
         let io = |source| SnapshotError::Io {
             path: path.to_path_buf(),
             source,
@@ -236,13 +284,14 @@ impl SimSnapshot {
         let mut name = path.file_name().unwrap_or_default().to_os_string();
         name.push(".tmp");
         let temporary = path.with_file_name(name);
+        let bytes = self.to_bytes();
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(io)?;
         }
         {
             use std::io::Write;
             let mut file = std::fs::File::create(&temporary).map_err(io)?;
-            file.write_all(&self.to_bytes()).map_err(io)?;
+            file.write_all(&bytes).map_err(io)?;
             file.sync_all().map_err(io)?;
         }
         std::fs::rename(&temporary, path).map_err(io)?;
@@ -252,13 +301,18 @@ impl SimSnapshot {
                 let _ = dir.sync_all();
             }
         }
-        Ok(())
+        Ok(bytes.len() as u64)
     }
 
-    /// The snapshot at `path`; `None` when there is none yet.
+    /// The snapshot at `path` with its journal applied (see [`super::store`]); `None` when
+    /// there is none yet.
     pub fn load(path: &Path) -> Result<Option<Self>, SnapshotError> {
         match std::fs::read(path) {
-            Ok(bytes) => Self::from_bytes(&bytes).map(Some),
+            Ok(bytes) => {
+                let mut snapshot = Self::from_bytes(&bytes)?;
+                snapshot.apply_journal(path)?;
+                Ok(Some(snapshot))
+            }
             Err(err) if err.kind() == std::io::ErrorKind::NotFound => Ok(None),
             Err(source) => Err(SnapshotError::Io {
                 path: path.to_path_buf(),
@@ -269,20 +323,20 @@ impl SimSnapshot {
 }
 
 #[cfg(test)]
-mod tests {
+pub(super) mod tests {
     use super::*;
     use crate::simulation::SimEvent;
     use tapmap_schemas::NavState;
 
-    fn world() -> World {
+    pub(in crate::simulation) fn world() -> World {
         World::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../../worlds/small.yaml")).unwrap()
     }
 
-    fn sim() -> Simulation {
+    pub(in crate::simulation) fn sim() -> Simulation {
         Simulation::new(world(), RobotParams::default(), NoiseParams::scaled(1.0), 7)
     }
 
-    fn goal(id: u64, x: f64, y: f64) -> NavGoal {
+    pub(in crate::simulation) fn goal(id: u64, x: f64, y: f64) -> NavGoal {
         NavGoal {
             goal_id: id,
             stamp_ns: 0,
@@ -293,7 +347,10 @@ mod tests {
     }
 
     /// Drives to `goal`, returning the final pose and the scans' first ranges.
-    fn drive(sim: &mut Simulation, goal: &NavGoal) -> (NavState, Vec<f32>) {
+    pub(in crate::simulation) fn drive(
+        sim: &mut Simulation,
+        goal: &NavGoal,
+    ) -> (NavState, Vec<f32>) {
         let mut events = Vec::new();
         let outcome = sim.navigate(goal, &mut events, |_, _| false);
         let ranges = events
