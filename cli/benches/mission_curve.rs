@@ -81,7 +81,7 @@ fn main() {
                 }
             }
             last_lines.push(line);
-            if last_lines.len() > 40 {
+            if last_lines.len() > 8 {
                 last_lines.remove(0);
             }
         }
