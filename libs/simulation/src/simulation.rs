@@ -262,9 +262,9 @@ impl Simulation {
     }
 
     /// True when the robot's real body would overlap an obstacle at estimated pose `at` (its
-    /// bumper, or the LiDAR's last look, stops it first). A step that takes it farther from
+    /// bumper, or the LiDAR's last look, stops it first). A step that takes it no closer to
     /// the obstacle than it is now is never stopped: a robot that ended up too close (its
-    /// belief was off) can back away, as a real one's recovery does.
+    /// belief was off) can back away or slide along, as a real one's recovery does.
     fn would_collide(&self, at: Pose2D) -> bool {
         let Some(clearance) = self.true_clearance_m(at) else {
             return true;
