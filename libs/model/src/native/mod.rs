@@ -958,7 +958,15 @@ fn run_step(step: &Step, constants: &[Tensor], slots: &[Option<Tensor>]) -> Resu
                 .collect();
             Tensor::new(shape, data)
         }
-        Op::Relu => Tensor::new(shape, x.data.iter().map(|v| v.max(0.0)).collect()),
+        // A comparison, not `f32::max` (whose NaN rule keeps it from vectorising): the same
+        // value for every input, NaN included (0).
+        Op::Relu => Tensor::new(
+            shape,
+            x.data
+                .iter()
+                .map(|&v| if v > 0.0 { v } else { 0.0 })
+                .collect(),
+        ),
         Op::LeakyRelu(alpha) => Tensor::new(
             shape,
             x.data
@@ -1075,15 +1083,16 @@ fn convolve(conv: &Conv, input: &[f32]) -> Vec<f32> {
                     for kx in 0..kw {
                         let taps =
                             &weights[(ky * kw + kx) * c_in * c_out_padded..][..c_in * c_out_padded];
-                        // Each pixel's input channels, as slices of exactly c_in (so the
-                        // loop below needs no bounds checks).
-                        let inputs: [&[f32]; PIXEL_BLOCK] = std::array::from_fn(|p| {
+                        // Each pixel's input channels, as slices of exactly c_in, indexed by
+                        // a channel below c_in (so the loop below needs no bounds checks).
+                        let pixel = |p: usize| {
                             let start = (y * padded_w + columns[p] + kx * dx) * c_in;
                             &padded[start..start + c_in]
-                        });
-                        for (ci, channel_taps) in taps.chunks_exact(c_out_padded).enumerate() {
+                        };
+                        let inputs = [pixel(0), pixel(1), pixel(2), pixel(3)];
+                        for ci in 0..c_in {
                             let w: &[f32; CHANNEL_BLOCK] =
-                                match channel_taps[co0..co0 + CHANNEL_BLOCK].try_into() {
+                                match taps[ci * c_out_padded + co0..][..CHANNEL_BLOCK].try_into() {
                                     Ok(w) => w,
                                     Err(_) => unreachable!("a block is CHANNEL_BLOCK wide"),
                                 };
@@ -1119,27 +1128,15 @@ fn pool_2d(pool: &Pool, input: &[f32]) -> Vec<f32> {
         out_h,
         out_w,
     } = *pool;
+    if pads == [0; 4] && kind == PoolKind::Max {
+        return max_pool_unpadded(pool, input);
+    }
     let [top, left, _, _] = pads;
     let mut out = Vec::with_capacity(channels * out_h * out_w);
-    let unpadded = pads == [0; 4];
     for c in 0..channels {
         let plane = &input[c * in_h * in_w..][..in_h * in_w];
         for oy in 0..out_h {
             for ox in 0..out_w {
-                if unpadded && kind == PoolKind::Max {
-                    // Every window lies inside the input. A plain comparison: one
-                    // instruction, where `f32::max`'s NaN rule costs several (the engine's
-                    // inputs are finite: features are checked before they are run).
-                    let mut best = f32::NEG_INFINITY;
-                    for ky in 0..kh {
-                        let row = &plane[(oy * sy + ky) * in_w + ox * sx..][..kw];
-                        for &v in row {
-                            best = if v > best { v } else { best };
-                        }
-                    }
-                    out.push(best);
-                    continue;
-                }
                 let (mut best, mut sum, mut count) = (f32::NEG_INFINITY, 0.0f32, 0usize);
                 for ky in 0..kh {
                     let Some(y) = (oy * sy + ky).checked_sub(top).filter(|&y| y < in_h) else {
@@ -1164,5 +1161,55 @@ fn pool_2d(pool: &Pool, input: &[f32]) -> Vec<f32> {
     }
     out
 }
+/// Max pooling whose every window lies inside the input (no padding; `ceil_mode` is refused).
+/// For each output row, the maximum of the window's input rows, column by column, is one pass
+/// that vectorises; then each output takes the maximum of its window's columns, with no output
+/// waiting on another's comparisons. A plain comparison, where `f32::max`'s NaN rule costs
+/// several instructions: the engine's inputs are finite (features are checked before they run).
+fn max_pool_unpadded(pool: &Pool, input: &[f32]) -> Vec<f32> {
+    let Pool {
+        channels,
+        in_h,
+        in_w,
+        kernel: [kh, kw],
+        stride: [sy, sx],
+        out_h,
+        out_w,
+        ..
+    } = *pool;
+    let larger = |best: f32, v: f32| if v > best { v } else { best };
+    let mut out = Vec::with_capacity(channels * out_h * out_w);
+    let mut columns = vec![0.0f32; in_w];
+    for c in 0..channels {
+        let plane = &input[c * in_h * in_w..][..in_h * in_w];
+        for oy in 0..out_h {
+            let first_row = oy * sy;
+            columns.copy_from_slice(&plane[first_row * in_w..][..in_w]);
+            for ky in 1..kh {
+                let row = &plane[(first_row + ky) * in_w..][..in_w];
+                for (best, &v) in columns.iter_mut().zip(row) {
+                    *best = larger(*best, v);
+                }
+            }
+            if kw == 2 && sx == 2 {
+                // The usual 2 × 2 pool: neighbouring pairs, a loop that vectorises.
+                out.extend(
+                    columns
+                        .chunks_exact(2)
+                        .take(out_w)
+                        .map(|pair| larger(pair[0], pair[1])),
+                );
+            } else {
+                out.extend((0..out_w).map(|ox| {
+                    columns[ox * sx..][..kw]
+                        .iter()
+                        .fold(f32::NEG_INFINITY, |best, &v| larger(best, v))
+                }));
+            }
+        }
+    }
+    out
+}
+
 #[cfg(all(test, feature = "tract"))]
 mod tests;
