@@ -12,6 +12,7 @@
 //!
 //! The `tapmap-sim` service runs all of it on the keys the ros-bridge uses on a real robot.
 
+mod grid_astar;
 pub mod lidar;
 pub mod nav;
 mod raster;

@@ -3,11 +3,15 @@
 //! `allow_unknown`), then the path pulled straight where the map allows (line of sight). The
 //! simulation replans every half metre on the map as it grows, as move_base does.
 
-use pathfinding::directed::astar::astar;
 use tapmap_planning::fit::RobotFit;
 use tapmap_schemas::{OccupancyGrid, Point2};
 
-use crate::{raster::traverse, slam::CellRect, world::solid_distance};
+use crate::{
+    grid_astar::{astar, NEIGHBOURS},
+    raster::traverse,
+    slam::CellRect,
+    world::solid_distance,
+};
 
 /// Occupancy at or above this is an obstacle, at or below `FREE_MAX` free (never `== 0`).
 const OCCUPIED_MIN: i8 = 65;
@@ -148,9 +152,16 @@ impl NavMap {
         if self.class[i] == BLOCKED {
             return false;
         }
+        let clearance_m = self.clearance_m[i];
+        // Most cells are decided by their clearance alone: the distances to the trip's ends
+        // (two square roots) are worked out only for a cell that is passable near them but not
+        // elsewhere.
+        let anywhere = p.passable(clearance_m, false);
+        if anywhere || !p.passable(clearance_m, true) {
+            return anywhere;
+        }
         let at = self.centre(cell);
-        let near_end = at.distance_to(&start) < p.near_m || at.distance_to(&goal) < p.near_m;
-        p.passable(self.clearance_m[i], near_end)
+        at.distance_to(&start) < p.near_m || at.distance_to(&goal) < p.near_m
     }
 
     /// The nearest passable cell to `goal` within `tolerance_m`.
@@ -223,20 +234,16 @@ impl NavMap {
             })?;
         let diagonal = (self.res * std::f64::consts::SQRT_2 * 1000.0).round() as u64;
         let straight = (self.res * 1000.0).round() as u64;
+        let width = self.width;
+        let goal_index = (goal_cell.1 * width + goal_cell.0) as usize;
+        let start_index = (start_cell.1 * width + start_cell.0) as usize;
         let found = astar(
-            &start_cell,
-            |&(x, y)| {
-                let mut next = Vec::with_capacity(8);
-                for (dx, dy) in [
-                    (1, 0),
-                    (-1, 0),
-                    (0, 1),
-                    (0, -1),
-                    (1, 1),
-                    (1, -1),
-                    (-1, 1),
-                    (-1, -1),
-                ] {
+            self.class.len(),
+            start_index,
+            goal_index,
+            |index, push| {
+                let (x, y) = (index as i64 % width, index as i64 / width);
+                for (dx, dy) in NEIGHBOURS {
                     let cell = (x + dx, y + dy);
                     if self.passable(cell, start, goal, p) {
                         let step = if dx != 0 && dy != 0 {
@@ -244,19 +251,20 @@ impl NavMap {
                         } else {
                             straight
                         };
+                        // `passable` checked that the cell is on the map.
+                        let next = (cell.1 * width + cell.0) as usize;
                         // Unknown space is passable but dearer: known free space first.
-                        let unknown = self.index(cell).is_some_and(|i| self.class[i] == UNKNOWN);
-                        next.push((cell, if unknown { step * 3 } else { step }));
+                        let unknown = self.class[next] == UNKNOWN;
+                        push(next, if unknown { step * 3 } else { step });
                     }
                 }
-                next
             },
-            |&(x, y)| {
+            |index| {
+                let (x, y) = (index as i64 % width, index as i64 / width);
                 let (ax, ay) = ((x - goal_cell.0).abs(), (y - goal_cell.1).abs());
                 let (lo, hi) = (ax.min(ay) as u64, ax.max(ay) as u64);
                 lo * diagonal + (hi - lo) * straight
             },
-            |cell| *cell == goal_cell,
         );
         let Some((cells, _)) = found else {
             return Err(format!(
@@ -264,6 +272,10 @@ impl NavMap {
                 goal.x_m, goal.y_m
             ));
         };
+        let cells: Vec<(i64, i64)> = cells
+            .into_iter()
+            .map(|index| (index as i64 % width, index as i64 / width))
+            .collect();
         // The exact goal when it is the snapped cell's own point, else the cell's centre.
         let end = if self.cell_of(goal) == goal_cell {
             goal

@@ -1,0 +1,300 @@
+//! A* over a grid's cells, with its bookkeeping in flat arrays kept from one search to the next.
+//!
+//! The same search as pathfinding's `astar`, step for step: the same heap, ordered the same way
+//! (smallest estimate first, then the larger cost), fed the same pushes in the same order, so it
+//! pops the same cells, ties included, and returns the same path. What differs is where a cell's
+//! best cost and parent live: pathfinding keeps them in a hash map keyed by the node, which on a
+//! large floor was most of the simulated navigation's time (each drive replans every half metre,
+//! and a search that fails covers all it can reach). Here they are arrays indexed by cell, marked
+//! valid for the current search by a generation number, so a search touches only the cells it
+//! reaches and allocates nothing once the arrays have grown to the map.
+//!
+//! `tests` checks it against pathfinding's `astar` on random grids.
+
+use std::{cell::RefCell, cmp::Ordering, collections::BinaryHeap};
+
+const NO_PARENT: u32 = u32::MAX;
+
+/// A cell's eight neighbours as (dx, dy), in the order the navigation has always tried them
+/// (the order decides between paths of equal cost).
+pub(crate) const NEIGHBOURS: [(i64, i64); 8] = [
+    (1, 0),
+    (-1, 0),
+    (0, 1),
+    (0, -1),
+    (1, 1),
+    (1, -1),
+    (-1, 1),
+    (-1, -1),
+];
+
+/// A heap entry, ordered as pathfinding's `SmallestCostHolder`: the cell does not take part.
+struct Holder {
+    estimated_cost: u64,
+    cost: u64,
+    cell: u32,
+}
+
+impl PartialEq for Holder {
+    fn eq(&self, other: &Self) -> bool {
+        self.estimated_cost == other.estimated_cost && self.cost == other.cost
+    }
+}
+
+impl Eq for Holder {}
+
+impl PartialOrd for Holder {
+    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+impl Ord for Holder {
+    fn cmp(&self, other: &Self) -> Ordering {
+        other
+            .estimated_cost
+            .cmp(&self.estimated_cost)
+            .then(self.cost.cmp(&other.cost))
+    }
+}
+
+/// One search's state. A cell's `cost` and `parent` hold for this search only where its
+/// `stamp` equals `generation`.
+#[derive(Default)]
+struct Scratch {
+    stamp: Vec<u32>,
+    cost: Vec<u64>,
+    parent: Vec<u32>,
+    generation: u32,
+    heap: BinaryHeap<Holder>,
+}
+
+impl Scratch {
+    fn begin(&mut self, cells: usize) {
+        if self.stamp.len() < cells {
+            self.stamp.resize(cells, 0);
+            self.cost.resize(cells, 0);
+            self.parent.resize(cells, NO_PARENT);
+        }
+        self.heap.clear();
+        self.generation = self.generation.wrapping_add(1);
+        if self.generation == 0 {
+            // After 4 billion searches: forget every stamp rather than trust a stale one.
+            self.stamp.fill(0);
+            self.generation = 1;
+        }
+    }
+
+    fn best_cost(&self, cell: usize) -> Option<u64> {
+        (self.stamp[cell] == self.generation).then(|| self.cost[cell])
+    }
+
+    fn set(&mut self, cell: usize, cost: u64, parent: u32) {
+        self.stamp[cell] = self.generation;
+        self.cost[cell] = cost;
+        self.parent[cell] = parent;
+    }
+}
+
+thread_local! {
+    static SCRATCH: RefCell<Scratch> = RefCell::default();
+}
+
+/// The cheapest path from `start` to `goal` (both included) over cells `0..cells`, and its cost.
+/// `successors(cell, push)` calls `push(next, step_cost)` for each cell reachable in one step,
+/// always in the same order; `heuristic` must not overestimate. `None` if `goal` cannot be
+/// reached.
+pub(crate) fn astar(
+    cells: usize,
+    start: usize,
+    goal: usize,
+    mut successors: impl FnMut(usize, &mut dyn FnMut(usize, u64)),
+    mut heuristic: impl FnMut(usize) -> u64,
+) -> Option<(Vec<usize>, u64)> {
+    if start >= cells || goal >= cells || cells > NO_PARENT as usize {
+        return None;
+    }
+    SCRATCH.with(|scratch| match scratch.try_borrow_mut() {
+        Ok(mut scratch) => search(
+            &mut scratch,
+            cells,
+            start,
+            goal,
+            &mut successors,
+            &mut heuristic,
+        ),
+        // Only if a successor function itself searched: give that search arrays of its own.
+        Err(_) => search(
+            &mut Scratch::default(),
+            cells,
+            start,
+            goal,
+            &mut successors,
+            &mut heuristic,
+        ),
+    })
+}
+
+fn search(
+    scratch: &mut Scratch,
+    cells: usize,
+    start: usize,
+    goal: usize,
+    successors: &mut impl FnMut(usize, &mut dyn FnMut(usize, u64)),
+    heuristic: &mut impl FnMut(usize) -> u64,
+) -> Option<(Vec<usize>, u64)> {
+    scratch.begin(cells);
+    scratch.set(start, 0, NO_PARENT);
+    scratch.heap.push(Holder {
+        estimated_cost: 0,
+        cost: 0,
+        cell: start as u32,
+    });
+    let mut found = Vec::with_capacity(8);
+    while let Some(Holder { cost, cell, .. }) = scratch.heap.pop() {
+        let cell = cell as usize;
+        if cell == goal {
+            let mut path = vec![goal];
+            let mut at = cell;
+            while scratch.parent[at] != NO_PARENT {
+                at = scratch.parent[at] as usize;
+                path.push(at);
+            }
+            path.reverse();
+            return Some((path, cost));
+        }
+        // A cell pushed again on a cheaper way is popped once per push: only the cheapest
+        // counts.
+        if scratch.best_cost(cell).is_some_and(|best| cost > best) {
+            continue;
+        }
+        found.clear();
+        successors(cell, &mut |next, step| found.push((next, step)));
+        for &(next, step) in &found {
+            if next >= cells {
+                continue;
+            }
+            let new_cost = cost + step;
+            if scratch.best_cost(next).is_some_and(|best| best <= new_cost) {
+                continue;
+            }
+            let estimate = heuristic(next);
+            scratch.set(next, new_cost, cell as u32);
+            scratch.heap.push(Holder {
+                estimated_cost: new_cost + estimate,
+                cost: new_cost,
+                cell: next as u32,
+            });
+        }
+    }
+    None
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{rngs::StdRng, Rng, SeedableRng};
+
+    /// A random grid: blocked cells, and dearer ones (as unknown space is to the navigation).
+    fn random_grid(rng: &mut StdRng, width: usize, height: usize) -> Vec<u8> {
+        let blocked = rng.gen_range(0.0..0.45);
+        let dear = rng.gen_range(0.0..0.4);
+        (0..width * height)
+            .map(|_| {
+                let draw: f64 = rng.r#gen();
+                if draw < blocked {
+                    2
+                } else if draw < blocked + dear {
+                    1
+                } else {
+                    0
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn finds_the_same_paths_as_pathfindings_astar() {
+        let mut rng = StdRng::seed_from_u64(7);
+        let (mut found, mut refused) = (0, 0);
+        for _ in 0..300 {
+            let (width, height) = (rng.gen_range(1..40), rng.gen_range(1..40));
+            let grid = &random_grid(&mut rng, width, height);
+            let start = rng.gen_range(0..width * height);
+            let goal = rng.gen_range(0..width * height);
+            let neighbours = move |cell: usize| {
+                let (x, y) = ((cell % width) as i64, (cell / width) as i64);
+                NEIGHBOURS
+                    .into_iter()
+                    .filter_map(move |(dx, dy): (i64, i64)| {
+                        let (nx, ny) = (x + dx, y + dy);
+                        if nx < 0 || ny < 0 || nx >= width as i64 || ny >= height as i64 {
+                            return None;
+                        }
+                        let next = ny as usize * width + nx as usize;
+                        let step = if dx != 0 && dy != 0 { 14 } else { 10 };
+                        match grid[next] {
+                            2 => None,
+                            1 => Some((next, step * 3)),
+                            _ => Some((next, step)),
+                        }
+                    })
+            };
+            let heuristic = |cell: usize| {
+                let (ax, ay) = (
+                    (cell % width).abs_diff(goal % width),
+                    (cell / width).abs_diff(goal / width),
+                );
+                (ax.min(ay) * 14 + (ax.max(ay) - ax.min(ay)) * 10) as u64
+            };
+            let ours = astar(
+                width * height,
+                start,
+                goal,
+                |cell, push| neighbours(cell).for_each(|(next, step)| push(next, step)),
+                heuristic,
+            );
+            let theirs = pathfinding::directed::astar::astar(
+                &start,
+                |&cell| neighbours(cell),
+                |&cell| heuristic(cell),
+                |&cell| cell == goal,
+            );
+            assert_eq!(ours, theirs, "{width}×{height}, {start} → {goal}");
+            if ours.is_some() {
+                found += 1;
+            } else {
+                refused += 1;
+            }
+        }
+        // Both kinds of search were exercised.
+        assert!(
+            found > 50 && refused > 50,
+            "{found} found, {refused} refused"
+        );
+    }
+
+    #[test]
+    fn a_search_after_a_larger_one_sees_nothing_of_it() {
+        let line = |cells: usize| {
+            astar(
+                cells,
+                0,
+                cells - 1,
+                |cell, push| {
+                    if cell + 1 < cells {
+                        push(cell + 1, 1)
+                    }
+                },
+                |cell| (cells - 1 - cell) as u64,
+            )
+        };
+        assert_eq!(
+            line(100).map(|(path, cost)| (path.len(), cost)),
+            Some((100, 99))
+        );
+        assert_eq!(line(5), Some(((0..5).collect(), 4)));
+        // Out of range: refused, not a panic.
+        assert_eq!(astar(3, 0, 3, |_, _| {}, |_| 0), None);
+    }
+}
