@@ -5,13 +5,14 @@
 //! pops the same cells, ties included, and returns the same path. What differs is where a cell's
 //! best cost and parent live: pathfinding keeps them in a hash map keyed by the node, which on a
 //! large floor was most of the simulated navigation's time (each drive replans every half metre,
-//! and a search that fails covers all it can reach). Here they are arrays indexed by cell, marked
-//! valid for the current search by a generation number, so a search touches only the cells it
-//! reaches and allocates nothing once the arrays have grown to the map.
+//! and a search that fails covers all it can reach). Here they are arrays indexed by cell, kept
+//! by the map being searched and marked valid for the current search by a generation number, so
+//! a search touches only the cells it reaches and allocates nothing once the arrays have grown
+//! to the map.
 //!
 //! `tests` checks it against pathfinding's `astar` on random grids.
 
-use std::{cell::RefCell, cmp::Ordering, collections::BinaryHeap};
+use std::{cmp::Ordering, collections::BinaryHeap, sync::Mutex};
 
 const NO_PARENT: u32 = u32::MAX;
 
@@ -96,8 +97,28 @@ impl Scratch {
     }
 }
 
-thread_local! {
-    static SCRATCH: RefCell<Scratch> = RefCell::default();
+/// The arrays a map's searches share, kept by the map they search ([`crate::nav::NavMap`]), so
+/// they live as long as it and are as large as it. A copy of the map starts with none; maps
+/// compare equal whatever their searches left here.
+#[derive(Default)]
+pub(crate) struct SearchScratch(Mutex<Scratch>);
+
+impl Clone for SearchScratch {
+    fn clone(&self) -> Self {
+        Self::default()
+    }
+}
+
+impl PartialEq for SearchScratch {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
+}
+
+impl std::fmt::Debug for SearchScratch {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("SearchScratch")
+    }
 }
 
 /// The cheapest path from `start` to `goal` (both included) over cells `0..cells`, and its cost.
@@ -105,6 +126,7 @@ thread_local! {
 /// always in the same order; `heuristic` must not overestimate. `None` if `goal` cannot be
 /// reached.
 pub(crate) fn astar(
+    scratch: &SearchScratch,
     cells: usize,
     start: usize,
     goal: usize,
@@ -114,7 +136,7 @@ pub(crate) fn astar(
     if start >= cells || goal >= cells || cells > NO_PARENT as usize {
         return None;
     }
-    SCRATCH.with(|scratch| match scratch.try_borrow_mut() {
+    match scratch.0.try_lock() {
         Ok(mut scratch) => search(
             &mut scratch,
             cells,
@@ -123,7 +145,8 @@ pub(crate) fn astar(
             &mut successors,
             &mut heuristic,
         ),
-        // Only if a successor function itself searched: give that search arrays of its own.
+        // Another thread is searching the same map (or a search panicked mid-way): this one
+        // gets arrays of its own.
         Err(_) => search(
             &mut Scratch::default(),
             cells,
@@ -132,7 +155,7 @@ pub(crate) fn astar(
             &mut successors,
             &mut heuristic,
         ),
-    })
+    }
 }
 
 fn search(
@@ -216,6 +239,9 @@ mod tests {
     #[test]
     fn finds_the_same_paths_as_pathfindings_astar() {
         let mut rng = StdRng::seed_from_u64(7);
+        // One set of arrays for every search, as a map keeps: each search must see nothing of
+        // the ones before it.
+        let scratch = SearchScratch::default();
         let (mut found, mut refused) = (0, 0);
         for _ in 0..300 {
             let (width, height) = (rng.gen_range(1..40), rng.gen_range(1..40));
@@ -248,6 +274,7 @@ mod tests {
                 (ax.min(ay) * 14 + (ax.max(ay) - ax.min(ay)) * 10) as u64
             };
             let ours = astar(
+                &scratch,
                 width * height,
                 start,
                 goal,
@@ -276,8 +303,10 @@ mod tests {
 
     #[test]
     fn a_search_after_a_larger_one_sees_nothing_of_it() {
+        let scratch = SearchScratch::default();
         let line = |cells: usize| {
             astar(
+                &scratch,
                 cells,
                 0,
                 cells - 1,
@@ -295,6 +324,6 @@ mod tests {
         );
         assert_eq!(line(5), Some(((0..5).collect(), 4)));
         // Out of range: refused, not a panic.
-        assert_eq!(astar(3, 0, 3, |_, _| {}, |_| 0), None);
+        assert_eq!(astar(&scratch, 3, 0, 3, |_, _| {}, |_| 0), None);
     }
 }

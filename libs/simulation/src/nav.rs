@@ -7,7 +7,7 @@ use tapmap_planning::fit::RobotFit;
 use tapmap_schemas::{OccupancyGrid, Point2};
 
 use crate::{
-    grid_astar::{astar, NEIGHBOURS},
+    grid_astar::{astar, SearchScratch, NEIGHBOURS},
     raster::traverse,
     slam::CellRect,
     world::solid_distance,
@@ -31,6 +31,8 @@ pub struct NavMap {
     /// 0 free, 1 unknown (passable, as navfn's allow_unknown), 2 occupied.
     class: Vec<u8>,
     clearance_m: Vec<f64>,
+    /// The A* search's arrays, reused by every plan on this map.
+    search: SearchScratch,
 }
 
 const FREE: u8 = 0;
@@ -80,6 +82,7 @@ impl NavMap {
             origin,
             class,
             clearance_m,
+            search: SearchScratch::default(),
         }
     }
 
@@ -238,6 +241,7 @@ impl NavMap {
         let goal_index = (goal_cell.1 * width + goal_cell.0) as usize;
         let start_index = (start_cell.1 * width + start_cell.0) as usize;
         let found = astar(
+            &self.search,
             self.class.len(),
             start_index,
             goal_index,

@@ -1161,6 +1161,7 @@ fn pool_2d(pool: &Pool, input: &[f32]) -> Vec<f32> {
     }
     out
 }
+
 /// Max pooling whose every window lies inside the input (no padding; `ceil_mode` is refused).
 /// For each output row, the maximum of the window's input rows, column by column, is one pass
 /// that vectorises; then each output takes the maximum of its window's columns, with no output
