@@ -4,16 +4,22 @@
 //! no allocation of graph structure and no dispatch beyond one match per node.
 //!
 //! Convolutions run channels-last: an output pixel's channels are one contiguous run, so every
-//! multiply-add of the inner loop is an axpy over output channels, which vectorises (and is
-//! compiled for the CPU's widest vectors, chosen at run time). What it runs: Conv (any
-//! stride, padding and dilation, one group), MaxPool, AveragePool and GlobalAveragePool,
-//! Relu, LeakyRelu, BatchNormalization, Add/Sub/Mul/Div with numpy broadcasting, MatMul and
-//! Gemm with constant weights, Reshape, Flatten, Softmax over the last axis, Identity,
-//! Dropout and Constant: what `tapmap train` exports and the usual layers of an audio CNN. A
-//! graph with anything else is refused when it is loaded, with the operator named, and runs
-//! on tract or ONNX Runtime instead. `tests/native.rs` checks it against tract on the shipped
-//! model and on random networks; `tools/tap_speed.py` checks it against ONNX Runtime.
+//! multiply-add of the inner loop is an axpy over output channels. On x86-64 with AVX-512 or
+//! AVX2 and FMA that loop is written in explicit fused multiply-adds ([`fma`]); elsewhere it
+//! is plain Rust that the compiler vectorises for the CPU's widest vectors, chosen at run
+//! time.
+//!
+//! What it runs: Conv (any stride, padding and dilation, one group), MaxPool, AveragePool and
+//! GlobalAveragePool, Relu, LeakyRelu, BatchNormalization, Add/Sub/Mul/Div with numpy
+//! broadcasting, MatMul and Gemm with constant weights, Reshape, Flatten, Softmax over the last
+//! axis, Identity, Dropout and Constant: what `tapmap train` exports and the usual layers of an
+//! audio CNN. A graph with anything else is refused when it is loaded, with the operator named,
+//! and runs on tract or ONNX Runtime instead. `tests.rs` checks it against tract on the shipped
+//! model and on random networks, `kernel_tests.rs` each convolution kernel the CPU can run
+//! against the definition; `tools/tap_speed.py` checks it against ONNX Runtime.
 
+#[cfg(target_arch = "x86_64")]
+mod fma;
 mod onnx;
 pub mod weights;
 
@@ -1025,35 +1031,57 @@ fn run_step(step: &Step, constants: &[Tensor], slots: &[Option<Tensor>]) -> Resu
 
 /// Output channels computed together (one 512-bit or two 256-bit registers).
 const CHANNEL_BLOCK: usize = 16;
-/// Output pixels computed together: independent accumulators, which hide the adds' latency
-/// and share each weight load.
+/// Output pixels computed together by the portable kernel: independent accumulators, which
+/// hide the adds' latency and share each weight load.
 const PIXEL_BLOCK: usize = 4;
 
 /// A convolution, NCHW in and out, computed channels-last: for a block of output pixels and
-/// output channels, the accumulators stay in registers over the whole kernel.
-#[multiversion::multiversion(targets(
-    "x86_64+avx512f+avx512vl+avx2+fma",
-    "x86_64+avx2+fma",
-    "aarch64+neon"
-))]
+/// output channels, the accumulators stay in registers over the whole kernel. On x86-64 with
+/// AVX-512 or AVX2 and FMA, the kernels of [`fma`] (fused multiply-adds, explicit vectors);
+/// elsewhere the portable one.
 fn convolve(conv: &Conv, input: &[f32]) -> Vec<f32> {
+    convolve_with(Kernel::best(), conv, input)
+}
+
+/// Which loop computes a convolution.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Kernel {
+    /// Plain Rust, vectorised by the compiler for the widest vectors the CPU has.
+    Portable,
+    /// 8 pixels × 16 channels in eight 512-bit accumulators.
+    #[cfg(target_arch = "x86_64")]
+    Avx512,
+    /// 4 pixels × 16 channels in eight 256-bit accumulators.
+    #[cfg(target_arch = "x86_64")]
+    Avx2Fma,
+}
+
+impl Kernel {
+    fn best() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::arch::is_x86_feature_detected!("avx512f") {
+                return Kernel::Avx512;
+            }
+            if std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
+            {
+                return Kernel::Avx2Fma;
+            }
+        }
+        Kernel::Portable
+    }
+}
+
+/// The input channels-last (`[y][x][c_in]`), with its zero padding, and its padded width.
+fn pad_channels_last(conv: &Conv, input: &[f32]) -> (Vec<f32>, usize) {
     let Conv {
         c_in,
-        c_out,
         in_h,
         in_w,
-        kernel: [kh, kw],
-        stride: [sy, sx],
-        dilation: [dy, dx],
         pads: [top, left, bottom, right],
-        out_h,
-        out_w,
-        ref weights,
-        ref bias,
+        ..
     } = *conv;
-    let blocks = c_out.div_ceil(CHANNEL_BLOCK);
-    let c_out_padded = blocks * CHANNEL_BLOCK;
-    // The input channels-last, with its zero padding.
     let (padded_h, padded_w) = (in_h + top + bottom, in_w + left + right);
     let mut padded = vec![0.0f32; padded_h * padded_w * c_in];
     for c in 0..c_in {
@@ -1064,8 +1092,44 @@ fn convolve(conv: &Conv, input: &[f32]) -> Vec<f32> {
             }
         }
     }
-    let plane = out_h * out_w;
-    let mut out = vec![0.0f32; c_out * plane];
+    (padded, padded_w)
+}
+
+fn convolve_with(kernel: Kernel, conv: &Conv, input: &[f32]) -> Vec<f32> {
+    let (padded, padded_w) = pad_channels_last(conv, input);
+    let mut out = vec![0.0f32; conv.c_out * conv.out_h * conv.out_w];
+    match kernel {
+        Kernel::Portable => convolve_portable(conv, &padded, padded_w, &mut out),
+        // SAFETY: `Kernel::best` picks these only where the CPU has the features they are
+        // compiled for (and the tests only where `Kernel::best` would).
+        #[cfg(target_arch = "x86_64")]
+        Kernel::Avx512 => unsafe { fma::convolve_avx512(conv, &padded, padded_w, &mut out) },
+        #[cfg(target_arch = "x86_64")]
+        Kernel::Avx2Fma => unsafe { fma::convolve_avx2(conv, &padded, padded_w, &mut out) },
+    }
+    out
+}
+
+#[multiversion::multiversion(targets(
+    "x86_64+avx512f+avx512vl+avx2+fma",
+    "x86_64+avx2+fma",
+    "aarch64+neon"
+))]
+fn convolve_portable(conv: &Conv, padded: &[f32], padded_w: usize, out: &mut [f32]) {
+    let Conv {
+        c_in,
+        c_out,
+        kernel: [kh, kw],
+        stride: [sy, sx],
+        dilation: [dy, dx],
+        out_h,
+        out_w,
+        ref weights,
+        ref bias,
+        ..
+    } = *conv;
+    let blocks = c_out.div_ceil(CHANNEL_BLOCK);
+    let c_out_padded = blocks * CHANNEL_BLOCK;
     for oy in 0..out_h {
         for ox0 in (0..out_w).step_by(PIXEL_BLOCK) {
             let pixels = (out_w - ox0).min(PIXEL_BLOCK);
@@ -1105,15 +1169,27 @@ fn convolve(conv: &Conv, input: &[f32]) -> Vec<f32> {
                         }
                     }
                 }
-                for (p, row) in acc.iter().enumerate().take(pixels) {
-                    for (l, &v) in row.iter().enumerate().take(c_out - co0) {
-                        out[(co0 + l) * plane + oy * out_w + ox0 + p] = v;
-                    }
-                }
+                store_block(conv, &acc[..pixels], co0, oy * out_w + ox0, out);
             }
         }
     }
-    out
+}
+
+/// A block's accumulators (one row of CHANNEL_BLOCK channels per pixel, pixels side by side
+/// from `first_pixel` in the output plane) into the NCHW output.
+fn store_block(
+    conv: &Conv,
+    acc: &[[f32; CHANNEL_BLOCK]],
+    co0: usize,
+    first_pixel: usize,
+    out: &mut [f32],
+) {
+    let plane = conv.out_h * conv.out_w;
+    for (p, row) in acc.iter().enumerate() {
+        for (l, &v) in row.iter().enumerate().take(conv.c_out - co0) {
+            out[(co0 + l) * plane + first_pixel + p] = v;
+        }
+    }
 }
 
 fn pool_2d(pool: &Pool, input: &[f32]) -> Vec<f32> {
@@ -1212,5 +1288,7 @@ fn max_pool_unpadded(pool: &Pool, input: &[f32]) -> Vec<f32> {
     out
 }
 
+#[cfg(test)]
+mod kernel_tests;
 #[cfg(all(test, feature = "tract"))]
 mod tests;
