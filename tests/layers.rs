@@ -1,7 +1,7 @@
 //! The crate graph in layers (ARCHITECTURE.md), read from `cargo metadata`: every workspace
 //! crate depends only on crates of a lower layer (a library may use another library), no
 //! service depends on another service (not even for its tests), and nothing below the runtime
-//! names Zenoh or tokio.
+//! names Zenoh or tokio; and every crate names its debug-build settings in Cargo.toml.
 
 use std::{collections::BTreeMap, process::Command};
 
@@ -35,8 +35,8 @@ fn layer_of(manifest_dir: &str) -> Option<Layer> {
 /// Crates that a layer below the runtime must not use: the network and the async runtime.
 const NETWORK_CRATES: [&str; 4] = ["zenoh", "zenoh-ext", "tokio", "tokio-util"];
 
-#[test]
-fn crates_depend_only_downward() {
+/// The workspace's own packages, from `cargo metadata`.
+fn workspace_metadata() -> Value {
     let output = Command::new(env!("CARGO"))
         .args([
             "metadata",
@@ -53,7 +53,12 @@ fn crates_depend_only_downward() {
         "cargo metadata failed: {}",
         String::from_utf8_lossy(&output.stderr)
     );
-    let metadata: Value = serde_json::from_slice(&output.stdout).expect("cargo metadata's JSON");
+    serde_json::from_slice(&output.stdout).expect("cargo metadata's JSON")
+}
+
+#[test]
+fn crates_depend_only_downward() {
+    let metadata = workspace_metadata();
     let root = metadata["workspace_root"].as_str().expect("workspace_root");
     let packages = metadata["packages"].as_array().expect("packages");
 
@@ -100,4 +105,31 @@ fn crates_depend_only_downward() {
 
     // The trainer in particular runs offline: it links no Zenoh through any library.
     assert_eq!(layers.get("tapmap-train"), Some(&Layer::Library));
+}
+
+/// Every workspace crate names its own debug-build settings in the workspace's Cargo.toml:
+/// the dev profile's own opt-level is the dependencies', so a crate left out would be built
+/// optimised and without line tables (see the comment on `[profile.dev]`).
+#[test]
+fn every_crate_names_its_debug_build_settings() {
+    let metadata = workspace_metadata();
+    let manifest = std::fs::read_to_string(concat!(env!("CARGO_MANIFEST_DIR"), "/../Cargo.toml"))
+        .expect("the workspace's Cargo.toml");
+    let manifest: toml::Table = manifest.parse().expect("the workspace's Cargo.toml parses");
+    let named = &manifest["profile"]["dev"]["package"];
+    for package in metadata["packages"].as_array().expect("packages") {
+        let name = package["name"].as_str().expect("a package name");
+        let settings = named
+            .get(name)
+            .unwrap_or_else(|| panic!("[profile.dev.package.{name}] is missing from Cargo.toml"));
+        assert_eq!(
+            settings.get("debug").and_then(|d| d.as_str()),
+            Some("line-tables-only"),
+            "[profile.dev.package.{name}]: debug"
+        );
+        assert!(
+            settings.get("opt-level").is_some(),
+            "[profile.dev.package.{name}]: opt-level"
+        );
+    }
 }
