@@ -93,18 +93,12 @@ fn reference(conv: &Conv, input: &[f32]) -> (Vec<f64>, Vec<f64>) {
 
 #[test]
 fn every_kernel_this_cpu_runs_computes_the_convolution() {
-    let mut kernels = vec![Kernel::Portable];
-    #[cfg(target_arch = "x86_64")]
-    {
-        if std::arch::is_x86_feature_detected!("avx512f") {
-            kernels.push(Kernel::Avx512);
-        }
-        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
-        {
-            kernels.push(Kernel::Avx2Fma);
-        }
-    }
+    let kernels: Vec<Kernel> = Kernel::all()
+        .into_iter()
+        .filter(|k| k.runs_here())
+        .collect();
     assert!(kernels.contains(&Kernel::best()));
+    eprintln!("convolution kernels this CPU runs: {kernels:?}");
     let mut rng = ChaCha8Rng::seed_from_u64(18);
     for case in 0..200 {
         let (conv, input) = random_conv(&mut rng);

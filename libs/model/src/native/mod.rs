@@ -1057,19 +1057,36 @@ enum Kernel {
 }
 
 impl Kernel {
-    fn best() -> Self {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::arch::is_x86_feature_detected!("avx512f") {
-                return Kernel::Avx512;
-            }
-            if std::arch::is_x86_feature_detected!("avx2")
-                && std::arch::is_x86_feature_detected!("fma")
-            {
-                return Kernel::Avx2Fma;
+    /// Every kernel this build has, the fastest first.
+    fn all() -> Vec<Kernel> {
+        vec![
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx512,
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx2Fma,
+            Kernel::Portable,
+        ]
+    }
+
+    /// Whether this CPU has the instructions the kernel is compiled for.
+    fn runs_here(self) -> bool {
+        match self {
+            Kernel::Portable => true,
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx512 => std::arch::is_x86_feature_detected!("avx512f"),
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx2Fma => {
+                std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("fma")
             }
         }
-        Kernel::Portable
+    }
+
+    fn best() -> Self {
+        Kernel::all()
+            .into_iter()
+            .find(|kernel| kernel.runs_here())
+            .unwrap_or(Kernel::Portable)
     }
 }
 
@@ -1098,10 +1115,15 @@ fn pad_channels_last(conv: &Conv, input: &[f32]) -> (Vec<f32>, usize) {
 fn convolve_with(kernel: Kernel, conv: &Conv, input: &[f32]) -> Vec<f32> {
     let (padded, padded_w) = pad_channels_last(conv, input);
     let mut out = vec![0.0f32; conv.c_out * conv.out_h * conv.out_w];
+    // A kernel this CPU cannot run is never run: the portable one stands in.
+    let kernel = if kernel.runs_here() {
+        kernel
+    } else {
+        Kernel::Portable
+    };
     match kernel {
         Kernel::Portable => convolve_portable(conv, &padded, padded_w, &mut out),
-        // SAFETY: `Kernel::best` picks these only where the CPU has the features they are
-        // compiled for (and the tests only where `Kernel::best` would).
+        // SAFETY: the CPU has the features these are compiled for (`runs_here`, just above).
         #[cfg(target_arch = "x86_64")]
         Kernel::Avx512 => unsafe { fma::convolve_avx512(conv, &padded, padded_w, &mut out) },
         #[cfg(target_arch = "x86_64")]
