@@ -93,8 +93,9 @@ fn reference(conv: &Conv, input: &[f32]) -> (Vec<f64>, Vec<f64>) {
 
 #[test]
 fn every_kernel_this_cpu_runs_computes_the_convolution() {
-    let kernels: Vec<Kernel> = Kernel::all()
-        .into_iter()
+    let kernels: Vec<Kernel> = Kernel::ALL
+        .iter()
+        .copied()
         .filter(|k| k.runs_here())
         .collect();
     assert!(kernels.contains(&Kernel::best()));

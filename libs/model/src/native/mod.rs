@@ -1058,15 +1058,13 @@ enum Kernel {
 
 impl Kernel {
     /// Every kernel this build has, the fastest first.
-    fn all() -> Vec<Kernel> {
-        vec![
-            #[cfg(target_arch = "x86_64")]
-            Kernel::Avx512,
-            #[cfg(target_arch = "x86_64")]
-            Kernel::Avx2Fma,
-            Kernel::Portable,
-        ]
-    }
+    const ALL: &[Kernel] = &[
+        #[cfg(target_arch = "x86_64")]
+        Kernel::Avx512,
+        #[cfg(target_arch = "x86_64")]
+        Kernel::Avx2Fma,
+        Kernel::Portable,
+    ];
 
     /// Whether this CPU has the instructions the kernel is compiled for.
     fn runs_here(self) -> bool {
@@ -1083,8 +1081,9 @@ impl Kernel {
     }
 
     fn best() -> Self {
-        Kernel::all()
-            .into_iter()
+        Kernel::ALL
+            .iter()
+            .copied()
             .find(|kernel| kernel.runs_here())
             .unwrap_or(Kernel::Portable)
     }
