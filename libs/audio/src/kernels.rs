@@ -50,6 +50,16 @@ pub fn axpy(y: &mut [f32], a: f32, x: &[f32]) {
     }
 }
 
+/// Whether every sample is finite: a check on every clip before the DSP, with no early exit
+/// (a fold over the whole slice vectorises; `iter().any(…)` stops to test each sample and
+/// does not).
+#[inline]
+pub fn all_finite(samples: &[f32]) -> bool {
+    samples
+        .chunks(256)
+        .all(|chunk| chunk.iter().fold(true, |finite, s| finite & s.is_finite()))
+}
+
 /// The inner loops as a type, so that a hot loop generic over it is compiled once per
 /// instruction set.
 pub trait Kernels {
@@ -193,6 +203,95 @@ pub mod avx2 {
         sum
     }
 
+    /// A short filter's weights held in `V` vector registers (8 each) for the length of a loop:
+    /// the NLMS filter of 64 taps is eight of them, read and updated on every sample. Kept in
+    /// memory instead, each sample stores them and loads them back, and the loop waits on
+    /// those stores (on the AMD Zen 3 of `tests/nlms.rs`'s measurements, 0.34–0.65 ms a clip
+    /// against 0.21–0.25 ms, the slow end depending on where the allocator put the buffers).
+    ///
+    /// A value exists only where the CPU has AVX2 and FMA: [`Registers::load`], the only way
+    /// to make one, requires it.
+    #[derive(Clone, Copy)]
+    pub struct Registers<const V: usize>([__m256; V]);
+
+    impl<const V: usize> Registers<V> {
+        /// The first `8 V` weights of `w`.
+        ///
+        /// # Safety
+        /// The CPU must have AVX2 and FMA.
+        #[inline]
+        #[target_feature(enable = "avx2,fma")]
+        pub unsafe fn load(w: &[f32]) -> Self {
+            let w = &w[..8 * V];
+            let mut vectors = [_mm256_setzero_ps(); V];
+            for (v, vector) in vectors.iter_mut().enumerate() {
+                // SAFETY: `8 v + 8 <= 8 V = w.len()`.
+                *vector = unsafe { _mm256_loadu_ps(w.as_ptr().add(8 * v)) };
+            }
+            Self(vectors)
+        }
+
+        /// Writes the weights to the first `8 V` of `w`.
+        ///
+        /// # Safety
+        /// The CPU must have AVX2 and FMA, which a `Registers` value already proves (it is made
+        /// only by [`Registers::load`]); calls from code compiled without those features must
+        /// be marked unsafe all the same.
+        #[inline]
+        #[target_feature(enable = "avx2,fma")]
+        pub fn store(&self, w: &mut [f32]) {
+            let w = &mut w[..8 * V];
+            for (v, vector) in self.0.iter().enumerate() {
+                // SAFETY: `8 v + 8 <= 8 V = w.len()`.
+                unsafe { _mm256_storeu_ps(w.as_mut_ptr().add(8 * v), *vector) };
+            }
+        }
+
+        /// `w · y` over the first `8 V` of `y`, in two accumulators as [`dot`] (the same
+        /// result bit for bit).
+        ///
+        /// # Safety
+        /// The CPU must have AVX2 and FMA, which a `Registers` value already proves (it is made
+        /// only by [`Registers::load`]); calls from code compiled without those features must
+        /// be marked unsafe all the same.
+        #[inline]
+        #[target_feature(enable = "avx2,fma")]
+        pub fn dot(&self, y: &[f32]) -> f32 {
+            let y = &y[..8 * V];
+            let (mut acc0, mut acc1) = (_mm256_setzero_ps(), _mm256_setzero_ps());
+            // SAFETY (all loads): `8 v + 8 <= 8 V = y.len()`.
+            let load = |v: usize| unsafe { _mm256_loadu_ps(y.as_ptr().add(8 * v)) };
+            let mut v = 0;
+            while v + 2 <= V {
+                acc0 = _mm256_fmadd_ps(self.0[v], load(v), acc0);
+                acc1 = _mm256_fmadd_ps(self.0[v + 1], load(v + 1), acc1);
+                v += 2;
+            }
+            if v < V {
+                acc0 = _mm256_fmadd_ps(self.0[v], load(v), acc0);
+            }
+            horizontal_sum(_mm256_add_ps(acc0, acc1))
+        }
+
+        /// `w ← w + a x` over the first `8 V` of `x`.
+        ///
+        /// # Safety
+        /// The CPU must have AVX2 and FMA, which a `Registers` value already proves (it is made
+        /// only by [`Registers::load`]); calls from code compiled without those features must
+        /// be marked unsafe all the same.
+        #[inline]
+        #[target_feature(enable = "avx2,fma")]
+        pub fn axpy(&mut self, a: f32, x: &[f32]) {
+            let x = &x[..8 * V];
+            let scale = _mm256_set1_ps(a);
+            for (v, vector) in self.0.iter_mut().enumerate() {
+                // SAFETY: `8 v + 8 <= 8 V = x.len()`.
+                let x = unsafe { _mm256_loadu_ps(x.as_ptr().add(8 * v)) };
+                *vector = _mm256_fmadd_ps(scale, x, *vector);
+            }
+        }
+    }
+
     /// The sum of a vector's eight lanes.
     #[inline]
     #[target_feature(enable = "avx2,fma")]
@@ -234,6 +333,22 @@ pub mod avx2 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn all_finite_finds_a_bad_sample_anywhere() {
+        assert!(all_finite(&[]));
+        for len in [1, 255, 256, 257, 1000] {
+            let clean: Vec<f32> = (0..len).map(|i| (i as f32 * 0.37).sin() * 1e30).collect();
+            assert!(all_finite(&clean), "length {len}");
+            for at in [0, len / 2, len - 1] {
+                for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY] {
+                    let mut samples = clean.clone();
+                    samples[at] = bad;
+                    assert!(!all_finite(&samples), "length {len}, {bad} at {at}");
+                }
+            }
+        }
+    }
 
     #[test]
     fn dot_and_axpy_match_the_plain_loops_at_every_length() {

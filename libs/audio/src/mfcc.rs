@@ -230,7 +230,7 @@ impl Mfcc {
         if samples.is_empty() {
             return Err(MfccError::Empty);
         }
-        if samples.iter().any(|s| !s.is_finite()) {
+        if !crate::kernels::all_finite(samples) {
             return Err(MfccError::NotFinite);
         }
         #[cfg(target_arch = "x86_64")]

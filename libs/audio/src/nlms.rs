@@ -119,7 +119,7 @@ impl Nlms {
                 rear: rear.len(),
             });
         }
-        if front.iter().chain(rear).any(|s| !s.is_finite()) {
+        if !(all_finite(front) && all_finite(rear)) {
             return Err(NlmsError::NotFinite);
         }
         let NlmsParams {
@@ -164,9 +164,9 @@ impl Nlms {
     }
 }
 
+use crate::kernels::{all_finite, Kernels, Portable};
 #[cfg(target_arch = "x86_64")]
-use crate::kernels::Avx2;
-use crate::kernels::{Kernels, Portable};
+use crate::kernels::{avx2::Registers, Avx2};
 
 #[derive(Debug, Clone, Copy)]
 struct Adaptation {
@@ -183,6 +183,79 @@ struct Totals {
     double_talk_samples: usize,
 }
 
+/// Where the loop keeps the (reversed) weights while it runs, and the vector work on them.
+/// Every window passed is the filter's length.
+trait Weights {
+    /// The filter's length.
+    fn len(&self) -> usize;
+    /// `w · y`.
+    fn dot(&self, y: &[f32]) -> f32;
+    /// `w ← w + a x`.
+    fn axpy(&mut self, a: f32, x: &[f32]);
+    /// `w ← w + a x`, then `w · y`.
+    fn axpy_dot(&mut self, a: f32, x: &[f32], y: &[f32]) -> f32 {
+        self.axpy(a, x);
+        self.dot(y)
+    }
+}
+
+/// The weights in memory, worked on with kernels `K`: any filter length.
+struct InMemory<'a, K> {
+    weights: &'a mut [f32],
+    kernels: std::marker::PhantomData<K>,
+}
+
+impl<'a, K: Kernels> InMemory<'a, K> {
+    fn new(weights: &'a mut [f32]) -> Self {
+        Self {
+            weights,
+            kernels: std::marker::PhantomData,
+        }
+    }
+}
+
+impl<K: Kernels> Weights for InMemory<'_, K> {
+    fn len(&self) -> usize {
+        self.weights.len()
+    }
+
+    #[inline(always)]
+    fn dot(&self, y: &[f32]) -> f32 {
+        K::dot(self.weights, y)
+    }
+
+    #[inline(always)]
+    fn axpy(&mut self, a: f32, x: &[f32]) {
+        K::axpy(self.weights, a, x)
+    }
+
+    #[inline(always)]
+    fn axpy_dot(&mut self, a: f32, x: &[f32], y: &[f32]) -> f32 {
+        K::axpy_dot(self.weights, a, x, y)
+    }
+}
+
+/// The weights in vector registers: filter lengths 8, 16, … 64 on AVX2. The same arithmetic,
+/// in the same order, as [`InMemory`] with [`Avx2`], so the same output bit for bit.
+#[cfg(target_arch = "x86_64")]
+impl<const V: usize> Weights for Registers<V> {
+    fn len(&self) -> usize {
+        8 * V
+    }
+
+    #[inline(always)]
+    fn dot(&self, y: &[f32]) -> f32 {
+        // SAFETY: a `Registers` exists only where the CPU has AVX2 and FMA (its `load`).
+        unsafe { Registers::dot(self, y) }
+    }
+
+    #[inline(always)]
+    fn axpy(&mut self, a: f32, x: &[f32]) {
+        // SAFETY: as above.
+        unsafe { Registers::axpy(self, a, x) }
+    }
+}
+
 /// The NLMS loop with the best kernels this CPU has.
 fn adapt(reversed: &mut [f32], front: &[f32], padded: &[f32], settings: Adaptation) -> Totals {
     #[cfg(target_arch = "x86_64")]
@@ -190,7 +263,12 @@ fn adapt(reversed: &mut [f32], front: &[f32], padded: &[f32], settings: Adaptati
         // SAFETY: the CPU has AVX2 and FMA (checked just above).
         return unsafe { adapt_avx2(reversed, front, padded, settings) };
     }
-    adapt_with::<Portable>(reversed, front, padded, settings)
+    adapt_with(
+        &mut InMemory::<Portable>::new(reversed),
+        front,
+        padded,
+        settings,
+    )
 }
 
 /// # Safety
@@ -203,11 +281,41 @@ unsafe fn adapt_avx2(
     padded: &[f32],
     settings: Adaptation,
 ) -> Totals {
-    adapt_with::<Avx2>(reversed, front, padded, settings)
+    /// The loop with the weights in `V` registers, written back when it is done.
+    #[inline(always)]
+    fn in_registers<const V: usize>(
+        reversed: &mut [f32],
+        front: &[f32],
+        padded: &[f32],
+        settings: Adaptation,
+    ) -> Totals {
+        // SAFETY: called only from `adapt_avx2`, whose caller checked AVX2 and FMA.
+        let mut weights = unsafe { Registers::<V>::load(reversed) };
+        let totals = adapt_with(&mut weights, front, padded, settings);
+        // SAFETY: as above.
+        unsafe { weights.store(reversed) };
+        totals
+    }
+    match reversed.len() {
+        8 => in_registers::<1>(reversed, front, padded, settings),
+        16 => in_registers::<2>(reversed, front, padded, settings),
+        24 => in_registers::<3>(reversed, front, padded, settings),
+        32 => in_registers::<4>(reversed, front, padded, settings),
+        40 => in_registers::<5>(reversed, front, padded, settings),
+        48 => in_registers::<6>(reversed, front, padded, settings),
+        56 => in_registers::<7>(reversed, front, padded, settings),
+        64 => in_registers::<8>(reversed, front, padded, settings),
+        _ => adapt_with(
+            &mut InMemory::<Avx2>::new(reversed),
+            front,
+            padded,
+            settings,
+        ),
+    }
 }
 
-/// The NLMS loop over one clip, `reversed` the weights in reversed order and `padded` the
-/// reference with `reversed.len() − 1` leading zeros and one trailing zero.
+/// The NLMS loop over one clip, `weights` in reversed order and `padded` the reference with
+/// `weights.len() − 1` leading zeros and one trailing zero.
 ///
 /// The textbook loop is one long dependency chain: the update of sample n needs its error,
 /// which needs the filter output, which needs the update of sample n − 1. It is broken with
@@ -215,9 +323,12 @@ unsafe fn adapt_avx2(
 /// both dot products on the right are computed while sample n's gain is, so the vector work
 /// (the update and the next dot products) runs alongside the scalar chain (error, gain). The
 /// result is the textbook update's up to float rounding (`tests/nlms.rs` checks 1e-4).
+///
+/// The output is written by index into a buffer made up front: a `push`, whose growth path is
+/// a call, made the compiler keep the weights in memory across every sample.
 #[inline(always)]
-fn adapt_with<K: Kernels>(
-    reversed: &mut [f32],
+fn adapt_with<W: Weights>(
+    weights: &mut W,
     front: &[f32],
     padded: &[f32],
     settings: Adaptation,
@@ -228,21 +339,21 @@ fn adapt_with<K: Kernels>(
         double_talk_ratio,
         power_window,
     } = settings;
-    let filter_len = reversed.len();
+    let filter_len = weights.len();
     let rear = &padded[filter_len - 1..];
     let window = |n: usize| &padded[n..n + filter_len];
-    let mut output = Vec::with_capacity(front.len());
+    let mut output = vec![0.0f32; front.len()];
     // u · u over the filter's reach, and short-term powers, kept as running sums (in f64, so a
     // long clip's adds and subtracts do not drift).
     let mut reference_power = 0.0f64;
     let (mut front_power, mut rear_power) = (0.0f64, 0.0f64);
     let (mut quiet_in, mut quiet_out) = (0.0f64, 0.0f64);
     let mut double_talk_samples = 0;
-    // Entering sample n: `reversed` holds w[n − 1] without sample n − 1's update, whose gain
+    // Entering sample n: `weights` holds w[n − 1] without sample n − 1's update, whose gain
     // is `pending_gain` (0 when it did not adapt); `ahead` = w[n − 1] · u[n] and `overlap` =
     // u[n − 1] · u[n].
     let mut pending_gain = 0.0f32;
-    let mut ahead = K::dot(reversed, window(0));
+    let mut ahead = weights.dot(window(0));
     let mut overlap = 0.0f32;
     let mut overlap_sum = 0.0f64;
     for n in 0..front.len() {
@@ -261,9 +372,9 @@ fn adapt_with<K: Kernels>(
         // Sample n − 1's update, then the dot products sample n + 1 needs (neither waits for
         // sample n's gain).
         ahead = if n > 0 {
-            K::axpy_dot(reversed, pending_gain, window(n - 1), window(n + 1))
+            weights.axpy_dot(pending_gain, window(n - 1), window(n + 1))
         } else {
-            K::dot(reversed, window(n + 1))
+            weights.dot(window(n + 1))
         };
         // u[n] · u[n + 1], a running sum of lag-one products (padded[i + L − 1] = rear[i]).
         let lagged = |i: usize| padded[i] as f64 * padded[i + 1] as f64;
@@ -273,7 +384,7 @@ fn adapt_with<K: Kernels>(
         }
         overlap = overlap_sum as f32;
         let error = front[n] - estimate;
-        output.push(error);
+        output[n] = error;
         let double_talk = double_talk_ratio > 0.0
             && front_power > double_talk_ratio as f64 * rear_power.max(f64::MIN_POSITIVE);
         if double_talk {
@@ -287,12 +398,93 @@ fn adapt_with<K: Kernels>(
         pending_gain = scale * error;
     }
     if let Some(last) = front.len().checked_sub(1) {
-        K::axpy(reversed, pending_gain, window(last));
+        weights.axpy(pending_gain, window(last));
     }
     Totals {
         output,
         quiet_in,
         quiet_out,
         double_talk_samples,
+    }
+}
+
+#[cfg(all(test, target_arch = "x86_64"))]
+mod tests {
+    use super::*;
+
+    /// A clip of noise with a loud burst in the middle (so double talk pauses the adaptation),
+    /// from a small deterministic generator.
+    fn clip(len: usize, seed: u64) -> (Vec<f32>, Vec<f32>) {
+        let mut state = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 40) as f32 / (1u64 << 24) as f32 - 0.5
+        };
+        let rear: Vec<f32> = (0..len).map(|_| next()).collect();
+        let front = (0..len)
+            .map(|n| {
+                let echo = 0.6 * rear[n] + if n > 2 { 0.3 * rear[n - 3] } else { 0.0 };
+                let burst = if (len / 2..len / 2 + 200).contains(&n) {
+                    8.0 * next()
+                } else {
+                    0.0
+                };
+                echo + 0.01 * next() + burst
+            })
+            .collect();
+        (front, rear)
+    }
+
+    #[test]
+    fn the_weights_in_registers_give_the_in_memory_result_bit_for_bit() {
+        if !Avx2::available() {
+            return;
+        }
+        let settings = Adaptation {
+            step_size: 0.1,
+            regularisation: 1e-3,
+            double_talk_ratio: 4.0,
+            power_window: 64,
+        };
+        for filter_len in (8..=64).step_by(8) {
+            for len in [1, 2, 63, 1999] {
+                let (front, rear) = clip(len, filter_len as u64 + len as u64);
+                let mut padded = vec![0.0f32; filter_len + len];
+                padded[filter_len - 1..filter_len - 1 + len].copy_from_slice(&rear);
+                let start: Vec<f32> = (0..filter_len).map(|j| 0.01 * j as f32).collect();
+                let mut in_registers = start.clone();
+                // SAFETY: the CPU has AVX2 and FMA (checked above).
+                let ours = unsafe { adapt_avx2(&mut in_registers, &front, &padded, settings) };
+                let mut in_memory = start.clone();
+                let theirs = adapt_with(
+                    &mut InMemory::<Avx2>::new(&mut in_memory),
+                    &front,
+                    &padded,
+                    settings,
+                );
+                let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+                let case = format!("L {filter_len}, {len} samples");
+                assert_eq!(bits(&ours.output), bits(&theirs.output), "{case}");
+                assert_eq!(bits(&in_registers), bits(&in_memory), "{case}");
+                assert_eq!(
+                    ours.quiet_out.to_bits(),
+                    theirs.quiet_out.to_bits(),
+                    "{case}"
+                );
+                assert_eq!(
+                    ours.double_talk_samples, theirs.double_talk_samples,
+                    "{case}"
+                );
+                if len == 1999 {
+                    assert!(
+                        ours.double_talk_samples > 0,
+                        "{case}: the burst is double talk"
+                    );
+                    assert_ne!(in_registers, start, "{case}: the filter adapted");
+                }
+            }
+        }
     }
 }

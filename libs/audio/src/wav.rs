@@ -87,7 +87,9 @@ fn read_data<R: std::io::Read>(
 ) -> Result<Vec<u8>, WavError> {
     use std::io::Read;
     let expected = reader.len() as u64 * width as u64;
-    let mut data = Vec::new();
+    // Room for what the header promises, up to a bound: a damaged header may promise gigabytes
+    // (the read then stops where the file does, and the check below reports it).
+    let mut data = Vec::with_capacity(expected.min(1 << 26) as usize);
     reader
         .into_inner()
         .take(expected)
@@ -115,6 +117,16 @@ pub const MAX_SAMPLE_MAGNITUDE: f32 = 1000.0;
 
 /// Why `samples` cannot be used (a non-finite one, or one beyond [`MAX_SAMPLE_MAGNITUDE`]).
 pub fn unusable_sample(samples: &[f32]) -> Option<String> {
+    // Every clip is checked: first with a fold that vectorises (NaN fails the comparison too),
+    // looking for the culprit only when there is one.
+    let usable = |chunk: &[f32]| {
+        chunk
+            .iter()
+            .fold(true, |ok, s| ok & (s.abs() <= MAX_SAMPLE_MAGNITUDE))
+    };
+    if samples.chunks(256).all(usable) {
+        return None;
+    }
     let bad = samples
         .iter()
         .find(|s| !(s.is_finite() && s.abs() <= MAX_SAMPLE_MAGNITUDE))?;
@@ -200,10 +212,22 @@ pub fn read_wav(path: &Path) -> Result<Clip, WavError> {
         });
     }
     let frames = interleaved.len() / channel_count;
-    let mut channels = vec![Vec::with_capacity(frames); channel_count];
-    for frame in interleaved.chunks_exact(channel_count) {
-        for (channel, sample) in channels.iter_mut().zip(frame) {
-            channel.push(*sample);
+    let mut channels = vec![vec![0.0f32; frames]; channel_count];
+    if let [left, right] = channels.as_mut_slice() {
+        // Stereo, the tap head's format: one pass the compiler turns into vector shuffles.
+        for ((left, right), frame) in left.iter_mut().zip(right).zip(interleaved.chunks_exact(2)) {
+            *left = frame[0];
+            *right = frame[1];
+        }
+    } else {
+        for (channel_index, channel) in channels.iter_mut().enumerate() {
+            let samples = interleaved
+                .iter()
+                .skip(channel_index)
+                .step_by(channel_count);
+            for (out, sample) in channel.iter_mut().zip(samples) {
+                *out = *sample;
+            }
         }
     }
     Ok(Clip {

@@ -34,6 +34,22 @@ fn a_stereo_float_clip_round_trips() {
 }
 
 #[test]
+fn files_of_one_to_four_channels_round_trip_channel_by_channel() {
+    let dir = tempfile::tempdir().unwrap();
+    for channel_count in 1..=4usize {
+        let path = dir.path().join(format!("{channel_count}.wav"));
+        let clip = Clip {
+            sample_rate_hz: 48_000,
+            channels: (0..channel_count)
+                .map(|c| (0..1001).map(|i| ((i * (c + 1)) as f32 * 0.01).sin()).collect())
+                .collect(),
+        };
+        write_wav(&path, &clip).unwrap();
+        assert_eq!(read_wav(&path).unwrap(), clip, "{channel_count} channels");
+    }
+}
+
+#[test]
 fn sixteen_bit_integer_files_are_scaled_to_unit_range() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("int.wav");

@@ -1,7 +1,7 @@
 //! From a capture to the clip the classifier takes: resampled to 22 050 Hz, cut to 22 528
 //! samples (45 MFCC frames), and checked for clipping and silence.
 
-use tapmap_audio::{CLIP_SAMPLES, CLIP_SAMPLE_RATE_HZ};
+use tapmap_audio::{kernels::all_finite, CLIP_SAMPLES, CLIP_SAMPLE_RATE_HZ};
 
 use crate::{
     backend::{Capture, CaptureError},
@@ -63,12 +63,7 @@ pub fn to_clip(capture: &Capture) -> Result<([Vec<f32>; 2], ClipQuality), Captur
             capture.rear.len()
         )));
     }
-    if capture
-        .front
-        .iter()
-        .chain(&capture.rear)
-        .any(|s| !s.is_finite())
-    {
+    if !(all_finite(&capture.front) && all_finite(&capture.rear)) {
         return Err(CaptureError::Clip("a sample is not finite".into()));
     }
     let channels = resample(
