@@ -206,8 +206,9 @@ pub mod avx2 {
     /// A short filter's weights held in `V` vector registers (8 each) for the length of a loop:
     /// the NLMS filter of 64 taps is eight of them, read and updated on every sample. Kept in
     /// memory instead, each sample stores them and loads them back, and the loop waits on
-    /// those stores (on the AMD Zen 3 of `tests/nlms.rs`'s measurements, 0.34–0.65 ms a clip
-    /// against 0.21–0.25 ms, the slow end depending on where the allocator put the buffers).
+    /// those stores: on an AMD EPYC (Zen 3), 0.34–0.65 ms a 22 528-sample clip against
+    /// 0.21–0.25 ms, the slow end depending on where the allocator put the buffers
+    /// (`cargo bench -p tapmap --bench tap` gives the NLMS stage).
     ///
     /// A value exists only where the CPU has AVX2 and FMA: [`Registers::load`], the only way
     /// to make one, requires it.
