@@ -41,7 +41,11 @@ fn files_of_one_to_four_channels_round_trip_channel_by_channel() {
         let clip = Clip {
             sample_rate_hz: 48_000,
             channels: (0..channel_count)
-                .map(|c| (0..1001).map(|i| ((i * (c + 1)) as f32 * 0.01).sin()).collect())
+                .map(|c| {
+                    (0..1001)
+                        .map(|i| ((i * (c + 1)) as f32 * 0.01).sin())
+                        .collect()
+                })
                 .collect(),
         };
         write_wav(&path, &clip).unwrap();

@@ -29,28 +29,66 @@ pub(crate) const NEIGHBOURS: [(i64, i64); 8] = [
     (-1, -1),
 ];
 
+/// A path cost as the search holds it. Searches run in `u32` (a heap entry of 12 bytes
+/// instead of 24: the heap's sifting is most of a search's time) and again in `u64` in the
+/// rare search whose costs outgrow it; the values, so the comparisons, so the pops, are the
+/// same either way.
+trait Cost: Copy + Ord + Default {
+    fn narrow(value: u64) -> Option<Self>;
+    fn widen(self) -> u64;
+    fn checked_add(self, other: Self) -> Option<Self>;
+}
+
+impl Cost for u32 {
+    fn narrow(value: u64) -> Option<Self> {
+        u32::try_from(value).ok()
+    }
+
+    fn widen(self) -> u64 {
+        self as u64
+    }
+
+    fn checked_add(self, other: Self) -> Option<Self> {
+        u32::checked_add(self, other)
+    }
+}
+
+impl Cost for u64 {
+    fn narrow(value: u64) -> Option<Self> {
+        Some(value)
+    }
+
+    fn widen(self) -> u64 {
+        self
+    }
+
+    fn checked_add(self, other: Self) -> Option<Self> {
+        u64::checked_add(self, other)
+    }
+}
+
 /// A heap entry, ordered as pathfinding's `SmallestCostHolder`: the cell does not take part.
-struct Holder {
-    estimated_cost: u64,
-    cost: u64,
+struct Holder<C> {
+    estimated_cost: C,
+    cost: C,
     cell: u32,
 }
 
-impl PartialEq for Holder {
+impl<C: Cost> PartialEq for Holder<C> {
     fn eq(&self, other: &Self) -> bool {
         self.estimated_cost == other.estimated_cost && self.cost == other.cost
     }
 }
 
-impl Eq for Holder {}
+impl<C: Cost> Eq for Holder<C> {}
 
-impl PartialOrd for Holder {
+impl<C: Cost> PartialOrd for Holder<C> {
     fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
         Some(self.cmp(other))
     }
 }
 
-impl Ord for Holder {
+impl<C: Cost> Ord for Holder<C> {
     fn cmp(&self, other: &Self) -> Ordering {
         other
             .estimated_cost
@@ -59,25 +97,47 @@ impl Ord for Holder {
     }
 }
 
-/// One search's state. A cell's `cost` and `parent` hold for this search only where its
+/// The per-cell costs and the heap of one cost type.
+struct Lanes<C> {
+    cost: Vec<C>,
+    heap: BinaryHeap<Holder<C>>,
+}
+
+impl<C> Default for Lanes<C> {
+    fn default() -> Self {
+        Self {
+            cost: Vec::new(),
+            heap: BinaryHeap::new(),
+        }
+    }
+}
+
+/// One search's state. A cell's cost and `parent` hold for this search only where its
 /// `stamp` equals `generation`.
 #[derive(Default)]
 struct Scratch {
     stamp: Vec<u32>,
-    cost: Vec<u64>,
     parent: Vec<u32>,
     generation: u32,
-    heap: BinaryHeap<Holder>,
+    narrow: Lanes<u32>,
+    wide: Lanes<u64>,
+}
+
+/// What a search needs of the scratch for cost type `C`.
+struct Search<'a, C> {
+    stamp: &'a mut Vec<u32>,
+    parent: &'a mut Vec<u32>,
+    generation: u32,
+    lanes: &'a mut Lanes<C>,
 }
 
 impl Scratch {
+    /// Starts a search over `cells` cells: a new generation, the arrays grown to the map.
     fn begin(&mut self, cells: usize) {
         if self.stamp.len() < cells {
             self.stamp.resize(cells, 0);
-            self.cost.resize(cells, 0);
             self.parent.resize(cells, NO_PARENT);
         }
-        self.heap.clear();
         self.generation = self.generation.wrapping_add(1);
         if self.generation == 0 {
             // After 4 billion searches: forget every stamp rather than trust a stale one.
@@ -86,13 +146,56 @@ impl Scratch {
         }
     }
 
-    fn best_cost(&self, cell: usize) -> Option<u64> {
-        (self.stamp[cell] == self.generation).then(|| self.cost[cell])
+    fn narrow(&mut self, cells: usize) -> Search<'_, u32> {
+        self.begin(cells);
+        Search::new(
+            &mut self.stamp,
+            &mut self.parent,
+            self.generation,
+            &mut self.narrow,
+            cells,
+        )
     }
 
-    fn set(&mut self, cell: usize, cost: u64, parent: u32) {
+    fn wide(&mut self, cells: usize) -> Search<'_, u64> {
+        self.begin(cells);
+        Search::new(
+            &mut self.stamp,
+            &mut self.parent,
+            self.generation,
+            &mut self.wide,
+            cells,
+        )
+    }
+}
+
+impl<'a, C: Cost> Search<'a, C> {
+    fn new(
+        stamp: &'a mut Vec<u32>,
+        parent: &'a mut Vec<u32>,
+        generation: u32,
+        lanes: &'a mut Lanes<C>,
+        cells: usize,
+    ) -> Self {
+        if lanes.cost.len() < cells {
+            lanes.cost.resize(cells, C::default());
+        }
+        lanes.heap.clear();
+        Self {
+            stamp,
+            parent,
+            generation,
+            lanes,
+        }
+    }
+
+    fn best_cost(&self, cell: usize) -> Option<C> {
+        (self.stamp[cell] == self.generation).then(|| self.lanes.cost[cell])
+    }
+
+    fn set(&mut self, cell: usize, cost: C, parent: u32) {
         self.stamp[cell] = self.generation;
-        self.cost[cell] = cost;
+        self.lanes.cost[cell] = cost;
         self.parent[cell] = parent;
     }
 }
@@ -136,45 +239,42 @@ pub(crate) fn astar(
     if start >= cells || goal >= cells || cells > NO_PARENT as usize {
         return None;
     }
-    match scratch.0.try_lock() {
-        Ok(mut scratch) => search(
-            &mut scratch,
-            cells,
-            start,
-            goal,
-            &mut successors,
-            &mut heuristic,
-        ),
+    let mut run = |scratch: &mut Scratch| {
+        let narrow = scratch.narrow(cells);
+        search(narrow, cells, start, goal, &mut successors, &mut heuristic).or_else(|Overflow| {
+            let wide = scratch.wide(cells);
+            search(wide, cells, start, goal, &mut successors, &mut heuristic)
+        })
+    };
+    let found = match scratch.0.try_lock() {
+        Ok(mut scratch) => run(&mut scratch),
         // Another thread is searching the same map (or a search panicked mid-way): this one
         // gets arrays of its own.
-        Err(_) => search(
-            &mut Scratch::default(),
-            cells,
-            start,
-            goal,
-            &mut successors,
-            &mut heuristic,
-        ),
-    }
+        Err(_) => run(&mut Scratch::default()),
+    };
+    // Even u64 costs overflowed: no path the navigation could use.
+    found.unwrap_or(None)
 }
 
-fn search(
-    scratch: &mut Scratch,
+/// A cost that does not fit the search's cost type.
+struct Overflow;
+
+fn search<C: Cost>(
+    mut scratch: Search<'_, C>,
     cells: usize,
     start: usize,
     goal: usize,
     successors: &mut impl FnMut(usize, &mut dyn FnMut(usize, u64)),
     heuristic: &mut impl FnMut(usize) -> u64,
-) -> Option<(Vec<usize>, u64)> {
-    scratch.begin(cells);
-    scratch.set(start, 0, NO_PARENT);
-    scratch.heap.push(Holder {
-        estimated_cost: 0,
-        cost: 0,
+) -> Result<Option<(Vec<usize>, u64)>, Overflow> {
+    scratch.set(start, C::default(), NO_PARENT);
+    scratch.lanes.heap.push(Holder {
+        estimated_cost: C::default(),
+        cost: C::default(),
         cell: start as u32,
     });
     let mut found = Vec::with_capacity(8);
-    while let Some(Holder { cost, cell, .. }) = scratch.heap.pop() {
+    while let Some(Holder { cost, cell, .. }) = scratch.lanes.heap.pop() {
         let cell = cell as usize;
         if cell == goal {
             let mut path = vec![goal];
@@ -184,7 +284,7 @@ fn search(
                 path.push(at);
             }
             path.reverse();
-            return Some((path, cost));
+            return Ok(Some((path, cost.widen())));
         }
         // A cell pushed again on a cheaper way is popped once per push: only the cheapest
         // counts.
@@ -197,20 +297,24 @@ fn search(
             if next >= cells {
                 continue;
             }
-            let new_cost = cost + step;
+            let new_cost = C::narrow(step)
+                .and_then(|step| cost.checked_add(step))
+                .ok_or(Overflow)?;
             if scratch.best_cost(next).is_some_and(|best| best <= new_cost) {
                 continue;
             }
-            let estimate = heuristic(next);
+            let estimated_cost = C::narrow(heuristic(next))
+                .and_then(|estimate| new_cost.checked_add(estimate))
+                .ok_or(Overflow)?;
             scratch.set(next, new_cost, cell as u32);
-            scratch.heap.push(Holder {
-                estimated_cost: new_cost + estimate,
+            scratch.lanes.heap.push(Holder {
+                estimated_cost,
                 cost: new_cost,
                 cell: next as u32,
             });
         }
     }
-    None
+    Ok(None)
 }
 
 #[cfg(test)]
@@ -322,6 +426,21 @@ mod tests {
             line(100).map(|(path, cost)| (path.len(), cost)),
             Some((100, 99))
         );
+        assert_eq!(line(5), Some(((0..5).collect(), 4)));
+        // Costs beyond u32: the search runs again in u64, with the same answer.
+        let dear = astar(
+            &scratch,
+            4,
+            0,
+            3,
+            |cell, push| {
+                if cell + 1 < 4 {
+                    push(cell + 1, 3_000_000_000)
+                }
+            },
+            |cell| (3 - cell) as u64,
+        );
+        assert_eq!(dear, Some(((0..4).collect(), 9_000_000_000)));
         assert_eq!(line(5), Some(((0..5).collect(), 4)));
         // Out of range: refused, not a panic.
         assert_eq!(astar(&scratch, 3, 0, 3, |_, _| {}, |_| 0), None);
