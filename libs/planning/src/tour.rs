@@ -36,17 +36,13 @@ pub fn solve(distances: &[Vec<f64>]) -> Vec<usize> {
         return (0..n).collect();
     }
     let neighbours = neighbour_lists(distances);
-    let matrix = Matrix::new(distances);
-    let mut path = Path::new(&matrix, nearest_neighbour(distances));
+    let mut path = Path::new(distances, nearest_neighbour(distances));
     let mut queue = WorkQueue::full(n);
     path.local_search(&neighbours, &mut queue);
     if n <= 4 {
         return path.order;
     }
-    path.length_m = path
-        .order
-        .windows(2)
-        .fold(0.0, |total, w| total + matrix.get(w[0], w[1]));
+    path.length_m = length(distances, &path.order);
     path.dirty = (usize::MAX, 0);
     let mut best_length = path.length_m;
     let mut best_order = path.order.clone();
@@ -132,31 +128,6 @@ fn neighbour_lists(distances: &[Vec<f64>]) -> Vec<Vec<usize>> {
         .collect()
 }
 
-/// The distances as the search reads them: one flat array of `f32`, row by row. A thousand
-/// stops' matrix is 4 MB instead of 8 in `f64` rows, so more of it stays in the cache while
-/// the local search jumps around it; metres in `f32` are exact to well under a millimetre
-/// at building scale.
-struct Matrix {
-    n: usize,
-    cells: Vec<f32>,
-}
-
-impl Matrix {
-    fn new(distances: &[Vec<f64>]) -> Self {
-        let n = distances.len();
-        let mut cells = Vec::with_capacity(n * n);
-        for row in distances {
-            cells.extend((0..n).map(|b| row.get(b).map_or(f32::INFINITY, |d| *d as f32)));
-        }
-        Self { n, cells }
-    }
-
-    #[inline]
-    fn get(&self, a: usize, b: usize) -> f64 {
-        self.cells[a * self.n + b] as f64
-    }
-}
-
 /// The nodes whose neighbourhood may hold an improving move (don't-look bits as a queue).
 struct WorkQueue {
     queued: Vec<bool>,
@@ -187,7 +158,7 @@ impl WorkQueue {
 
 /// An open path with a fixed first node, as an order and each node's position in it.
 struct Path<'a> {
-    d: &'a Matrix,
+    d: &'a [Vec<f64>],
     order: Vec<usize>,
     position: Vec<usize>,
     /// The positions changed since the last `keep` or `reset` (empty when `dirty.0 > dirty.1`).
@@ -210,14 +181,12 @@ enum Move {
 }
 
 impl<'a> Path<'a> {
-    fn new(d: &'a Matrix, order: Vec<usize>) -> Self {
+    fn new(d: &'a [Vec<f64>], order: Vec<usize>) -> Self {
         let mut position = vec![0; order.len()];
         for (at, node) in order.iter().enumerate() {
             position[*node] = at;
         }
-        let length_m = order
-            .windows(2)
-            .fold(0.0, |total, w| total + d.get(w[0], w[1]));
+        let length_m = length(d, &order);
         Self {
             d,
             order,
@@ -256,7 +225,7 @@ impl<'a> Path<'a> {
 
     /// Distance from node `a` to `b`; to past the end of the path (`None`) costs nothing.
     fn cost(&self, a: usize, b: Option<usize>) -> f64 {
-        b.map_or(0.0, |b| self.d.get(a, b))
+        b.map_or(0.0, |b| self.d[a][b])
     }
 
     fn renumber(&mut self, from: usize, to: usize) {
@@ -313,11 +282,11 @@ impl<'a> Path<'a> {
         let (first_c, last_c, after) = (self.order[b], self.order[c - 1], self.at(c));
         let (new_first_b, new_last_b) = ends(first_b, last_b, reverse_b);
         let (new_first_c, new_last_c) = ends(first_c, last_c, reverse_c);
-        self.length_m += self.d.get(before_a, new_first_c)
-            + self.d.get(new_last_c, new_first_b)
+        self.length_m += self.d[before_a][new_first_c]
+            + self.d[new_last_c][new_first_b]
             + self.cost(new_last_b, after)
-            - self.d.get(before_a, first_b)
-            - self.d.get(last_b, first_c)
+            - self.d[before_a][first_b]
+            - self.d[last_b][first_c]
             - self.cost(last_c, after);
         self.order[a..c].rotate_left(b - a);
         // Now C is at [a, a + (c - b)) and B after it.
@@ -375,11 +344,11 @@ impl<'a> Path<'a> {
                 (pos_c, pos_a)
             };
             let (first, second) = (self.order[p], self.order[q]);
-            let close = d.get(first, second);
+            let close = d[first][second];
             // 2-opt, successor side: (p, p+1) and (q, q+1) become (p, q) and (p+1, q+1).
             if q > p + 1 {
                 let (after_p, after_q) = (self.order[p + 1], self.at(q + 1));
-                let gain = d.get(first, after_p) + self.cost(second, after_q)
+                let gain = d[first][after_p] + self.cost(second, after_q)
                     - close
                     - self.cost(after_p, after_q);
                 offer(gain, Move::Reverse { from: p + 1, to: q });
@@ -387,9 +356,7 @@ impl<'a> Path<'a> {
             // 2-opt, predecessor side: (p-1, p) and (q-1, q) become (p-1, q-1) and (p, q).
             if p >= 1 && q > p + 1 {
                 let (before_p, before_q) = (self.order[p - 1], self.order[q - 1]);
-                let gain = d.get(before_p, first) + d.get(before_q, second)
-                    - d.get(before_p, before_q)
-                    - close;
+                let gain = d[before_p][first] + d[before_q][second] - d[before_p][before_q] - close;
                 offer(gain, Move::Reverse { from: p, to: q - 1 });
             }
         }
@@ -404,8 +371,7 @@ impl<'a> Path<'a> {
                 let (head, tail) = (self.order[from], self.order[from + run - 1]);
                 let before = self.order[from - 1];
                 let after = self.at(from + run);
-                let removal =
-                    d.get(before, head) + self.cost(tail, after) - self.cost(before, after);
+                let removal = d[before][head] + self.cost(tail, after) - self.cost(before, after);
                 if removal <= EPS {
                     continue;
                 }
@@ -431,7 +397,7 @@ impl<'a> Path<'a> {
                             } else {
                                 (other_end, end)
                             };
-                            let insertion = d.get(u, x) + self.cost(y, v) - self.cost(u, v);
+                            let insertion = d[u][x] + self.cost(y, v) - self.cost(u, v);
                             offer(
                                 removal - insertion,
                                 Move::Shift {
