@@ -40,6 +40,18 @@ impl RobotFit {
         clearance_m > self.radius_m || (near_end && clearance_m > self.close_clearance_m)
     }
 
+    /// Whether the robot may stand where the clearance is `clearance_m` near the start of a trip
+    /// from where the clearance is `start_clearance_m`: as [`Self::passable`] near an end, and,
+    /// for a robot that stands closer to an obstacle than `close_clearance_m` (its belief was
+    /// off, or the map grew a wall beside it), also wherever it is no closer to one than it is
+    /// now, so that it can always move away (the simulated robot's bumper allows the same).
+    pub fn passable_near_start(&self, clearance_m: f64, start_clearance_m: f64) -> bool {
+        self.passable(clearance_m, true)
+            || (start_clearance_m <= self.close_clearance_m
+                && clearance_m > 0.0
+                && clearance_m >= start_clearance_m)
+    }
+
     /// Each cell's clearance on a classified grid (occupied cells are the obstacles), capped a
     /// little above what any decision needs.
     pub fn clearance_m(&self, grid: &ClassifiedGrid) -> Vec<f64> {
@@ -54,8 +66,8 @@ impl RobotFit {
     }
 
     /// The grid the robot's searches run on: free cells it cannot pass become occupied
-    /// (cells near `start` keep the looser clearance a trip's start is allowed, and the start's
-    /// own cell stays free).
+    /// (cells near `start` keep the looser clearance a trip's start is allowed,
+    /// [`Self::passable_near_start`], and the start's own cell is free whatever the map says).
     pub fn reach_grid(
         &self,
         grid: &ClassifiedGrid,
@@ -65,7 +77,8 @@ impl RobotFit {
         let start_index = start
             .and_then(|point| grid.cell_of(point))
             .map(|(x, y)| grid.index(x, y));
-        grid.restricted(|index| {
+        let start_clearance_m = start_index.map_or(0.0, |index| clearance_m[index]);
+        let reach = grid.restricted(|index| {
             // The robot stands where it stands: its own cell is always a place to start from.
             if Some(index) == start_index {
                 return true;
@@ -80,9 +93,13 @@ impl RobotFit {
                     (centre.x_m - start.x_m).abs() < self.near_m
                         && (centre.y_m - start.y_m).abs() < self.near_m
                         && centre.distance_to(&start) < self.near_m
-                        && self.passable(clearance, true)
+                        && self.passable_near_start(clearance, start_clearance_m)
                 })
-        })
+        });
+        match start_index {
+            Some(index) => reach.with_free_cell(index),
+            None => reach,
+        }
     }
 }
 

@@ -382,6 +382,25 @@ mod tests {
     }
 
     #[test]
+    fn a_robot_on_a_cell_the_map_calls_occupied_still_explores() {
+        // A phantom obstacle under the robot (its belief was off, or a scan caught its own
+        // mount): where it stands is still where its trips start.
+        let grid = draw(&[
+            "##########",
+            "?........?",
+            "?........?",
+            "?....#...?",
+            "?........?",
+            "?........?",
+            "##########",
+        ]);
+        let exploration = explore_at(&grid, (0.55, 0.35), &[]);
+        assert_eq!(exploration.frontiers.len(), 2);
+        assert!(exploration.frontiers.iter().all(|f| f.distance_m.is_some()));
+        assert!(exploration.goal.is_some());
+    }
+
+    #[test]
     fn a_closed_map_has_no_frontier() {
         let grid = draw(&["######", "#....#", "#....#", "######"]);
         let exploration = explore(

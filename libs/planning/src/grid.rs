@@ -225,6 +225,15 @@ impl ClassifiedGrid {
         self.with_classes(classes)
     }
 
+    /// This grid with the cell at `index` free, whatever its class (the robot's own cell: where
+    /// it stands is a place to start from, whatever the map says of it).
+    pub fn with_free_cell(mut self, index: usize) -> Self {
+        if let Some(class) = self.classes.get_mut(index) {
+            *class = CellClass::Free;
+        }
+        self
+    }
+
     /// This grid with every free cell where `keep` is false turned occupied (a grid for
     /// searches that must keep out of such cells).
     pub fn restricted(&self, keep: impl Fn(usize) -> bool) -> Self {

@@ -35,6 +35,14 @@ pub struct NavMap {
     search: SearchScratch,
 }
 
+/// One trip's ends and how near an obstacle the robot stands at its start.
+struct Trip<'a> {
+    start: Point2,
+    goal: Point2,
+    start_clearance_m: f64,
+    fit: &'a PathParams,
+}
+
 const FREE: u8 = 0;
 const UNKNOWN: u8 = 1;
 const BLOCKED: u8 = 2;
@@ -146,9 +154,9 @@ impl NavMap {
         )
     }
 
-    /// Whether the robot may stand on `cell` on a trip from `start` to `goal`: not occupied,
-    /// and clear of obstacles by the robot's radius (less near the start and the goal).
-    fn passable(&self, cell: (i64, i64), start: Point2, goal: Point2, p: &PathParams) -> bool {
+    /// Whether the robot may stand on `cell` on `trip`: not occupied, and clear of obstacles
+    /// by the robot's radius (less near the start and the goal).
+    fn passable(&self, cell: (i64, i64), trip: &Trip) -> bool {
         let Some(i) = self.index(cell) else {
             return false;
         };
@@ -156,25 +164,23 @@ impl NavMap {
             return false;
         }
         let clearance_m = self.clearance_m[i];
+        let p = trip.fit;
         // Most cells are decided by their clearance alone: the distances to the trip's ends
         // (two square roots) are worked out only for a cell that is passable near them but not
         // elsewhere.
         let anywhere = p.passable(clearance_m, false);
-        if anywhere || !p.passable(clearance_m, true) {
+        let near_start = p.passable_near_start(clearance_m, trip.start_clearance_m);
+        if anywhere || !(near_start || p.passable(clearance_m, true)) {
             return anywhere;
         }
         let at = self.centre(cell);
-        at.distance_to(&start) < p.near_m || at.distance_to(&goal) < p.near_m
+        (near_start && at.distance_to(&trip.start) < p.near_m)
+            || (p.passable(clearance_m, true) && at.distance_to(&trip.goal) < p.near_m)
     }
 
-    /// The nearest passable cell to `goal` within `tolerance_m`.
-    fn snap(
-        &self,
-        goal: Point2,
-        tolerance_m: f64,
-        start: Point2,
-        p: &PathParams,
-    ) -> Option<(i64, i64)> {
+    /// The nearest passable cell to the trip's goal within `tolerance_m`.
+    fn snap(&self, trip: &Trip, tolerance_m: f64) -> Option<(i64, i64)> {
+        let goal = trip.goal;
         let (gx, gy) = self.cell_of(goal);
         let r = (tolerance_m / self.res).ceil() as i64;
         let mut best: Option<(f64, (i64, i64))> = None;
@@ -185,7 +191,7 @@ impl NavMap {
                 if (dx, dy) != (0, 0) && d > tolerance_m {
                     continue;
                 }
-                if self.passable(cell, start, goal, p) && best.is_none_or(|(b, _)| d < b) {
+                if self.passable(cell, trip) && best.is_none_or(|(b, _)| d < b) {
                     best = Some((d, cell));
                 }
             }
@@ -193,14 +199,7 @@ impl NavMap {
         best.map(|(_, cell)| cell)
     }
 
-    fn line_clear(
-        &self,
-        a: Point2,
-        b: Point2,
-        start: Point2,
-        goal: Point2,
-        p: &PathParams,
-    ) -> bool {
+    fn line_clear(&self, a: Point2, b: Point2, trip: &Trip) -> bool {
         let length = a.distance_to(&b);
         if length < 1e-9 {
             return true;
@@ -208,7 +207,7 @@ impl NavMap {
         let direction = Point2::new((b.x_m - a.x_m) / length, (b.y_m - a.y_m) / length);
         let mut clear = true;
         traverse(self.origin, self.res, a, direction, length, |x, y, _| {
-            clear = self.passable((x, y), start, goal, p);
+            clear = self.passable((x, y), trip);
             clear
         });
         clear
@@ -226,8 +225,16 @@ impl NavMap {
         if self.index(start_cell).is_none() {
             return Err("the robot is outside the map".into());
         }
+        let trip = Trip {
+            start,
+            goal,
+            start_clearance_m: self
+                .index(start_cell)
+                .map_or(0.0, |index| self.clearance_m[index]),
+            fit: p,
+        };
         let goal_cell = self
-            .snap(goal, tolerance_m.max(self.res * 0.5), start, p)
+            .snap(&trip, tolerance_m.max(self.res * 0.5))
             .ok_or_else(|| {
                 format!(
                     "no free cell clear of obstacles within {tolerance_m:.2} m of the goal \
@@ -249,7 +256,7 @@ impl NavMap {
                 let (x, y) = (index as i64 % width, index as i64 / width);
                 for (dx, dy) in NEIGHBOURS {
                     let cell = (x + dx, y + dy);
-                    if self.passable(cell, start, goal, p) {
+                    if self.passable(cell, &trip) {
                         let step = if dx != 0 && dy != 0 {
                             diagonal
                         } else {
@@ -298,7 +305,7 @@ impl NavMap {
         let mut i = 0;
         while i < points.len() {
             let mut j = points.len() - 1;
-            while j > i && !self.line_clear(from, points[j], start, goal, p) {
+            while j > i && !self.line_clear(from, points[j], &trip) {
                 j -= 1;
             }
             pulled.push(points[j]);
@@ -336,6 +343,28 @@ mod tests {
         assert!(path.iter().any(|p| p.y_m > 2.15), "{path:?}");
         // Straight lines, not cell-by-cell steps.
         assert!(path.len() <= 4, "{path:?}");
+    }
+
+    #[test]
+    fn a_robot_standing_closer_to_an_obstacle_than_allowed_can_still_move_away() {
+        // A wall cell 5 cm beside the robot (its belief was off, or the map grew it): every
+        // neighbouring cell is closer to it than a trip's end may be, yet the robot must be
+        // able to leave, as it can in the world. Also from a start the map calls occupied.
+        let (w, h) = (120u32, 60u32);
+        let mut cells = vec![0i8; (w * h) as usize];
+        for y in 20..40 {
+            cells[(y * w + 61) as usize] = 100;
+        }
+        cells[(30 * w + 40) as usize] = 100;
+        let map =
+            NavMap::new(&OccupancyGrid::new(0, 0.05, w, h, Pose2D::default(), cells).unwrap());
+        let params = PathParams::default();
+        for start in [Point2::new(3.025, 1.525), Point2::new(2.025, 1.525)] {
+            let path = map
+                .plan(start, Point2::new(1.0, 0.5), 0.05, &params)
+                .unwrap_or_else(|err| panic!("from {start:?}: {err}"));
+            assert_eq!(*path.last().unwrap(), Point2::new(1.0, 0.5));
+        }
     }
 
     #[test]
