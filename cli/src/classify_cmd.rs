@@ -38,6 +38,7 @@ struct FileResult {
 }
 
 pub fn run(args: &ClassifyArgs) -> anyhow::Result<()> {
+    crate::batch::keep_freed_memory_for_the_next_file();
     let mut model = args.model.load_model()?;
     let settings = FeatureSettings {
         denoise: model.info().features.denoise && !args.no_denoise,

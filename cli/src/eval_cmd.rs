@@ -133,6 +133,7 @@ pub(crate) fn svm_scores(
 }
 
 pub fn run(args: &EvalArgs) -> anyhow::Result<()> {
+    crate::batch::keep_freed_memory_for_the_next_file();
     let mut model = args.model.load_model()?;
     let classes = model.classes().to_vec();
     let settings = FeatureSettings {

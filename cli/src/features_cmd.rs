@@ -21,6 +21,7 @@ pub struct FeaturesArgs {
 }
 
 pub fn run(args: &FeaturesArgs) -> anyhow::Result<()> {
+    crate::batch::keep_freed_memory_for_the_next_file();
     let pick = ChannelPick {
         front: args.front,
         rear: None,

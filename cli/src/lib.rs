@@ -1,5 +1,6 @@
 //! The `tapmap` CLI's commands and the launcher that supervises service processes.
 
+pub mod batch;
 pub mod channels;
 pub mod classify_cmd;
 pub mod cli;

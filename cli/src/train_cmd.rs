@@ -147,6 +147,7 @@ fn noise_bank(paths: &[PathBuf]) -> anyhow::Result<NoiseBank> {
 }
 
 pub fn run(args: &TrainArgs) -> anyhow::Result<()> {
+    crate::batch::keep_freed_memory_for_the_next_file();
     let data = DataSet::open(&args.data, args.seed)?;
     let init = match args.init.as_str() {
         "none" => None,

@@ -263,11 +263,10 @@ impl Mfcc {
         } = self.settings;
         let frames = self.frames_for(samples.len());
         let pad = n_fft / 2;
-        // Zero padding on both sides (librosa ≥ 0.10's pad_mode='constant').
-        let mut padded = vec![0.0f32; samples.len() + 2 * pad];
-        for (p, &s) in padded[pad..].iter_mut().zip(samples) {
-            *p = if s.abs() < FLUSH_BELOW { 0.0 } else { s };
-        }
+        // Zero padding on both sides (librosa ≥ 0.10's pad_mode='constant'), read in place:
+        // frame `f` covers `samples[f * hop - pad..][..n_fft]`, zeros where that is outside.
+        let padded_len = samples.len() + 2 * pad;
+        let flush = |s: f32| if s.abs() < FLUSH_BELOW { 0.0 } else { s };
         let mut input = self.fft.make_input_vec();
         let mut spectrum: Vec<Complex<f32>> = self.fft.make_output_vec();
         let mut scratch = self.fft.make_scratch_vec();
@@ -276,13 +275,24 @@ impl Mfcc {
         let mut log_mel = vec![0.0f32; frames * n_mels];
         for (frame, frame_log_mel) in log_mel.chunks_exact_mut(n_mels).enumerate() {
             let start = frame * hop;
-            match padded.get(start..start + n_fft) {
-                Some(source) => {
-                    for ((x, s), w) in input.iter_mut().zip(source).zip(&self.window) {
-                        *x = s * w;
-                    }
+            if start + n_fft > padded_len {
+                input.fill(0.0);
+            } else if let Some(source) = start
+                .checked_sub(pad)
+                .and_then(|first| samples.get(first..first + n_fft))
+            {
+                for ((x, s), w) in input.iter_mut().zip(source).zip(&self.window) {
+                    *x = flush(*s) * w;
                 }
-                None => input.fill(0.0),
+            } else {
+                // A frame reaching into the padding at either end.
+                for (i, (x, w)) in input.iter_mut().zip(&self.window).enumerate() {
+                    let s = (start + i)
+                        .checked_sub(pad)
+                        .and_then(|j| samples.get(j))
+                        .map_or(0.0, |s| flush(*s));
+                    *x = s * w;
+                }
             }
             // The plan's lengths are its own; a failure here would be a bug in this function.
             if self

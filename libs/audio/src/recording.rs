@@ -251,7 +251,7 @@ pub fn read_tap_recording(path: &Path, pick: ChannelPick) -> Result<TapRecording
 /// Fits a decoded recording to the classifier's clip; `path` names it in errors.
 pub fn fit_tap_recording(
     path: &Path,
-    clip: Clip,
+    mut clip: Clip,
     pick: ChannelPick,
 ) -> Result<TapRecording, WavError> {
     let count = clip.channels.len();
@@ -280,12 +280,23 @@ pub fn fit_tap_recording(
         Some(rear) => return Err(missing("rear", rear)),
         None => None,
     };
-    let mut picked = vec![clip.channels[pick.front].clone()];
-    if let Some(rear) = rear {
-        picked.push(clip.channels[rear].clone());
-    }
-    let resampled = resample(&picked, clip.sample_rate_hz, CLIP_SAMPLE_RATE_HZ)
-        .map_err(|e| unusable(path, e.to_string()))?;
+    // The picked channels are moved out of the decoded file, not copied (the rear one copied
+    // only when it is the front one too), and at the clip's rate used as they are.
+    let rear_samples = rear.map(|rear| {
+        if rear == pick.front {
+            clip.channels[rear].clone()
+        } else {
+            std::mem::take(&mut clip.channels[rear])
+        }
+    });
+    let mut picked = vec![std::mem::take(&mut clip.channels[pick.front])];
+    picked.extend(rear_samples);
+    let resampled = if clip.sample_rate_hz == CLIP_SAMPLE_RATE_HZ {
+        picked
+    } else {
+        resample(&picked, clip.sample_rate_hz, CLIP_SAMPLE_RATE_HZ)
+            .map_err(|e| unusable(path, e.to_string()))?
+    };
     let len = resampled[0].len();
     let mut fitting = Fitting {
         source_rate_hz: clip.sample_rate_hz,
@@ -309,7 +320,11 @@ pub fn fit_tap_recording(
         fitting.cut_at = start;
         resampled
             .into_iter()
-            .map(|c| c[start..start + CLIP_SAMPLES].to_vec())
+            .map(|mut c| {
+                c.truncate(start + CLIP_SAMPLES);
+                c.drain(..start);
+                c
+            })
             .collect()
     };
     Ok(TapRecording {

@@ -157,28 +157,35 @@ pub fn read_wav(path: &Path) -> Result<Clip, WavError> {
             ),
         });
     }
-    let interleaved: Vec<f32> = match (spec.sample_format, spec.bits_per_sample) {
-        // The two formats recordings come in, converted in bulk (hound's sample iterator costs
-        // about as much as the whole MFCC of a clip).
+    let empty = || WavError::Empty {
+        path: path.to_owned(),
+    };
+    let not_whole_frames = |samples: usize| WavError::Corrupt {
+        path: path.to_owned(),
+        reason: format!("{samples} samples do not divide into {channel_count} channels"),
+    };
+    let channels = match (spec.sample_format, spec.bits_per_sample) {
+        // The two formats recordings come in, converted in bulk straight from the file's bytes
+        // into channels (hound's sample iterator costs about as much as the whole MFCC of a
+        // clip).
         (hound::SampleFormat::Float, 32) => {
             let data = read_data(path, reader, 4)?;
-            data.chunks_exact(4)
-                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-                .collect()
+            split_channels(data.as_chunks::<4>().0, channel_count, f32::from_le_bytes)
         }
         (hound::SampleFormat::Int, 16) => {
             let data = read_data(path, reader, 2)?;
-            data.chunks_exact(2)
-                .map(|b| i16::from_le_bytes([b[0], b[1]]) as f32 / 32768.0)
-                .collect()
+            split_channels(data.as_chunks::<2>().0, channel_count, |b: [u8; 2]| {
+                f32::from(i16::from_le_bytes(b)) / 32768.0
+            })
         }
         (hound::SampleFormat::Int, bits @ (8 | 24 | 32)) => {
             let scale = 1.0 / (1u64 << (bits - 1)) as f32;
-            reader
+            let interleaved: Vec<f32> = reader
                 .into_samples::<i32>()
                 .map(|s| s.map(|s| s as f32 * scale))
                 .collect::<Result<_, _>>()
-                .map_err(|e| corrupt(path, e))?
+                .map_err(|e| corrupt(path, e))?;
+            split_channels(&interleaved, channel_count, |s| s)
         }
         (format, bits) => {
             return Err(WavError::Unsupported {
@@ -190,50 +197,54 @@ pub fn read_wav(path: &Path) -> Result<Clip, WavError> {
                 },
             })
         }
-    };
-    if interleaved.is_empty() {
-        return Err(WavError::Empty {
-            path: path.to_owned(),
-        });
     }
-    if !interleaved.len().is_multiple_of(channel_count) {
-        return Err(WavError::Corrupt {
-            path: path.to_owned(),
-            reason: format!(
-                "{} samples do not divide into {channel_count} channels",
-                interleaved.len()
-            ),
-        });
-    }
-    if let Some(reason) = unusable_sample(&interleaved) {
+    .map_err(|samples| {
+        if samples == 0 {
+            empty()
+        } else {
+            not_whole_frames(samples)
+        }
+    })?;
+    if let Some(reason) = channels.iter().find_map(|channel| unusable_sample(channel)) {
         return Err(WavError::Corrupt {
             path: path.to_owned(),
             reason,
         });
     }
-    let frames = interleaved.len() / channel_count;
-    let mut channels = vec![vec![0.0f32; frames]; channel_count];
-    if let [left, right] = channels.as_mut_slice() {
-        // Stereo, the tap head's format: one pass the compiler turns into vector shuffles.
-        for ((left, right), frame) in left.iter_mut().zip(right).zip(interleaved.chunks_exact(2)) {
-            *left = frame[0];
-            *right = frame[1];
-        }
-    } else {
-        for (channel_index, channel) in channels.iter_mut().enumerate() {
-            let samples = interleaved
-                .iter()
-                .skip(channel_index)
-                .step_by(channel_count);
-            for (out, sample) in channel.iter_mut().zip(samples) {
-                *out = *sample;
-            }
-        }
-    }
     Ok(Clip {
         sample_rate_hz: spec.sample_rate,
         channels,
     })
+}
+
+/// Interleaved samples, converted by `sample`, split into `channel_count` channels (a file's
+/// bytes as `[u8; B]` samples, or decoded ones); `Err(samples)` when there are none or they do
+/// not make whole frames.
+fn split_channels<T: Copy>(
+    interleaved: &[T],
+    channel_count: usize,
+    sample: impl Fn(T) -> f32,
+) -> Result<Vec<Vec<f32>>, usize> {
+    let samples = interleaved.len();
+    if samples == 0 || !samples.is_multiple_of(channel_count) {
+        return Err(samples);
+    }
+    let frames = samples / channel_count;
+    let mut channels = vec![vec![0.0f32; frames]; channel_count];
+    if let [left, right] = channels.as_mut_slice() {
+        // Stereo, the tap head's format: one pass the compiler turns into vector shuffles.
+        for ((left, right), frame) in left.iter_mut().zip(right).zip(interleaved.chunks_exact(2)) {
+            *left = sample(frame[0]);
+            *right = sample(frame[1]);
+        }
+    } else {
+        for (frame_index, frame) in interleaved.chunks_exact(channel_count).enumerate() {
+            for (channel, value) in channels.iter_mut().zip(frame) {
+                channel[frame_index] = sample(*value);
+            }
+        }
+    }
+    Ok(channels)
 }
 
 /// Checks what a consumer of tap clips needs: the rate, the channel count (`None`: any) and a
