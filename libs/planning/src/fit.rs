@@ -21,6 +21,10 @@ pub struct RobotFit {
     pub close_clearance_m: f64,
     /// How near the start or the goal "near" is, metres.
     pub near_m: f64,
+    /// How near the start "near" is for a robot that stands where it does not fit
+    /// (clearance at most `radius_m`: it came in near a goal, and the map has since grown
+    /// around it), so that the way it came in still counts as a way out, metres.
+    pub escape_m: f64,
 }
 
 impl Default for RobotFit {
@@ -29,6 +33,7 @@ impl Default for RobotFit {
             radius_m: crate::DEFAULT_ROBOT_RADIUS_M,
             close_clearance_m: 0.12,
             near_m: 0.45,
+            escape_m: 1.5,
         }
     }
 }
@@ -52,6 +57,16 @@ impl RobotFit {
                 && clearance_m >= start_clearance_m)
     }
 
+    /// How near the start of a trip from where the clearance is `start_clearance_m` the looser
+    /// clearance of [`Self::passable_near_start`] holds, metres.
+    pub fn start_near_m(&self, start_clearance_m: f64) -> f64 {
+        if start_clearance_m <= self.radius_m {
+            self.escape_m.max(self.near_m)
+        } else {
+            self.near_m
+        }
+    }
+
     /// Each cell's clearance on a classified grid (occupied cells are the obstacles), capped a
     /// little above what any decision needs.
     pub fn clearance_m(&self, grid: &ClassifiedGrid) -> Vec<f64> {
@@ -65,41 +80,56 @@ impl RobotFit {
         )
     }
 
-    /// The grid the robot's searches run on: free cells it cannot pass become occupied
-    /// (cells near `start` keep the looser clearance a trip's start is allowed,
-    /// [`Self::passable_near_start`], and the start's own cell is free whatever the map says).
+    /// The grid the robot's searches run on: free cells it cannot pass become occupied. Near
+    /// `start` the looser clearance a trip's start is allowed ([`Self::passable_near_start`],
+    /// within [`Self::start_near_m`]) holds on the cells the robot reaches from where it stands
+    /// (not on pockets it cannot get to, which would read as room it fits in), and the start's
+    /// own cell is free whatever the map says.
     pub fn reach_grid(
         &self,
         grid: &ClassifiedGrid,
         clearance_m: &[f64],
         start: Option<Point2>,
     ) -> ClassifiedGrid {
-        let start_index = start
-            .and_then(|point| grid.cell_of(point))
-            .map(|(x, y)| grid.index(x, y));
-        let start_clearance_m = start_index.map_or(0.0, |index| clearance_m[index]);
-        let reach = grid.restricted(|index| {
-            // The robot stands where it stands: its own cell is always a place to start from.
-            if Some(index) == start_index {
-                return true;
+        let reach = grid.restricted(|index| self.passable(clearance_m[index], false));
+        let Some((start, (start_x, start_y))) =
+            start.and_then(|point| Some((point, grid.cell_of(point)?)))
+        else {
+            return reach;
+        };
+        let start_clearance_m = clearance_m[grid.index(start_x, start_y)];
+        let near_m = self.start_near_m(start_clearance_m);
+        // A flood from the start over the free cells within `near_m` that the looser clearance
+        // allows, on a window just large enough to hold them.
+        let r = (near_m / grid.resolution_m).ceil() as i32 + 1;
+        let side = (2 * r + 1) as usize;
+        let slot =
+            |x: i32, y: i32| ((y - start_y + r) as usize) * side + (x - start_x + r) as usize;
+        let mut seen = vec![false; side * side];
+        seen[slot(start_x, start_y)] = true;
+        let mut queue = vec![(start_x, start_y)];
+        let mut near_cells = vec![grid.index(start_x, start_y)];
+        while let Some((x, y)) = queue.pop() {
+            for (dx, dy) in crate::grid::NEIGHBOURS_8 {
+                let (nx, ny) = (x + dx, y + dy);
+                if (nx - start_x).abs() > r
+                    || (ny - start_y).abs() > r
+                    || grid.class(nx, ny) != CellClass::Free
+                    || std::mem::replace(&mut seen[slot(nx, ny)], true)
+                {
+                    continue;
+                }
+                let index = grid.index(nx, ny);
+                let clearance = clearance_m[index];
+                if grid.centre(nx as f64, ny as f64).distance_to(&start) < near_m
+                    && self.passable_near_start(clearance, start_clearance_m)
+                {
+                    near_cells.push(index);
+                    queue.push((nx, ny));
+                }
             }
-            let clearance = clearance_m[index];
-            // The distance to the start only where the clearance alone does not decide.
-            self.passable(clearance, false)
-                || start.is_some_and(|start| {
-                    let (x, y) = grid.coords(index);
-                    let centre = grid.centre(x as f64, y as f64);
-                    // The box test first spares the square root for all but a few cells.
-                    (centre.x_m - start.x_m).abs() < self.near_m
-                        && (centre.y_m - start.y_m).abs() < self.near_m
-                        && centre.distance_to(&start) < self.near_m
-                        && self.passable_near_start(clearance, start_clearance_m)
-                })
-        });
-        match start_index {
-            Some(index) => reach.with_free_cell(index),
-            None => reach,
         }
+        reach.with_free_cells(near_cells)
     }
 }
 

@@ -323,6 +323,7 @@ mod tests {
             radius_m: 0.12,
             close_clearance_m: 0.06,
             near_m: 0.3,
+            escape_m: 0.9,
         }
     }
 
@@ -398,6 +399,32 @@ mod tests {
         assert_eq!(exploration.frontiers.len(), 2);
         assert!(exploration.frontiers.iter().all(|f| f.distance_m.is_some()));
         assert!(exploration.goal.is_some());
+    }
+
+    #[test]
+    fn a_robot_in_a_pocket_it_does_not_fit_explores_beyond_it() {
+        // The robot stands at the dead end of a passage one cell wide (it came in near a goal;
+        // the map has since closed in around it). The way out is longer than near_m.
+        let grid = draw(&[
+            "##############",
+            "#########....?",
+            "#########....?",
+            "#............?",
+            "#########....?",
+            "#########....?",
+            "##############",
+        ]);
+        let exploration = explore_at(&grid, (0.15, 0.35), &[]);
+        let (_, goal) = exploration.goal.expect("a goal");
+        assert!(goal.x_m > 0.9, "in the room: {goal:?}");
+        let trapped = RobotFit {
+            escape_m: small_robot().near_m,
+            ..small_robot()
+        };
+        let exploration = explore(&grid, Pose2D::new(0.15, 0.35, 0.0), params(), trapped, &[]);
+        // Trapped, the best it could do is look from inside the passage.
+        let (_, goal) = exploration.goal.expect("a goal");
+        assert!(goal.x_m < 0.5, "in the passage: {goal:?}");
     }
 
     #[test]

@@ -225,11 +225,13 @@ impl ClassifiedGrid {
         self.with_classes(classes)
     }
 
-    /// This grid with the cell at `index` free, whatever its class (the robot's own cell: where
-    /// it stands is a place to start from, whatever the map says of it).
-    pub fn with_free_cell(mut self, index: usize) -> Self {
-        if let Some(class) = self.classes.get_mut(index) {
-            *class = CellClass::Free;
+    /// This grid with the cells at `indices` free, whatever their class (the robot's own cell:
+    /// where it stands is a place to start from, whatever the map says of it).
+    pub fn with_free_cells(mut self, indices: impl IntoIterator<Item = usize>) -> Self {
+        for index in indices {
+            if let Some(class) = self.classes.get_mut(index) {
+                *class = CellClass::Free;
+            }
         }
         self
     }

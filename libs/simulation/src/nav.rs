@@ -174,7 +174,7 @@ impl NavMap {
             return anywhere;
         }
         let at = self.centre(cell);
-        (near_start && at.distance_to(&trip.start) < p.near_m)
+        (near_start && at.distance_to(&trip.start) < p.start_near_m(trip.start_clearance_m))
             || (p.passable(clearance_m, true) && at.distance_to(&trip.goal) < p.near_m)
     }
 
@@ -365,6 +365,34 @@ mod tests {
                 .unwrap_or_else(|err| panic!("from {start:?}: {err}"));
             assert_eq!(*path.last().unwrap(), Point2::new(1.0, 0.5));
         }
+    }
+
+    #[test]
+    fn a_robot_in_a_pocket_it_does_not_fit_leaves_the_way_it_came() {
+        // A dead-end passage 0.3 m wide (clearance 0.15 m at its middle, less than the robot's
+        // radius) and 1.5 m long off a room: the robot came in near a goal. Leaving,
+        // the looser clearance holds for the passage's length, not only near_m.
+        let (w, h) = (80u32, 60u32);
+        let mut cells = vec![0i8; (w * h) as usize];
+        for y in 0..h {
+            for x in 0..30 {
+                if !(10..=15).contains(&y) || x == 0 {
+                    cells[(y * w + x) as usize] = 100;
+                }
+            }
+        }
+        let map =
+            NavMap::new(&OccupancyGrid::new(0, 0.05, w, h, Pose2D::default(), cells).unwrap());
+        let (start, goal) = (Point2::new(0.325, 0.675), Point2::new(3.0, 1.5));
+        let params = PathParams::default();
+        let path = map.plan(start, goal, 0.05, &params).unwrap();
+        assert_eq!(*path.last().unwrap(), goal);
+        // Without the escape allowance it is trapped.
+        let trapped = PathParams {
+            escape_m: params.near_m,
+            ..params
+        };
+        assert!(map.plan(start, goal, 0.05, &trapped).is_err());
     }
 
     #[test]
