@@ -225,8 +225,8 @@ impl ClassifiedGrid {
         self.with_classes(classes)
     }
 
-    /// This grid with the cells at `indices` free, whatever their class (the robot's own cell:
-    /// where it stands is a place to start from, whatever the map says of it).
+    /// This grid with the cells at `indices` free, whatever their class (the reach grid's cells
+    /// near the robot: where it stands is a place to start from, whatever the map says of it).
     pub fn with_free_cells(mut self, indices: impl IntoIterator<Item = usize>) -> Self {
         for index in indices {
             if let Some(class) = self.classes.get_mut(index) {
