@@ -7,8 +7,8 @@
 /// microphone, the MFCC's frames) are freed before the next file is read. glibc returns the
 /// top of its heap to the kernel once more than `M_TRIM_THRESHOLD` of it is free, so every
 /// file then took its buffers as fresh pages again: about 90 page faults a file, a fifth to a
-/// quarter of `tapmap classify`'s time over 200 clips. A trim threshold above a file's needs keeps them.
-/// Memory is still returned when a process frees more than that at once.
+/// quarter of `tapmap classify`'s time over 200 clips. A trim threshold above a file's needs
+/// keeps them. Memory is still returned when a process frees more than that at once.
 pub fn keep_freed_memory_for_the_next_file() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     {
