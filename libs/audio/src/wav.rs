@@ -157,13 +157,6 @@ pub fn read_wav(path: &Path) -> Result<Clip, WavError> {
             ),
         });
     }
-    let empty = || WavError::Empty {
-        path: path.to_owned(),
-    };
-    let not_whole_frames = |samples: usize| WavError::Corrupt {
-        path: path.to_owned(),
-        reason: format!("{samples} samples do not divide into {channel_count} channels"),
-    };
     let channels = match (spec.sample_format, spec.bits_per_sample) {
         // The two formats recordings come in, converted in bulk straight from the file's bytes
         // into channels (hound's sample iterator costs about as much as the whole MFCC of a
@@ -198,12 +191,14 @@ pub fn read_wav(path: &Path) -> Result<Clip, WavError> {
             })
         }
     }
-    .map_err(|samples| {
-        if samples == 0 {
-            empty()
-        } else {
-            not_whole_frames(samples)
-        }
+    .map_err(|samples| match samples {
+        0 => WavError::Empty {
+            path: path.to_owned(),
+        },
+        _ => WavError::Corrupt {
+            path: path.to_owned(),
+            reason: format!("{samples} samples do not divide into {channel_count} channels"),
+        },
     })?;
     if let Some(reason) = channels.iter().find_map(|channel| unusable_sample(channel)) {
         return Err(WavError::Corrupt {

@@ -35,11 +35,13 @@ pub struct NavMap {
     search: SearchScratch,
 }
 
-/// One trip's ends and how near an obstacle the robot stands at its start.
+/// One trip's ends, how near an obstacle the robot stands at its start, and how far from the
+/// start the start's looser clearance holds ([`RobotFit::start_near_m`]).
 struct Trip<'a> {
     start: Point2,
     goal: Point2,
     start_clearance_m: f64,
+    start_near_m: f64,
     fit: &'a PathParams,
 }
 
@@ -170,12 +172,13 @@ impl NavMap {
         // elsewhere.
         let anywhere = p.passable(clearance_m, false);
         let near_start = p.passable_near_start(clearance_m, trip.start_clearance_m);
-        if anywhere || !(near_start || p.passable(clearance_m, true)) {
+        let near_goal = p.passable(clearance_m, true);
+        if anywhere || !(near_start || near_goal) {
             return anywhere;
         }
         let at = self.centre(cell);
-        (near_start && at.distance_to(&trip.start) < p.start_near_m(trip.start_clearance_m))
-            || (p.passable(clearance_m, true) && at.distance_to(&trip.goal) < p.near_m)
+        (near_start && at.distance_to(&trip.start) < trip.start_near_m)
+            || (near_goal && at.distance_to(&trip.goal) < p.near_m)
     }
 
     /// The nearest passable cell to the trip's goal within `tolerance_m`.
@@ -222,15 +225,15 @@ impl NavMap {
         p: &PathParams,
     ) -> Result<Vec<Point2>, String> {
         let start_cell = self.cell_of(start);
-        if self.index(start_cell).is_none() {
+        let Some(start_index) = self.index(start_cell) else {
             return Err("the robot is outside the map".into());
-        }
+        };
+        let start_clearance_m = self.clearance_m[start_index];
         let trip = Trip {
             start,
             goal,
-            start_clearance_m: self
-                .index(start_cell)
-                .map_or(0.0, |index| self.clearance_m[index]),
+            start_clearance_m,
+            start_near_m: p.start_near_m(start_clearance_m),
             fit: p,
         };
         let goal_cell = self
@@ -246,7 +249,6 @@ impl NavMap {
         let straight = (self.res * 1000.0).round() as u64;
         let width = self.width;
         let goal_index = (goal_cell.1 * width + goal_cell.0) as usize;
-        let start_index = (start_cell.1 * width + start_cell.0) as usize;
         let found = astar(
             &self.search,
             self.class.len(),
