@@ -58,9 +58,12 @@ impl RobotFit {
     }
 
     /// How near the start of a trip from where the clearance is `start_clearance_m` the looser
-    /// clearance of [`Self::passable_near_start`] holds, metres.
-    pub fn start_near_m(&self, start_clearance_m: f64) -> f64 {
-        if start_clearance_m <= self.radius_m {
+    /// clearance of [`Self::passable_near_start`] holds, metres. `boxed_in`: the usual rule left
+    /// the robot nowhere to go, so the way out it came in by counts within `escape_m` wherever it
+    /// stands (it may stand where it fits, ringed by the narrower cells it came in over, farther
+    /// than `near_m` away: the map closed in, or its estimate moved, after it arrived).
+    pub fn start_near_m(&self, start_clearance_m: f64, boxed_in: bool) -> f64 {
+        if boxed_in || start_clearance_m <= self.radius_m {
             self.escape_m.max(self.near_m)
         } else {
             self.near_m
@@ -82,7 +85,7 @@ impl RobotFit {
 
     /// The grid the robot's searches run on: free cells it cannot pass become occupied. Near
     /// `start` the looser clearance a trip's start is allowed ([`Self::passable_near_start`],
-    /// within [`Self::start_near_m`]) holds on the cells the robot reaches from where it stands
+    /// within [`Self::start_near_m`], `boxed_in` as there) holds on the cells the robot reaches from where it stands
     /// (not on pockets it cannot get to, which would read as room it fits in), and the start's
     /// own cell is free whatever the map says.
     pub fn reach_grid(
@@ -90,6 +93,7 @@ impl RobotFit {
         grid: &ClassifiedGrid,
         clearance_m: &[f64],
         start: Option<Point2>,
+        boxed_in: bool,
     ) -> ClassifiedGrid {
         let reach = grid.restricted(|index| self.passable(clearance_m[index], false));
         let Some((start, (start_x, start_y))) =
@@ -98,7 +102,7 @@ impl RobotFit {
             return reach;
         };
         let start_clearance_m = clearance_m[grid.index(start_x, start_y)];
-        let near_m = self.start_near_m(start_clearance_m);
+        let near_m = self.start_near_m(start_clearance_m, boxed_in);
         // A flood from the start over the free cells within `near_m` that the looser clearance
         // allows, on a window just large enough to hold them.
         let r = (near_m / grid.resolution_m).ceil() as i32 + 1;

@@ -86,6 +86,13 @@ impl Exploration {
             .iter()
             .filter(|f| f.blacklisted || f.distance_m.is_none())
     }
+
+    /// Whether some frontier not given up has no goal the robot reaches.
+    pub fn any_out_of_reach(&self) -> bool {
+        self.frontiers
+            .iter()
+            .any(|f| !f.blacklisted && f.distance_m.is_none())
+    }
 }
 
 /// Finds the frontiers and chooses the next goal for a robot of footprint `fit` at `robot`.
@@ -97,11 +104,21 @@ pub fn explore(
     blacklist: &[Point2],
 ) -> Exploration {
     let clearance_m = fit.clearance_m(grid);
-    let reach_grid = fit.reach_grid(grid, &clearance_m, Some(robot.position()));
-    let field = reach_grid
-        .cell_of(robot.position())
-        .map(|start| DistanceField::from_start(&reach_grid, start));
-    explore_from(grid, &reach_grid, field.as_ref(), params, blacklist)
+    let explore_with = |boxed_in: bool| {
+        let reach_grid = fit.reach_grid(grid, &clearance_m, Some(robot.position()), boxed_in);
+        let field = reach_grid
+            .cell_of(robot.position())
+            .map(|start| DistanceField::from_start(&reach_grid, start));
+        explore_from(grid, &reach_grid, field.as_ref(), params, blacklist)
+    };
+    // As the whole plan does ([`crate::plan`]): with no goal while a frontier is out of reach,
+    // the robot is taken as boxed in.
+    let usual = explore_with(false);
+    if usual.goal.is_none() && usual.any_out_of_reach() {
+        explore_with(true)
+    } else {
+        usual
+    }
 }
 
 /// [`explore`] with the robot's search already made on `reach_grid` (`None`: the robot is off
@@ -425,6 +442,39 @@ mod tests {
         // Trapped, the best it could do is look from inside the passage.
         let (_, goal) = exploration.goal.expect("a goal");
         assert!(goal.x_m < 0.5, "in the passage: {goal:?}");
+    }
+
+    #[test]
+    fn a_robot_where_it_fits_ringed_by_a_passage_it_does_not_explores_beyond_it() {
+        // The robot stands in the middle of a small room, where it fits; the only way out is a
+        // passage one cell wide that begins farther than near_m away (it came in near a goal;
+        // its estimate or the map has moved since). With nowhere to go by the usual rule, it
+        // is taken as boxed in, and the room beyond is its goal.
+        let grid = draw(&[
+            "##############",
+            "#.....####...?",
+            "#.....####...?",
+            "#............?",
+            "#.....####...?",
+            "#.....####...?",
+            "##############",
+        ]);
+        // Seen only from the room beyond, not from the passage's mouth.
+        let near_sight = FrontierParams {
+            view_m: 0.3,
+            ..params()
+        };
+        let robot = Pose2D::new(0.35, 0.35, 0.0);
+        let exploration = explore(&grid, robot, near_sight, small_robot(), &[]);
+        let (_, goal) = exploration.goal.expect("a goal");
+        assert!(goal.x_m > 1.0, "in the room beyond: {goal:?}");
+        let trapped = RobotFit {
+            escape_m: small_robot().near_m,
+            ..small_robot()
+        };
+        let exploration = explore(&grid, robot, near_sight, trapped, &[]);
+        assert_eq!(exploration.goal, None);
+        assert!(exploration.any_out_of_reach());
     }
 
     #[test]

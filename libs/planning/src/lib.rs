@@ -64,16 +64,18 @@ pub fn plan_taps(
     robot: Option<Pose2D>,
     tapped: &[tapmap_schemas::Point2],
 ) -> TapPlanning {
-    tap_points(grid, params, thresholds, robot, tapped).0
+    tap_points(grid, params, thresholds, robot, tapped, false).0
 }
 
-/// The tap-point stages, and the classified grid and search from the robot they used.
+/// The tap-point stages, and the classified grid and search from the robot they used;
+/// `boxed_in` as [`fit::RobotFit::start_near_m`] has it.
 fn tap_points(
     grid: &OccupancyGrid,
     params: &PlanParams,
     thresholds: Thresholds,
     robot: Option<Pose2D>,
     tapped: &[tapmap_schemas::Point2],
+    boxed_in: bool,
 ) -> (TapPlanning, ClassifiedGrid, Reach) {
     let started = Instant::now();
     // Single undecided cells between walls and free space count as wall (see `bridged`).
@@ -106,7 +108,12 @@ fn tap_points(
             });
             let mut clock = Instant::now();
             let clearance_m = fit.clearance_m(&classified);
-            let reach_grid = fit.reach_grid(&classified, &clearance_m, robot.map(|r| r.position()));
+            let reach_grid = fit.reach_grid(
+                &classified,
+                &clearance_m,
+                robot.map(|r| r.position()),
+                boxed_in,
+            );
             // One search from the robot serves the approach poses and the frontiers.
             let robot_field = robot
                 .and_then(|pose| reach_grid.cell_of(pose.position()))
@@ -180,10 +187,19 @@ pub struct Plan {
     /// tap with an approach pose (in `planning.taps` order). For comparing with other solvers.
     pub tour_distances_m: Vec<Vec<f64>>,
     pub exploration: frontiers::Exploration,
+    /// Whether the plan was made with the robot taken as boxed in
+    /// ([`fit::RobotFit::start_near_m`]): the usual rule left it nothing to do while frontiers
+    /// or tap points stayed out of reach.
+    pub boxed_in: bool,
 }
 
 /// Algorithm 1's planning for a robot at `robot`: tap points (only what `tapped` does not cover),
 /// the tour through them, and the next frontier (skipping `blacklist`ed goals).
+///
+/// A plan that leaves the robot nothing to do while some frontier or tap point is out of its
+/// reach would end the mission; before it does, the robot is taken as boxed in (the way it came
+/// in counts as a way out, [`fit::RobotFit::start_near_m`]) and the plan is made again. The
+/// navigation falls back to the same rule when its usual one finds no path.
 pub fn plan(
     grid: &OccupancyGrid,
     params: &PlanParams,
@@ -192,8 +208,29 @@ pub fn plan(
     tapped: &[tapmap_schemas::Point2],
     blacklist: &[tapmap_schemas::Point2],
 ) -> Plan {
+    let usual = plan_with(grid, params, thresholds, robot, tapped, blacklist, false);
+    let idle = usual.tour.is_empty() && usual.exploration.goal.is_none();
+    let out_of_reach = usual.exploration.any_out_of_reach()
+        || usual.planning.taps.iter().any(|t| t.approach.is_none());
+    if idle && out_of_reach {
+        plan_with(grid, params, thresholds, robot, tapped, blacklist, true)
+    } else {
+        usual
+    }
+}
+
+/// [`plan`] with `boxed_in` chosen.
+fn plan_with(
+    grid: &OccupancyGrid,
+    params: &PlanParams,
+    thresholds: Thresholds,
+    robot: Pose2D,
+    tapped: &[tapmap_schemas::Point2],
+    blacklist: &[tapmap_schemas::Point2],
+    boxed_in: bool,
+) -> Plan {
     let (mut planning, classified, reach) =
-        tap_points(grid, params, thresholds, Some(robot), tapped);
+        tap_points(grid, params, thresholds, Some(robot), tapped, boxed_in);
     let clock = Instant::now();
     let visitable: Vec<usize> = (0..planning.taps.len())
         .filter(|i| planning.taps[*i].approach.is_some())
@@ -238,6 +275,7 @@ pub fn plan(
         tour_length_m,
         tour_distances_m: distances,
         exploration,
+        boxed_in,
     }
 }
 

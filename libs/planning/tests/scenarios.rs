@@ -290,3 +290,63 @@ fn a_wall_that_grew_is_tapped_only_where_it_is_new() {
         "spaced γ from the last tap: {xs:?} after {last_old}"
     );
 }
+
+#[test]
+fn a_robot_ringed_by_a_passage_it_does_not_fit_plans_its_way_out_once_its_room_is_tapped() {
+    // A 1 m room whose only way out is a passage 0.3 m wide (narrower than the robot's
+    // diameter: clearance 0.15 m against its radius of 0.2 m) and 0.6 m long, into a hall
+    // whose far side is unknown. The robot stands in the room's middle, where it fits, more
+    // than near_m from the passage. While the room has walls to tap, the tour is its work;
+    // once they are tapped, the usual rule leaves it nothing, and the plan is made with the
+    // robot taken as boxed in: the hall beyond is in reach.
+    let mut rows = canvas(
+        100,
+        60,
+        &[
+            (0, 0, 33, 20),
+            (0, 40, 33, 60),
+            (0, 20, 1, 40),
+            (21, 20, 33, 27),
+            (21, 33, 33, 40),
+            (33, 0, 100, 1),
+            (33, 59, 100, 60),
+        ],
+    );
+    for row in rows.iter_mut().skip(1).take(58) {
+        row.replace_range(99..100, "?");
+    }
+    let grid = draw(&rows, 100, 0);
+    let robot = Pose2D::new(0.525, 1.525, 0.0);
+    let mut tapped = Vec::new();
+    for _ in 0..10 {
+        let plan = tapmap_planning::plan(
+            &grid,
+            &params(1.0),
+            Thresholds::default(),
+            robot,
+            &tapped,
+            &[],
+        );
+        let tour_x: Vec<f64> = plan
+            .tour
+            .iter()
+            .filter_map(|i| plan.planning.taps[*i].approach.map(|a| a.x_m))
+            .collect();
+        if !plan.boxed_in {
+            assert!(
+                tour_x.iter().all(|x| *x < 1.05),
+                "by the usual rule, only the room is in reach: {tour_x:?}"
+            );
+            assert!(!tour_x.is_empty() || plan.exploration.goal.is_some());
+            tapped.extend(plan.tour.iter().map(|i| plan.planning.taps[*i].tap_point));
+            continue;
+        }
+        let goal_x = plan.exploration.goal.map(|(_, g)| g.x_m);
+        assert!(
+            tour_x.iter().any(|x| *x > 1.65) || goal_x.is_some_and(|x| x > 1.65),
+            "boxed in, the hall is in reach: tour {tour_x:?}, goal {goal_x:?}"
+        );
+        return;
+    }
+    panic!("the room's walls were tapped ten times over and the robot never left");
+}

@@ -217,6 +217,10 @@ impl NavMap {
     }
 
     /// Waypoints from `start` to (near) `goal`, the start excluded; `Err` says why there is none.
+    ///
+    /// When the usual rule finds no way, the robot is taken as boxed in (the way it came in
+    /// counts as a way out, [`RobotFit::start_near_m`]), as the planner does before it gives
+    /// up, so that whatever the planner offers, the navigation finds.
     pub fn plan(
         &self,
         start: Point2,
@@ -229,15 +233,35 @@ impl NavMap {
             return Err("the robot is outside the map".into());
         };
         let start_clearance_m = self.clearance_m[start_index];
-        let trip = Trip {
+        let trip = |boxed_in: bool| Trip {
             start,
             goal,
             start_clearance_m,
-            start_near_m: p.start_near_m(start_clearance_m),
+            start_near_m: p.start_near_m(start_clearance_m, boxed_in),
             fit: p,
         };
+        let (usual, boxed_in) = (trip(false), trip(true));
+        self.plan_trip(start_index, tolerance_m, &usual)
+            .or_else(|reason| {
+                if boxed_in.start_near_m > usual.start_near_m {
+                    self.plan_trip(start_index, tolerance_m, &boxed_in)
+                        .map_err(|_| reason)
+                } else {
+                    Err(reason)
+                }
+            })
+    }
+
+    /// [`Self::plan`] on one rule for the trip's start.
+    fn plan_trip(
+        &self,
+        start_index: usize,
+        tolerance_m: f64,
+        trip: &Trip,
+    ) -> Result<Vec<Point2>, String> {
+        let (start, goal) = (trip.start, trip.goal);
         let goal_cell = self
-            .snap(&trip, tolerance_m.max(self.res * 0.5))
+            .snap(trip, tolerance_m.max(self.res * 0.5))
             .ok_or_else(|| {
                 format!(
                     "no free cell clear of obstacles within {tolerance_m:.2} m of the goal \
@@ -258,7 +282,7 @@ impl NavMap {
                 let (x, y) = (index as i64 % width, index as i64 / width);
                 for (dx, dy) in NEIGHBOURS {
                     let cell = (x + dx, y + dy);
-                    if self.passable(cell, &trip) {
+                    if self.passable(cell, trip) {
                         let step = if dx != 0 && dy != 0 {
                             diagonal
                         } else {
@@ -307,7 +331,7 @@ impl NavMap {
         let mut i = 0;
         while i < points.len() {
             let mut j = points.len() - 1;
-            while j > i && !self.line_clear(from, points[j], &trip) {
+            while j > i && !self.line_clear(from, points[j], trip) {
                 j -= 1;
             }
             pulled.push(points[j]);
@@ -390,6 +414,40 @@ mod tests {
         let path = map.plan(start, goal, 0.05, &params).unwrap();
         assert_eq!(*path.last().unwrap(), goal);
         // Without the escape allowance it is trapped.
+        let trapped = PathParams {
+            escape_m: params.near_m,
+            ..params
+        };
+        assert!(map.plan(start, goal, 0.05, &trapped).is_err());
+    }
+
+    #[test]
+    fn a_robot_where_it_fits_ringed_by_a_passage_it_does_not_leaves_by_the_passage() {
+        // A 1 m room whose only way out is a passage 0.3 m wide (clearance 0.15 m: narrower
+        // than the robot's radius, wider than a trip's end may come) and 0.6 m long; the robot
+        // stands in the room's middle, where it fits, more than near_m from the passage (it
+        // came in near a goal, and its estimate or the map has moved since). The usual rule
+        // finds no way; taken as boxed in, it leaves by the passage.
+        let (w, h) = (80u32, 60u32);
+        let mut cells = vec![0i8; (w * h) as usize];
+        for y in 0..h {
+            for x in 0..33 {
+                let room = (1..21).contains(&x) && (20..40).contains(&y);
+                let passage = (21..33).contains(&x) && (27..33).contains(&y);
+                if !(room || passage) {
+                    cells[(y * w + x) as usize] = 100;
+                }
+            }
+        }
+        let map =
+            NavMap::new(&OccupancyGrid::new(0, 0.05, w, h, Pose2D::default(), cells).unwrap());
+        let (start, goal) = (Point2::new(0.525, 1.525), Point2::new(3.0, 1.5));
+        let params = PathParams::default();
+        let path = map.plan(start, goal, 0.05, &params).unwrap();
+        assert_eq!(*path.last().unwrap(), goal);
+        // The start fits and the passage begins beyond near_m: only the boxed-in rule, whose
+        // reach is escape_m, finds the way.
+        assert!(map.clearance_m[map.index(map.cell_of(start)).unwrap()] > params.radius_m);
         let trapped = PathParams {
             escape_m: params.near_m,
             ..params

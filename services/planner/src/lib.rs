@@ -113,6 +113,11 @@ async fn answer(
             &tapped,
             &request.blacklist,
         );
+        if plan.boxed_in {
+            tracing::info!(
+                "nothing in reach by the usual rule: planned with the robot taken as boxed in"
+            );
+        }
         plan.to_message(stamp, request.params)
     })
     .await;
