@@ -31,6 +31,11 @@ pub struct NavMap {
     /// 0 free, 1 unknown (passable, as navfn's allow_unknown), 2 occupied.
     class: Vec<u8>,
     clearance_m: Vec<f64>,
+    /// Where the robot bumped into something the map does not show (a real base's bumper
+    /// layer in its costmap): points in the map frame whose cells stay blocked whatever the
+    /// map says, and those cells.
+    bumps: Vec<Point2>,
+    bumped: Vec<bool>,
     /// The A* search's arrays, reused by every plan on this map.
     search: SearchScratch,
 }
@@ -92,8 +97,29 @@ impl NavMap {
             origin,
             class,
             clearance_m,
+            bumps: Vec::new(),
+            bumped: vec![false; cells.len()],
             search: SearchScratch::default(),
         }
+    }
+
+    /// Blocks the cell at `at` (map frame), where the robot bumped into something `cells` (the
+    /// map it was built from) does not show, for every trip from now on.
+    pub fn mark_bump(&mut self, cells: &[i8], at: Point2) {
+        let (x, y) = self.cell_of(at);
+        let Some(index) = self.index((x, y)) else {
+            return;
+        };
+        if !self.bumped[index] {
+            self.bumped[index] = true;
+            self.bumps.push(at);
+            self.update(cells, CellRect::cell(x as u32, y as u32));
+        }
+    }
+
+    /// Where the robot bumped ([`Self::mark_bump`]), oldest first.
+    pub fn bumps(&self) -> &[Point2] {
+        &self.bumps
     }
 
     /// Takes in `cells` where they changed: only inside `changed`, whose clearance (and that
@@ -104,16 +130,26 @@ impl NavMap {
     pub fn update(&mut self, cells: &[i8], changed: CellRect) {
         let (width, height) = (self.width as u32, self.height as u32);
         if cells.len() != self.class.len() || changed.x_max >= width || changed.y_max >= height {
+            let bumps = std::mem::take(&mut self.bumps);
             *self = Self::from_cells(width, height, self.res, self.origin, cells);
+            for at in bumps {
+                self.mark_bump(cells, at);
+            }
             return;
         }
         let w = width as usize;
         for y in changed.y_min..=changed.y_max {
             let row = y as usize * w;
             for x in changed.x_min as usize..=changed.x_max as usize {
-                self.class[row + x] = class_of(cells[row + x]);
+                let i = row + x;
+                self.class[i] = if self.bumped[i] {
+                    BLOCKED
+                } else {
+                    class_of(cells[i])
+                };
             }
         }
+        let bumped = &self.bumped;
         let reach = (CLEARANCE_CAP_M / self.res).ceil() as u32 + 1;
         let affected = changed.grown(reach, width, height);
         let window = affected.grown(reach, width, height);
@@ -126,7 +162,10 @@ impl NavMap {
             window.width(),
             window.height(),
             self.res,
-            |i| cells[(wy + i / ww) * w + wx + i % ww] >= OCCUPIED_MIN,
+            |i| {
+                let cell = (wy + i / ww) * w + wx + i % ww;
+                cells[cell] >= OCCUPIED_MIN || bumped[cell]
+            },
             CLEARANCE_CAP_M,
         );
         for y in affected.y_min as usize..=affected.y_max as usize {
@@ -453,6 +492,44 @@ mod tests {
             ..params
         };
         assert!(map.plan(start, goal, 0.05, &trapped).is_err());
+    }
+
+    #[test]
+    fn a_bump_blocks_its_cell_through_updates_of_the_map() {
+        // A bump in the open: the cell is blocked and the clearance around it drops, as for a
+        // wall cell; the map brought up to date there (the SLAM calls it free again), or
+        // rebuilt for a new size, keeps it; and the result equals the map built with that
+        // wall cell, clearance bit for bit.
+        let grid = map_with_gap();
+        let cells: Vec<i8> = grid.cells_i8().collect();
+        let mut map = NavMap::new(&grid);
+        let bump = Point2::new(1.525, 2.025);
+        map.mark_bump(&cells, bump);
+        map.mark_bump(&cells, bump);
+        assert_eq!(map.bumps(), &[bump]);
+        let mut walled = cells.clone();
+        let (x, y) = map.cell_of(bump);
+        walled[(y * map.width + x) as usize] = 100;
+        let expected =
+            NavMap::new(&OccupancyGrid::new(0, 0.05, 120, 60, Pose2D::default(), walled).unwrap());
+        assert_eq!(map.class, expected.class);
+        assert_eq!(map.clearance_m, expected.clearance_m);
+        map.update(&cells, CellRect::cell(x as u32, y as u32));
+        assert_eq!(map.class, expected.class);
+        assert_eq!(map.clearance_m, expected.clearance_m);
+        let params = PathParams::default();
+        let path = map
+            .plan(
+                Point2::new(1.0, 2.025),
+                Point2::new(2.0, 2.025),
+                0.05,
+                &params,
+            )
+            .unwrap();
+        assert!(
+            path.iter().all(|p| p.distance_to(&bump) > params.radius_m),
+            "round the bump: {path:?}"
+        );
     }
 
     #[test]

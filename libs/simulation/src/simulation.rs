@@ -98,6 +98,27 @@ const BACK_OFF_M: f64 = 0.15;
 const RELOCALISE_AFTER_M: f64 = 0.5;
 /// Drive this far on one plan before planning again on the grown map.
 pub const REPLAN_EVERY_M: f64 = 0.5;
+/// A goal is given up after this many bumps (each marked on the navigation's map, and the
+/// way planned again round it, as a real base's recovery does).
+const BUMPS_PER_GOAL: usize = 3;
+
+/// The robot's bumper stopped a drive.
+struct Bump {
+    /// Where it stopped (the step it did not take), map frame.
+    at: Point2,
+    /// What it touched: the obstacle's nearest point, seen from the robot (map frame);
+    /// `None` off the world.
+    contact: Option<Point2>,
+}
+
+impl Bump {
+    fn reason(&self) -> String {
+        format!(
+            "stopped before an obstacle at ({:.2}, {:.2})",
+            self.at.x_m, self.at.y_m
+        )
+    }
+}
 
 pub mod snapshot;
 pub mod store;
@@ -261,6 +282,32 @@ impl Simulation {
         Some(self.world_clearance_m[(y * self.world.width as i64 + x) as usize])
     }
 
+    /// The obstacle nearest to the robot's real position at estimated pose `at`, within
+    /// `within_m`, as the robot sees it (map frame: where its bumper felt it).
+    fn contact_near(&self, at: Pose2D, within_m: f64) -> Option<Point2> {
+        let truth = Point2::new(at.x_m + self.error.x_m, at.y_m + self.error.y_m);
+        let (cx, cy) = self.world.cell_coords(truth);
+        let r = (within_m / self.world.resolution_m).ceil() as i64 + 1;
+        let res = self.world.resolution_m;
+        let mut nearest: Option<(f64, Point2)> = None;
+        for y in cy - r..=cy + r {
+            for x in cx - r..=cx + r {
+                if !self.world.cell(x, y).is_some_and(Cell::is_solid) {
+                    continue;
+                }
+                let centre = Point2::new(
+                    self.world.origin.x_m + (x as f64 + 0.5) * res,
+                    self.world.origin.y_m + (y as f64 + 0.5) * res,
+                );
+                let d = centre.distance_to(&truth);
+                if nearest.is_none_or(|(best, _)| d < best) {
+                    nearest = Some((d, centre));
+                }
+            }
+        }
+        nearest.map(|(_, p)| Point2::new(p.x_m - self.error.x_m, p.y_m - self.error.y_m))
+    }
+
     /// True when the robot's real body would overlap an obstacle at estimated pose `at` (its
     /// bumper, or the LiDAR's last look, stops it first). A step that takes it no closer to
     /// the obstacle than it is now is never stopped: a robot that ended up too close (its
@@ -309,7 +356,7 @@ impl Simulation {
         }
     }
 
-    fn drive_to(&mut self, to: Point2, events: &mut Vec<SimEvent>) -> Result<(), String> {
+    fn drive_to(&mut self, to: Point2, events: &mut Vec<SimEvent>) -> Result<(), Bump> {
         let from = self.estimate.position();
         let length = from.distance_to(&to);
         if length < 1e-6 {
@@ -332,11 +379,12 @@ impl Simulation {
                 self.estimate.yaw_rad,
             );
             if self.would_collide(next) {
+                let contact = self.contact_near(next, self.robot.radius_m);
                 self.back_off(from, to, events);
-                return Err(format!(
-                    "stopped before an obstacle at ({:.2}, {:.2})",
-                    next.x_m, next.y_m
-                ));
+                return Err(Bump {
+                    at: next.position(),
+                    contact,
+                });
             }
             self.step(next, events);
         }
@@ -385,6 +433,7 @@ impl Simulation {
         let max_legs =
             20 + (4.0 * (self.world.width_m() + self.world.height_m()) / REPLAN_EVERY_M) as usize;
         let mut arrived = false;
+        let mut bumps = 0;
         for _ in 0..max_legs {
             if let Some(changed) = self.mapper.take_changed() {
                 self.nav.update(self.mapper.trinary_cells(), changed);
@@ -406,12 +455,20 @@ impl Simulation {
             };
             match self.drive_along(&waypoints, REPLAN_EVERY_M, events) {
                 Ok(done) => arrived = done,
-                Err(reason) => {
-                    outcome = NavOutcome {
-                        state: NavState::Aborted,
-                        detail: reason,
-                    };
-                    break;
+                Err(bump) => {
+                    // The map did not show it (the robot's belief is off, or the map is):
+                    // marked where the robot felt it, the next plan goes round it.
+                    if let Some(contact) = bump.contact {
+                        self.nav.mark_bump(self.mapper.trinary_cells(), contact);
+                    }
+                    bumps += 1;
+                    if bumps >= BUMPS_PER_GOAL {
+                        outcome = NavOutcome {
+                            state: NavState::Aborted,
+                            detail: bump.reason(),
+                        };
+                        break;
+                    }
                 }
             }
             if between(events, self) {
@@ -455,7 +512,7 @@ impl Simulation {
         waypoints: &[Point2],
         budget_m: f64,
         events: &mut Vec<SimEvent>,
-    ) -> Result<bool, String> {
+    ) -> Result<bool, Bump> {
         let mut left = budget_m;
         for (i, waypoint) in waypoints.iter().enumerate() {
             let from = self.estimate.position();
@@ -641,5 +698,44 @@ mod tests {
         let away = sim.navigate(&goal(1.0, 1.2, 0.0, 0.05), &mut events, |_, _| false);
         assert_eq!(away.state, NavState::Succeeded, "{}", away.detail);
         assert!(sim.true_pose().y_m > 1.0, "{:?}", sim.true_pose());
+    }
+    #[test]
+    fn a_robot_whose_belief_is_off_goes_round_what_it_bumped_into() {
+        // A box juts from the top wall at x = 3.0-3.5 m, down to y = 3.6 m, and the map has it
+        // there. The robot believes it drives along y = 3.2 m, 0.4 m clear of the box; it is
+        // really 0.35 m further north, and its bumper stops it at the box's corner. Marked
+        // there, the next plan goes round it, and the robot gets to its goal.
+        let mut world = room();
+        for y in 72..79 {
+            for x in 60..70 {
+                world.set(x, y, Cell::Solid(Material::Wood));
+            }
+        }
+        let mut sim = Simulation::new(world, RobotParams::default(), NoiseParams::scaled(0.0), 1);
+        let mut events = Vec::new();
+        let start = sim.navigate(&goal(2.6, 3.2, 0.0, 0.05), &mut events, |_, _| false);
+        assert_eq!(start.state, NavState::Succeeded, "{}", start.detail);
+        sim.error = Pose2D::new(0.0, 0.35, 0.0);
+        let outcome = sim.navigate(&goal(6.0, 3.2, 0.0, 0.05), &mut events, |_, _| false);
+        assert_eq!(outcome.state, NavState::Succeeded, "{}", outcome.detail);
+        let bumps = sim.nav.bumps();
+        assert!(!bumps.is_empty(), "it bumped on the way");
+        // Felt at the box's corner, as the robot believed it: 0.35 m south of the true one.
+        assert!(
+            bumps
+                .iter()
+                .all(|b| (2.9..3.6).contains(&b.x_m) && (3.2..3.4).contains(&b.y_m)),
+            "{bumps:?}"
+        );
+        // The mark is kept in a snapshot.
+        let snapshot = sim.snapshot();
+        let resumed = Simulation::resume(
+            sim.world.clone(),
+            sim.robot,
+            sim.noise,
+            &snapshot::SimSnapshot::from_bytes(&snapshot.to_bytes()).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(resumed.nav.bumps(), bumps);
     }
 }

@@ -13,14 +13,14 @@ use std::path::{Path, PathBuf};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use tapmap_schemas::{LaserScan, NavGoal, NavStatus, Pose2D, TapContact, TapId};
+use tapmap_schemas::{LaserScan, NavGoal, NavStatus, Point2, Pose2D, TapContact, TapId};
 
 use super::{NoiseParams, RobotParams, Simulation};
 use crate::world::{Cell, World};
 
 const MAGIC: &[u8; 6] = b"TAPSIM";
-/// 2: the state and the map apart, a generation for the journal.
-const FORMAT_VERSION: u8 = 2;
+/// 2: the state and the map apart, a generation for the journal. 3: where the robot bumped.
+const FORMAT_VERSION: u8 = 3;
 /// The most finished goals a snapshot keeps (to answer a resend with its status).
 pub const FINISHED_GOALS_KEPT: usize = 1024;
 
@@ -57,6 +57,8 @@ pub(super) struct SavedState {
     rng_word_pos: u128,
     since_scan_m: f64,
     since_scan_rad: f64,
+    /// Where the robot bumped into what its map does not show, oldest first.
+    bumps: Vec<Point2>,
 }
 
 /// The simulation's own state.
@@ -165,6 +167,7 @@ impl Simulation {
             rng_word_pos: self.rng.get_word_pos(),
             since_scan_m: self.since_scan_m,
             since_scan_rad: self.since_scan_rad,
+            bumps: self.nav.bumps().to_vec(),
         }
     }
 
@@ -200,7 +203,14 @@ impl Simulation {
             state.since_scan_m,
             state.since_scan_rad,
         ];
-        if finite.iter().any(|v| !v.is_finite()) || saved.log_odds.iter().any(|v| !v.is_finite()) {
+        let bumps_finite = state
+            .bumps
+            .iter()
+            .all(|b| b.x_m.is_finite() && b.y_m.is_finite());
+        if finite.iter().any(|v| !v.is_finite())
+            || !bumps_finite
+            || saved.log_odds.iter().any(|v| !v.is_finite())
+        {
             return Err(SnapshotError::Malformed("a value is not finite".into()));
         }
         let seen: Vec<bool> = (0..cells)
@@ -209,6 +219,9 @@ impl Simulation {
         sim.mapper.restore_cells(saved.log_odds.clone(), seen);
         for replayed in &snapshot.replay {
             sim.mapper.insert(&replayed.scan, replayed.at);
+        }
+        for bump in &state.bumps {
+            sim.nav.mark_bump(sim.mapper.trinary_cells(), *bump);
         }
         sim.estimate = state.estimate;
         sim.error = state.error;

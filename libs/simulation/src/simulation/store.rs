@@ -29,7 +29,8 @@ use super::{
 };
 
 const JOURNAL_MAGIC: &[u8; 7] = b"TAPSIMJ";
-const JOURNAL_VERSION: u8 = 1;
+/// 2: the state holds where the robot bumped.
+const JOURNAL_VERSION: u8 = 2;
 const HEADER_LEN: usize = JOURNAL_MAGIC.len() + 1 + 8;
 /// A journal may always grow this far, however small the snapshot.
 const MIN_JOURNAL_BYTES: u64 = 1 << 20;
