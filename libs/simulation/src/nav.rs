@@ -104,7 +104,7 @@ impl NavMap {
     }
 
     /// Blocks the cell at `at` (map frame), where the robot bumped into something `cells` (the
-    /// map it was built from) does not show, for every trip from now on.
+    /// map it was built from) does not show, for every trip until [`Self::clear_bumps`].
     pub fn mark_bump(&mut self, cells: &[i8], at: Point2) {
         let (x, y) = self.cell_of(at);
         let Some(index) = self.index((x, y)) else {
@@ -114,6 +114,17 @@ impl NavMap {
             self.bumped[index] = true;
             self.bumps.push(at);
             self.update(cells, CellRect::cell(x as u32, y as u32));
+        }
+    }
+
+    /// Unblocks every bump's cell ([`Self::mark_bump`]): `cells` decide them again.
+    pub fn clear_bumps(&mut self, cells: &[i8]) {
+        for at in std::mem::take(&mut self.bumps) {
+            let (x, y) = self.cell_of(at);
+            if let Some(index) = self.index((x, y)) {
+                self.bumped[index] = false;
+                self.update(cells, CellRect::cell(x as u32, y as u32));
+            }
         }
     }
 
@@ -530,6 +541,12 @@ mod tests {
             path.iter().all(|p| p.distance_to(&bump) > params.radius_m),
             "round the bump: {path:?}"
         );
+        // Cleared, the map is the map again.
+        map.clear_bumps(&cells);
+        let fresh = NavMap::new(&grid);
+        assert!(map.bumps().is_empty());
+        assert_eq!(map.class, fresh.class);
+        assert_eq!(map.clearance_m, fresh.clearance_m);
     }
 
     #[test]

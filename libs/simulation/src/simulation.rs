@@ -98,8 +98,8 @@ const BACK_OFF_M: f64 = 0.15;
 const RELOCALISE_AFTER_M: f64 = 0.5;
 /// Drive this far on one plan before planning again on the grown map.
 pub const REPLAN_EVERY_M: f64 = 0.5;
-/// A goal is given up after this many bumps (each marked on the navigation's map, and the
-/// way planned again round it, as a real base's recovery does).
+/// A goal is given up after this many bumps (each marked on the navigation's map for the rest
+/// of the goal, and the way planned again round it, as a real base's recovery does).
 const BUMPS_PER_GOAL: usize = 3;
 
 /// The robot's bumper stopped a drive.
@@ -433,6 +433,12 @@ impl Simulation {
         let max_legs =
             20 + (4.0 * (self.world.width_m() + self.world.height_m()) / REPLAN_EVERY_M) as usize;
         let mut arrived = false;
+        // A bump's mark lives as long as its goal: by the next, the robot's belief has moved (a
+        // mark kept for good would stand in a doorway, off from what it marked, where the
+        // planner cannot see it).
+        if !self.nav.bumps().is_empty() {
+            self.nav.clear_bumps(self.mapper.trinary_cells());
+        }
         let mut bumps = 0;
         for _ in 0..max_legs {
             if let Some(changed) = self.mapper.take_changed() {
