@@ -38,6 +38,26 @@ impl LaserScan {
         returns.sort_by(f32::total_cmp);
         Some(returns[returns.len() / 2])
     }
+
+    /// The valid return whose end lies nearest to `target_m` (x forward, y left, in the scan's
+    /// frame), if one lies within `within_m` of it: its bearing (counter-clockwise from
+    /// straight ahead, radians) and range (metres).
+    pub fn return_nearest(&self, target_m: (f32, f32), within_m: f32) -> Option<(f32, f32)> {
+        let mut nearest: Option<(f32, (f32, f32))> = None;
+        for (i, range) in self.ranges_m.iter().enumerate() {
+            if !(range.is_finite() && *range >= self.range_min_m && *range <= self.range_max_m) {
+                continue;
+            }
+            let angle = self.angle_min_rad + i as f32 * self.angle_increment_rad;
+            let (x, y) = (range * angle.cos(), range * angle.sin());
+            let off_m = (x - target_m.0).hypot(y - target_m.1);
+            if off_m <= within_m && nearest.is_none_or(|(best, _)| off_m < best) {
+                let bearing = crate::wrap_angle_rad(f64::from(angle)) as f32;
+                nearest = Some((off_m, (bearing, *range)));
+            }
+        }
+        nearest.map(|(_, found)| found)
+    }
 }
 
 impl Message for LaserScan {

@@ -479,6 +479,11 @@ fn sim_and_mission_messages_round_trip_and_are_checked() {
     assert_eq!(decode::<LaserScan>(&encode(&scan)).unwrap(), scan);
     // Beam 2 points straight ahead.
     assert_eq!(scan.range_ahead(0.1), Some(2.5));
+    // Beam 3 (0.5 m to the left) ends nearest to a point 0.6 m left and 0.1 m ahead; none ends
+    // within 0.2 m of a point 1 m to the right (beam 1 has no return).
+    let (bearing, range) = scan.return_nearest((0.1, 0.6), 0.2).unwrap();
+    assert!((bearing - std::f32::consts::FRAC_PI_2).abs() < 1e-6 && range == 0.5);
+    assert_eq!(scan.return_nearest((0.0, -1.0), 0.2), None);
     let bad = LaserScan {
         range_max_m: 0.0,
         ..scan.clone()

@@ -14,8 +14,8 @@ use tapmap_runtime::{
     deliver_until_acked, typed, CancellationToken, RetryPolicy, RuntimeError, Session,
 };
 use tapmap_schemas::{
-    wrap_angle_rad, Keys, Material, MissionPhase, MissionProgress, ObservationAck, PlanParams,
-    PlanRequest, PlannedTap, Point2, Pose2D, TapContext, TapId, TapPlan, TapRequest,
+    wrap_angle_rad, Keys, LaserScan, Material, MissionPhase, MissionProgress, ObservationAck,
+    PlanParams, PlanRequest, PlannedTap, Point2, Pose2D, TapContext, TapId, TapPlan, TapRequest,
 };
 use tokio::sync::watch;
 
@@ -37,6 +37,11 @@ pub enum MissionError {
 
 /// A tap point and a frontier goal count as the same place within these.
 const SAME_POINT_M: f64 = 0.1;
+/// Where nothing lies ahead at a tap point, the robot turns to the LiDAR return nearest to where
+/// the map has the point, if one ends within this of it, metres, ...
+const FIND_SURFACE_M: f64 = 0.3;
+/// ... and no more than this far off straight ahead, radians.
+const FIND_SURFACE_TURN_RAD: f64 = std::f64::consts::FRAC_PI_4;
 const SAME_FRONTIER_M: f64 = 0.5;
 /// A frontier reached this many times and still offered is given up.
 const FRONTIER_VISITS: usize = 2;
@@ -444,7 +449,7 @@ impl Mission {
             }
         };
         self.clock_ns = self.clock_ns.max(stamp_ns);
-        let stamp_ns = self.close_in(stamp_ns, shutdown).await?;
+        let stamp_ns = self.close_in(stamp_ns, tap.tap_point, shutdown).await?;
         let Some(pose) = self.robot.pose_after(stamp_ns, shutdown).await else {
             return Ok(None);
         };
@@ -481,43 +486,62 @@ impl Mission {
     }
 
     /// At the approach pose: reads the range straight ahead and drives so that the surface lies
-    /// in the middle of the solenoid's stroke. Returns the stamp to read the pose after.
+    /// in the middle of the solenoid's stroke. Where nothing lies ahead within reach of that
+    /// (the map has the surface off from where it is: a wall's end, a small object, the robot's
+    /// belief off), it first turns to face the LiDAR return nearest to where the map puts
+    /// `tap_point`, within [`FIND_SURFACE_M`], and reads again. Returns the stamp to read the
+    /// pose after.
     async fn close_in(
         &mut self,
-        stamp_ns: u64,
+        mut stamp_ns: u64,
+        tap_point: Point2,
         shutdown: &CancellationToken,
     ) -> Result<u64, MissionError> {
-        let Some(scan) = self.robot.scan_after(stamp_ns, shutdown).await else {
-            tracing::debug!("no sweep after arriving; tapping from where it stands");
-            return Ok(stamp_ns);
-        };
-        let Some(range) = scan.range_ahead(2f32.to_radians()) else {
-            return Ok(stamp_ns);
-        };
-        let forward = range as f64 - (self.args.tip_rest_m + self.args.stroke_m / 2.0);
-        if forward.abs() < 0.002 || !(-0.2..=0.5).contains(&forward) {
-            return Ok(stamp_ns);
-        }
-        let Some(pose) = self.robot.pose_after(stamp_ns, shutdown).await else {
-            return Ok(stamp_ns);
-        };
-        let at = pose.map_from_base_link;
-        let target = Pose2D::new(
-            at.x_m + forward * at.yaw_rad.cos(),
-            at.y_m + forward * at.yaw_rad.sin(),
-            at.yaw_rad,
-        );
-        match self.robot.drive(target, 0.005, shutdown).await? {
-            Drive::Arrived { stamp_ns } => {
-                self.clock_ns = self.clock_ns.max(stamp_ns);
-                Ok(stamp_ns)
+        let middle_m = self.args.tip_rest_m + self.args.stroke_m / 2.0;
+        for look in 0..2 {
+            let Some(scan) = self.robot.scan_after(stamp_ns, shutdown).await else {
+                tracing::debug!("no sweep after arriving; tapping from where it stands");
+                return Ok(stamp_ns);
+            };
+            let forward = scan
+                .range_ahead(2f32.to_radians())
+                .map(|range| range as f64 - middle_m)
+                .filter(|forward| (-0.2..=0.5).contains(forward));
+            if forward.is_some_and(|forward| forward.abs() < 0.002) {
+                return Ok(stamp_ns);
             }
-            Drive::Cancelled => Ok(stamp_ns),
-            Drive::Failed { detail, .. } => {
-                tracing::debug!("could not close in ({detail}); tapping from the approach pose");
-                Ok(stamp_ns)
+            let Some(pose) = self.robot.pose_after(stamp_ns, shutdown).await else {
+                return Ok(stamp_ns);
+            };
+            let at = pose.map_from_base_link;
+            let target = match forward {
+                Some(forward) => Pose2D::new(
+                    at.x_m + forward * at.yaw_rad.cos(),
+                    at.y_m + forward * at.yaw_rad.sin(),
+                    at.yaw_rad,
+                ),
+                None if look == 0 => match facing_the_surface(at, tap_point, &scan) {
+                    Some(facing) => facing,
+                    None => return Ok(stamp_ns),
+                },
+                None => return Ok(stamp_ns),
+            };
+            match self.robot.drive(target, 0.005, shutdown).await? {
+                Drive::Arrived { stamp_ns: arrived } => {
+                    self.clock_ns = self.clock_ns.max(arrived);
+                    stamp_ns = arrived;
+                    if forward.is_some() {
+                        return Ok(stamp_ns);
+                    }
+                }
+                Drive::Cancelled => return Ok(stamp_ns),
+                Drive::Failed { detail, .. } => {
+                    tracing::debug!("could not close in ({detail}); tapping from where it stands");
+                    return Ok(stamp_ns);
+                }
             }
         }
+        Ok(stamp_ns)
     }
 
     /// Asks the tap head for the tap until the mapper has stored it.
@@ -696,6 +720,23 @@ pub fn tap_id(
     TapId::new(id)
 }
 
+/// Where a robot at `at` that sees nothing straight ahead should face to tap `tap_point`: the
+/// LiDAR return in `scan` nearest to where the map puts the point, if one ends within
+/// [`FIND_SURFACE_M`] of it and lies within [`FIND_SURFACE_TURN_RAD`] of straight ahead.
+fn facing_the_surface(at: Pose2D, tap_point: Point2, scan: &LaserScan) -> Option<Pose2D> {
+    let (dx, dy) = (tap_point.x_m - at.x_m, tap_point.y_m - at.y_m);
+    let (cos, sin) = (at.yaw_rad.cos(), at.yaw_rad.sin());
+    let expected = ((dx * cos + dy * sin) as f32, (dy * cos - dx * sin) as f32);
+    let (bearing, _) = scan
+        .return_nearest(expected, FIND_SURFACE_M as f32)
+        .filter(|(bearing, _)| bearing.abs() <= FIND_SURFACE_TURN_RAD as f32)?;
+    Some(Pose2D::new(
+        at.x_m,
+        at.y_m,
+        wrap_angle_rad(at.yaw_rad + f64::from(bearing)),
+    ))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -738,6 +779,44 @@ mod tests {
         let mut turned = planned(2.0, 1);
         turned.tap_yaw_rad = 0.0;
         assert!(midpoint(&planned(1.0, 1), &turned).is_none());
+    }
+
+    #[test]
+    fn a_robot_that_sees_nothing_ahead_turns_to_the_return_nearest_the_tap_point() {
+        // The robot at (1, 1) faces +y; the map puts the tap point 0.35 m ahead, at (1, 1.35).
+        // The LiDAR (one beam a degree) sees a post 10 cm to the right of it, and a wall far
+        // to the left.
+        let at = Pose2D::new(1.0, 1.0, std::f64::consts::FRAC_PI_2);
+        let beam = |bearing_deg: f32, range: f32| (bearing_deg.round() as i32 + 180, range);
+        let mut ranges = vec![f32::INFINITY; 360];
+        let post = (-0.1f32).atan2(0.35).to_degrees();
+        let (i, r) = beam(post, 0.1f32.hypot(0.35));
+        ranges[i as usize] = r;
+        let (i, r) = beam(60.0, 0.5);
+        ranges[i as usize] = r;
+        let scan = LaserScan {
+            stamp_ns: 0,
+            angle_min_rad: -std::f32::consts::PI,
+            angle_increment_rad: 1f32.to_radians(),
+            range_min_m: 0.05,
+            range_max_m: 8.0,
+            ranges_m: ranges,
+        };
+        let facing = facing_the_surface(at, Point2::new(1.0, 1.35), &scan).unwrap();
+        assert_eq!(facing.position(), at.position(), "it turns where it stands");
+        let expected = std::f64::consts::FRAC_PI_2 + f64::from(post.round()).to_radians();
+        assert!((facing.yaw_rad - expected).abs() < 1e-6, "{facing:?}");
+        // Nothing within reach of where the map has it (or far off to the side): no turn.
+        assert_eq!(facing_the_surface(at, Point2::new(1.6, 1.0), &scan), None);
+        let mut far = scan.clone();
+        far.ranges_m = vec![f32::INFINITY; 360];
+        let (i, r) = beam(60.0, 0.4);
+        far.ranges_m[i as usize] = r;
+        assert_eq!(
+            facing_the_surface(at, Point2::new(1.0 - 0.3, 1.0 + 0.25), &far),
+            None,
+            "60 degrees off is too far to turn"
+        );
     }
 
     #[test]
