@@ -36,7 +36,8 @@ pub fn solve(distances: &[Vec<f64>]) -> Vec<usize> {
         return (0..n).collect();
     }
     let neighbours = neighbour_lists(distances);
-    let mut path = Path::new(distances, nearest_neighbour(distances));
+    let matrix = Matrix::new(distances);
+    let mut path = Path::new(&matrix, nearest_neighbour(distances));
     let mut queue = WorkQueue::full(n);
     path.local_search(&neighbours, &mut queue);
     if n <= 4 {
@@ -156,9 +157,36 @@ impl WorkQueue {
     }
 }
 
+/// A square distance matrix in one flat block, row by row: one lookup is one load, not two
+/// (the solver's inner loops are little else).
+struct Matrix {
+    n: usize,
+    cells: Vec<f64>,
+}
+
+impl Matrix {
+    fn new(distances: &[Vec<f64>]) -> Self {
+        let n = distances.len();
+        let mut cells = Vec::with_capacity(n * n);
+        for row in distances {
+            cells.extend((0..n).map(|b| row.get(b).copied().unwrap_or(f64::INFINITY)));
+        }
+        Self { n, cells }
+    }
+}
+
+impl std::ops::Index<usize> for Matrix {
+    type Output = [f64];
+
+    /// Row `a`.
+    fn index(&self, a: usize) -> &[f64] {
+        &self.cells[a * self.n..(a + 1) * self.n]
+    }
+}
+
 /// An open path with a fixed first node, as an order and each node's position in it.
 struct Path<'a> {
-    d: &'a [Vec<f64>],
+    d: &'a Matrix,
     order: Vec<usize>,
     position: Vec<usize>,
     /// The positions changed since the last `keep` or `reset` (empty when `dirty.0 > dirty.1`).
@@ -181,12 +209,12 @@ enum Move {
 }
 
 impl<'a> Path<'a> {
-    fn new(d: &'a [Vec<f64>], order: Vec<usize>) -> Self {
+    fn new(d: &'a Matrix, order: Vec<usize>) -> Self {
         let mut position = vec![0; order.len()];
         for (at, node) in order.iter().enumerate() {
             position[*node] = at;
         }
-        let length_m = length(d, &order);
+        let length_m = order.windows(2).map(|w| d[w[0]][w[1]]).sum();
         Self {
             d,
             order,
@@ -306,17 +334,21 @@ impl<'a> Path<'a> {
             if let Some((gain, change)) = self.improving_move(node, neighbours) {
                 self.length_m -= gain;
                 // The nodes whose edges change are worth another look.
-                let touched: Vec<usize> = match change {
-                    Move::Reverse { from, to } => vec![from.saturating_sub(1), from, to, to + 1],
+                let positions = match change {
+                    Move::Reverse { from, to } => [from.saturating_sub(1), from, to, to + 1, 0, 0],
                     Move::Shift {
                         from, run, after, ..
-                    } => vec![from - 1, from, from + run - 1, from + run, after, after + 1],
-                }
-                .into_iter()
-                .filter_map(|at| self.at(at))
-                .collect();
+                    } => [from - 1, from, from + run - 1, from + run, after, after + 1],
+                };
+                let count = if matches!(change, Move::Reverse { .. }) {
+                    4
+                } else {
+                    6
+                };
+                let touched: [Option<usize>; 6] =
+                    std::array::from_fn(|k| (k < count).then(|| self.at(positions[k])).flatten());
                 self.apply(&change);
-                for node in touched {
+                for node in touched.into_iter().flatten() {
                     queue.push(node);
                 }
                 queue.push(node);
