@@ -39,6 +39,12 @@ pub struct FrontierParams {
     pub fixed_cost_m: f64,
     /// A frontier with a cell this close to a blacklisted goal is skipped.
     pub blacklist_radius_m: f64,
+    /// The searches from a frontier (to room the robot fits in, to where it is seen from) pass
+    /// only cells at least this far from any obstacle: not through a gap in a wall line (free
+    /// cells a blurred localisation carved into it, with more of them smeared beyond the wall),
+    /// which no robot passes and no LiDAR sees through, so no trip goes to look at what lies
+    /// beyond one, metres.
+    pub passage_clearance_m: f64,
 }
 
 impl Default for FrontierParams {
@@ -49,6 +55,7 @@ impl Default for FrontierParams {
             gain_depth_m: 1.5,
             fixed_cost_m: 2.0,
             blacklist_radius_m: 0.5,
+            passage_clearance_m: 0.1,
         }
     }
 }
@@ -109,7 +116,14 @@ pub fn explore(
         let field = reach_grid
             .cell_of(robot.position())
             .map(|start| DistanceField::from_start(&reach_grid, start));
-        explore_from(grid, &reach_grid, field.as_ref(), params, blacklist)
+        explore_from(
+            grid,
+            &reach_grid,
+            &clearance_m,
+            field.as_ref(),
+            params,
+            blacklist,
+        )
     };
     // As the whole plan does ([`crate::plan`]): with no goal while a frontier is out of reach,
     // the robot is taken as boxed in.
@@ -121,11 +135,12 @@ pub fn explore(
     }
 }
 
-/// [`explore`] with the robot's search already made on `reach_grid` (`None`: the robot is off
-/// the grid).
+/// [`explore`] with each cell's clearance ([`RobotFit::clearance_m`]) and the robot's search
+/// already made on `reach_grid` (`None`: the robot is off the grid).
 pub fn explore_from(
     grid: &ClassifiedGrid,
     reach_grid: &ClassifiedGrid,
+    clearance_m: &[f64],
     robot_field: Option<&DistanceField>,
     params: FrontierParams,
     blacklist: &[Point2],
@@ -151,6 +166,9 @@ pub fn explore_from(
         round: 0,
     };
     let is_free = |x: i32, y: i32| grid.class(x, y) == CellClass::Free;
+    let passable = |x: i32, y: i32| {
+        is_free(x, y) && clearance_m[grid.index(x, y)] >= params.passage_clearance_m - 1e-9
+    };
     let view_cells = (params.view_m / grid.resolution_m).round().max(1.0) as u32;
     let gain_cells = (params.gain_depth_m / grid.resolution_m).round().max(1.0) as u32;
     let cell_area_m2 = grid.resolution_m * grid.resolution_m;
@@ -189,10 +207,17 @@ pub fn explore_from(
         // blurred localisation) is not a place to explore: skip frontiers of free regions
         // without a single cell of the reach grid.
         let mut roomy = false;
-        flood.run(grid, &cells, &NEIGHBOURS_8, u32::MAX, is_free, |cell, _| {
-            roomy = reach_grid.class_at(cell) == CellClass::Free;
-            !roomy
-        });
+        flood.run(
+            grid,
+            &cells,
+            &NEIGHBOURS_8,
+            u32::MAX,
+            passable,
+            |cell, _| {
+                roomy = reach_grid.class_at(cell) == CellClass::Free;
+                !roomy
+            },
+        );
         if !roomy {
             continue;
         }
@@ -211,7 +236,7 @@ pub fn explore_from(
             &cells,
             &STEPS_4,
             view_cells,
-            is_free,
+            passable,
             |cell, depth| {
                 if depth > goal_depth {
                     return false;
@@ -475,6 +500,48 @@ mod tests {
         let exploration = explore(&grid, robot, near_sight, trapped, &[]);
         assert_eq!(exploration.goal, None);
         assert!(exploration.any_out_of_reach());
+    }
+
+    #[test]
+    fn unknown_beyond_a_gap_in_a_wall_line_is_no_frontier() {
+        // A blurred localisation carved a one-cell gap into the room's top wall, and smeared a
+        // strip of free cells beyond it, against the unknown outside. Through a passage that
+        // narrow no robot goes and no LiDAR sees: no goal to see it from, where the searches
+        // keep to cells at least passage_clearance_m from obstacles (here more than a diagonal
+        // step). (It is still left: free space the map has and the robot cannot get to.)
+        let grid = draw(&[
+            "??????????????",
+            "..............",
+            "######.#######",
+            "#............#",
+            "#............#",
+            "#............#",
+            "#............#",
+            "#............#",
+            "#............#",
+            "#............#",
+            "#............#",
+            "#............#",
+            "#............#",
+            "#............#",
+            "#............#",
+            "##############",
+        ]);
+        // Farther from the gap than a boxed-in robot's looser clearance holds.
+        let robot = Pose2D::new(0.65, 0.25, 0.0);
+        let blind = FrontierParams {
+            passage_clearance_m: 0.0,
+            ..params()
+        };
+        let through_the_gap = explore(&grid, robot, blind, small_robot(), &[]);
+        assert!(through_the_gap.goal.is_some(), "{through_the_gap:?}");
+        let sighted = FrontierParams {
+            passage_clearance_m: 0.15,
+            ..params()
+        };
+        let exploration = explore(&grid, robot, sighted, small_robot(), &[]);
+        assert_eq!(exploration.goal, None, "no trip to it: {exploration:?}");
+        assert!(exploration.frontiers.iter().all(|f| f.distance_m.is_none()));
     }
 
     #[test]

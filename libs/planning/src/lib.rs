@@ -262,6 +262,7 @@ fn plan_with(
     let exploration = frontiers::explore_from(
         &classified,
         &reach.grid,
+        &reach.clearance_m,
         reach.robot_field.as_ref(),
         frontiers::FrontierParams::default(),
         blacklist,
