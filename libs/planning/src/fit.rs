@@ -85,9 +85,9 @@ impl RobotFit {
 
     /// The grid the robot's searches run on: free cells it cannot pass become occupied. Near
     /// `start` the looser clearance a trip's start is allowed ([`Self::passable_near_start`],
-    /// within [`Self::start_near_m`], `boxed_in` as there) holds on the cells the robot reaches from where it stands
-    /// (not on pockets it cannot get to, which would read as room it fits in), and the start's
-    /// own cell is free whatever the map says.
+    /// within [`Self::start_near_m`], `boxed_in` as there) holds on the cells the robot reaches
+    /// from where it stands (not on pockets it cannot get to, which would read as room it fits
+    /// in), and the start's own cell is free whatever the map says.
     pub fn reach_grid(
         &self,
         grid: &ClassifiedGrid,

@@ -205,7 +205,7 @@ pub fn explore_from(
         }
         // Free space the robot fits nowhere in (a sliver carved beyond a wall line by a
         // blurred localisation) is not a place to explore: skip frontiers of free regions
-        // without a single cell of the reach grid.
+        // without a single cell of the reach grid (through passable cells, not wall gaps).
         let mut roomy = false;
         flood.run(
             grid,
