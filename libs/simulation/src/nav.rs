@@ -136,8 +136,9 @@ impl NavMap {
     /// Takes in `cells` where they changed: only inside `changed`, whose clearance (and that
     /// of cells within the clearance's reach of it) is measured again on a window around it.
     /// The result is the same, bit for bit, as [`from_cells`](Self::from_cells) on the new
-    /// cells: a cell's capped clearance depends only on cells within the cap, and the chamfer
-    /// transform's shortest paths stay in the box between a cell and its nearest obstacle.
+    /// cells with the bumps marked as occupied cells: a cell's capped clearance depends only on
+    /// cells within the cap, and the chamfer transform's shortest paths stay in the box between
+    /// a cell and its nearest obstacle.
     pub fn update(&mut self, cells: &[i8], changed: CellRect) {
         let (width, height) = (self.width as u32, self.height as u32);
         if cells.len() != self.class.len() || changed.x_max >= width || changed.y_max >= height {

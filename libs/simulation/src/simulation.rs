@@ -705,6 +705,7 @@ mod tests {
         assert_eq!(away.state, NavState::Succeeded, "{}", away.detail);
         assert!(sim.true_pose().y_m > 1.0, "{:?}", sim.true_pose());
     }
+
     #[test]
     fn a_robot_whose_belief_is_off_goes_round_what_it_bumped_into() {
         // A box juts from the top wall at x = 3.0-3.5 m, down to y = 3.6 m, and the map has it
