@@ -37,12 +37,12 @@ pub enum MissionError {
 
 /// A tap point and a frontier goal count as the same place within these.
 const SAME_POINT_M: f64 = 0.1;
+const SAME_FRONTIER_M: f64 = 0.5;
 /// Where nothing lies ahead at a tap point, the robot turns to the LiDAR return nearest to where
 /// the map has the point, if one ends within this of it, metres, ...
 const FIND_SURFACE_M: f64 = 0.3;
 /// ... and no more than this far off straight ahead, radians.
 const FIND_SURFACE_TURN_RAD: f64 = std::f64::consts::FRAC_PI_4;
-const SAME_FRONTIER_M: f64 = 0.5;
 /// A frontier reached this many times and still offered is given up.
 const FRONTIER_VISITS: usize = 2;
 /// A tap point whose approach cannot be driven to is planned once more on a newer map (the map
