@@ -19,11 +19,15 @@ use crate::{
     world::{Cell, World},
 };
 
-/// The robot's body and how it moves and taps.
+/// The robot's body and how it moves and taps. The defaults are the paper's robot, a Clearpath
+/// Jackal, as its stock ROS navigation drives it (`jackal_navigation`'s local planner:
+/// `max_vel_x` 0.5 m/s, `max_vel_theta` 2.0 rad/s), with the paper's solenoid.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct RobotParams {
     pub radius_m: f64,
+    /// Driving speed.
     pub speed_mps: f64,
+    /// Turning speed, in place or on the way.
     pub turn_rate_radps: f64,
     /// Distance from base_link to the solenoid's tip at rest, along x.
     pub tip_rest_m: f64,
@@ -38,7 +42,7 @@ impl Default for RobotParams {
         Self {
             radius_m: 0.2,
             speed_mps: 0.5,
-            turn_rate_radps: 1.0,
+            turn_rate_radps: 2.0,
             tip_rest_m: 0.25,
             stroke_m: 0.015,
             tap_duration_s: 1.5,

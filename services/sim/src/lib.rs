@@ -81,6 +81,9 @@ pub struct SimArgs {
     /// Driving speed, m/s.
     #[arg(long, default_value_t = RobotParams::default().speed_mps)]
     pub speed_mps: f64,
+    /// Turning speed, rad/s.
+    #[arg(long, default_value_t = RobotParams::default().turn_rate_radps)]
+    pub turn_rate_radps: f64,
     /// Distance from base_link to the solenoid's tip at rest, m (the executor must agree).
     #[arg(long, default_value_t = RobotParams::default().tip_rest_m)]
     pub tip_rest_m: f64,
@@ -108,6 +111,7 @@ impl SimArgs {
         positive("--noise", self.noise, true)?;
         positive("--real-time-factor", self.real_time_factor, true)?;
         positive("--speed-mps", self.speed_mps, false)?;
+        positive("--turn-rate-radps", self.turn_rate_radps, false)?;
         positive("--tip-rest-m", self.tip_rest_m, false)
     }
 }
@@ -302,6 +306,7 @@ pub async fn run(
     args.check()?;
     let robot = RobotParams {
         speed_mps: args.speed_mps,
+        turn_rate_radps: args.turn_rate_radps,
         tip_rest_m: args.tip_rest_m,
         ..RobotParams::default()
     };
