@@ -6,16 +6,20 @@
 //! along a wall face (a LiDAR grazing the wall, localisation error blurring it) or behind a
 //! gap in a wall line; driving to them shows nothing new, so they are not frontiers. Frontiers
 //! are 8-connected clusters of at least `min_cells`, in a free region with room for the robot
-//! somewhere (free cells carved beyond a wall line by a blurred localisation have none).
+//! somewhere (free cells carved beyond a wall line by a blurred localisation have none), before
+//! unknown with room for it too (within `gain_depth_m`, a cell with no known cell within the
+//! robot's radius, or the map's edge): the unknown inside a shelf or a thick wall, behind a
+//! face the LiDAR grazed into free specks, has none.
 //!
 //! Each frontier is visited from where the robot fits (the reach grid of [`crate::fit`], the
 //! navigation's own model): the goal is the cell of that grid nearest the frontier by a
 //! 4-connected path through free cells (in sight, not through a wall line), within `view_m`;
-//! of equals, the one the robot reaches soonest. A frontier with no such cell is unreachable. The goal is the frontier with
-//! the most expected new area per metre driven: the open unknown cells within `gain_depth_m`
-//! of it (through unknown cells), over the path length plus `fixed_cost_m`. Frontiers near a
-//! blacklisted goal (one the robot failed to reach, or reached and still saw offered) are
-//! skipped; exploration is complete when no reachable frontier is left.
+//! of equals, the one the robot reaches soonest. A frontier with no such cell is unreachable.
+//! The goal is the frontier with the most expected new area per metre driven: the open unknown
+//! cells within `gain_depth_m` of it (through unknown cells), over the path length plus
+//! `fixed_cost_m`. Frontiers near a blacklisted goal (one the robot failed to reach, or
+//! reached and still saw offered) are skipped; exploration is complete when no reachable
+//! frontier is left.
 
 use std::collections::VecDeque;
 
@@ -121,6 +125,7 @@ pub fn explore(
             &reach_grid,
             &clearance_m,
             field.as_ref(),
+            fit.radius_m,
             params,
             blacklist,
         )
@@ -136,12 +141,14 @@ pub fn explore(
 }
 
 /// [`explore`] with each cell's clearance ([`RobotFit::clearance_m`]) and the robot's search
-/// already made on `reach_grid` (`None`: the robot is off the grid).
+/// already made on `reach_grid` (`None`: the robot is off the grid), for a robot of
+/// `robot_radius_m` ([`RobotFit::radius_m`]).
 pub fn explore_from(
     grid: &ClassifiedGrid,
     reach_grid: &ClassifiedGrid,
     clearance_m: &[f64],
     robot_field: Option<&DistanceField>,
+    robot_radius_m: f64,
     params: FrontierParams,
     blacklist: &[Point2],
 ) -> Exploration {
@@ -175,6 +182,27 @@ pub fn explore_from(
     let centre = |cell: usize| {
         let (x, y) = grid.coords(cell);
         grid.centre(x as f64, y as f64)
+    };
+    // The cell offsets within the robot's radius.
+    let room_cells = robot_radius_m / grid.resolution_m;
+    let reach_cells = room_cells.floor() as i32;
+    let disk: Vec<(i32, i32)> = (-reach_cells..=reach_cells)
+        .flat_map(|dy| (-reach_cells..=reach_cells).map(move |dx| (dx, dy)))
+        .filter(|(dx, dy)| ((dx * dx + dy * dy) as f64) <= room_cells * room_cells + 1e-9)
+        .collect();
+    // On the map's edge, the unknown runs on beyond it.
+    let on_edge = |cell: usize| {
+        let (x, y) = grid.coords(cell);
+        x == 0 || y == 0 || x == width - 1 || y == height - 1
+    };
+    // An unknown cell with room for the robot: on the map's edge, or with no known cell within
+    // the robot's radius.
+    let unknown_room = |cell: usize| {
+        let (x, y) = grid.coords(cell);
+        on_edge(cell)
+            || disk
+                .iter()
+                .all(|(dx, dy)| grid.class(x + dx, y + dy) == CellClass::Unknown)
     };
     let mut frontiers = Vec::new();
     for index in 0..grid.len() {
@@ -221,6 +249,31 @@ pub fn explore_from(
         if !roomy {
             continue;
         }
+        // Expected new area: open unknown cells within `gain_depth_m` of the frontier. Unknown
+        // with no room for the robot anywhere in that reach (no disk of its radius without a
+        // known cell, and not running off the map) is the inside of something the LiDAR sees
+        // only the faces of, a shelf or a thick wall whose face it grazed into a row of free
+        // specks: no place to go, and nothing to see from the frontier that is not seen.
+        let mut gain = 0usize;
+        let mut room = cells.iter().any(|cell| on_edge(*cell));
+        flood.run(
+            grid,
+            &cells,
+            &STEPS_4,
+            gain_cells,
+            open_unknown,
+            |cell, depth| {
+                if depth > 0 {
+                    gain += 1;
+                    room = room || unknown_room(cell);
+                }
+                true
+            },
+        );
+        if !room {
+            continue;
+        }
+        let gain_m2 = gain as f64 * cell_area_m2;
         let (sum_x, sum_y) = cells.iter().fold((0.0, 0.0), |(sx, sy), c| {
             let p = centre(*c);
             (sx + p.x_m, sy + p.y_m)
@@ -253,20 +306,6 @@ pub fn explore_from(
             },
         );
 
-        // Expected new area: open unknown cells within `gain_depth_m` of the frontier.
-        let mut gain = 0usize;
-        flood.run(
-            grid,
-            &cells,
-            &STEPS_4,
-            gain_cells,
-            open_unknown,
-            |_, depth| {
-                gain += usize::from(depth > 0);
-                true
-            },
-        );
-        let gain_m2 = gain as f64 * cell_area_m2;
         let size_m = cells.len() as f64 * grid.resolution_m;
         let blacklisted = blacklist.iter().any(|bad| {
             cells
@@ -542,6 +581,53 @@ mod tests {
         let exploration = explore(&grid, robot, sighted, small_robot(), &[]);
         assert_eq!(exploration.goal, None, "no trip to it: {exploration:?}");
         assert!(exploration.frontiers.iter().all(|f| f.distance_m.is_none()));
+    }
+
+    #[test]
+    fn unknown_inside_something_the_robot_does_not_fit_in_is_no_frontier() {
+        // A shelf in a closed room: its far face mapped, its near face grazed into free specks
+        // by the LiDAR, so the free cells where that face is touch the shelf's unknown inside,
+        // two cells (0.2 m) deep: no room there for a robot of radius 0.12 m, nothing to go to.
+        let shelf = |inside: &[&'static str]| {
+            let mut rows = vec![
+                "################",
+                "#..............#",
+                "#..............#",
+                "#.###########..#",
+            ];
+            rows.extend_from_slice(inside);
+            rows.extend_from_slice(&[
+                "#..............#",
+                "#..............#",
+                "#..............#",
+                "################",
+            ]);
+            draw(&rows)
+        };
+        let robot = (0.35, 0.25);
+        let thin = shelf(&["#.#?????????#..#", "#.#?????????#..#"]);
+        let exploration = explore_at(&thin, robot, &[]);
+        assert!(
+            exploration.frontiers.is_empty(),
+            "no room inside: {:?}",
+            exploration.frontiers
+        );
+        assert_eq!(exploration.goal, None);
+        // Four cells deep, a robot of that radius would fit: unexplored space it is.
+        let deep = shelf(&[
+            "#.#?????????#..#",
+            "#.#?????????#..#",
+            "#.#?????????#..#",
+            "#.#?????????#..#",
+        ]);
+        let exploration = explore_at(&deep, robot, &[]);
+        assert_eq!(
+            exploration.frontiers.len(),
+            1,
+            "{:?}",
+            exploration.frontiers
+        );
+        assert!(exploration.goal.is_some());
     }
 
     #[test]

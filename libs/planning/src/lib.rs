@@ -264,6 +264,7 @@ fn plan_with(
         &reach.grid,
         &reach.clearance_m,
         reach.robot_field.as_ref(),
+        params.robot_radius_m,
         frontiers::FrontierParams::default(),
         blacklist,
     );
