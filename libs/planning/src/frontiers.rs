@@ -6,10 +6,10 @@
 //! along a wall face (a LiDAR grazing the wall, localisation error blurring it) or behind a
 //! gap in a wall line; driving to them shows nothing new, so they are not frontiers. Frontiers
 //! are 8-connected clusters of at least `min_cells`, in a free region with room for the robot
-//! somewhere (free cells carved beyond a wall line by a blurred localisation have none), before
-//! unknown with room for it too (within `gain_depth_m`, a cell with no known cell within the
-//! robot's radius, or the map's edge): the unknown inside a shelf or a thick wall, behind a
-//! face the LiDAR grazed into free specks, has none.
+//! somewhere (free cells carved beyond a wall line by a blurred localisation have none), that
+//! face unknown with room for it too (within `gain_depth_m`, an unknown cell with no known
+//! cell within the robot's radius, or the map's edge): the unknown inside a shelf or a thick
+//! wall, behind a face the LiDAR grazed into free specks, has none.
 //!
 //! Each frontier is visited from where the robot fits (the reach grid of [`crate::fit`], the
 //! navigation's own model): the goal is the cell of that grid nearest the frontier by a

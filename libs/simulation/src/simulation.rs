@@ -373,7 +373,8 @@ impl Simulation {
         }
         let heading = (to.y_m - from.y_m).atan2(to.x_m - from.x_m);
         // Close moves nearly ahead or behind (docking at a wall, backing off) are driven
-        // straight, as a local controller would; others turn to face the way first.
+        // straight, as a local controller would; others turn in place to within
+        // `ARC_TURN_RAD` of the way, and the rest on it.
         let off = wrap_angle_rad(heading - self.estimate.yaw_rad);
         let straight = length < 0.3 && !(0.3..=std::f64::consts::PI - 0.3).contains(&off.abs());
         if !straight && off.abs() > ARC_TURN_RAD {
