@@ -25,8 +25,9 @@ figure is the median of the per-pair ratios.
 building at γ 0.3 for 1 000+ stops). LKH-3 (the `elkai` package) solves the exact path-distance
 matrix as an open path from the robot; tapmap solves its own (the same exact matrix up to 300
 stops, the hub matrix of `tapmap_planning::distances` beyond), and both tours are measured on the
-exact one. Printed: stops, tapmap's tour time (its `distances` and `tour` stages), both lengths
-and their ratio.
+exact one. Printed: stops, tapmap's tour time (its `distances` and `tour` stages), both lengths,
+their ratio and LKH-3's runs (`--lkh-runs`, 10; `--lkh-runs-large`, 3, past 1 000 stops, where
+a run takes about 40 s).
 
 The Python packages are installed from PyPI into a venv the script makes
 (target/plan-speed-venv) the first time.
@@ -53,6 +54,9 @@ PACKAGES = [
     "networkx==3.6.1",
     "elkai==2.0.1",
 ]
+# Instances past this many stops get `--lkh-runs-large` LKH-3 runs (a run takes about 40 s at
+# 1 019 stops on a 2-core machine; ten took over 10 minutes).
+LARGE_STOPS = 1000
 # tapmap's defaults (PlanParams::default and the thresholds of map_server).
 SIGMA_CELLS = 25
 QUALITY = 0.01
@@ -310,7 +314,7 @@ def taps_speed(tapmap, sides, pairs, gamma):
             )
 
 
-def tour_quality(tapmap, runs):
+def tour_quality(tapmap, runs, large_runs):
     cases = []
     for name in ["uos_avz5floor_open", "cob_adblab", "turtlebot_willow-2010-02-18-0.10",
                  "racecar_building_31", "tb3_world_gmapping"]:
@@ -321,7 +325,7 @@ def tour_quality(tapmap, runs):
         # 1 000+ stops: the racecar building at γ 0.3.
         cases.append((SHARED_MAPS / "racecar_building_31.yaml", None, 0.3, "racecar_building_31"))
         print(f"\n{'map':34} {'gamma':>5} {'stops':>5} {'tour ms':>8} {'tapmap m':>9} "
-              f"{'LKH-3 m':>9} {'ratio':>7}")
+              f"{'LKH-3 m':>9} {'ratio':>7} {'runs':>4}")
         for yaml, robot, gamma, name in cases:
             matrix = Path(folder) / "matrix.json"
             plan = run_tapmap(tapmap, yaml, robot, gamma, matrix)
@@ -334,13 +338,15 @@ def tour_quality(tapmap, runs):
             from compare_tsp import lkh_open_path, open_path_length
 
             ours = open_path_length(d, data["order"])
-            theirs = open_path_length(d, lkh_open_path(d, runs))
+            # LKH-3 takes minutes a run past a thousand stops.
+            lkh_runs = large_runs if len(d) - 1 > LARGE_STOPS else runs
+            theirs = open_path_length(d, lkh_open_path(d, lkh_runs))
             ratio = ours / theirs if theirs > 0 else 1.0
             worst = max(worst, ratio)
             timings = dict(plan["timings_ms"])
             tour_ms = timings["distances"] + timings["tour"]
             print(f"{name:34} {gamma:5.1f} {len(d) - 1:5d} {tour_ms:8.1f} {ours:9.2f} "
-                  f"{theirs:9.2f} {ratio:7.4f}")
+                  f"{theirs:9.2f} {ratio:7.4f} {lkh_runs:>4}", flush=True)
     print(f"worst ratio tapmap / LKH-3: {worst:.4f}")
 
 
@@ -351,6 +357,8 @@ def main():
     parser.add_argument("--pairs", type=int, default=3)
     parser.add_argument("--gamma", type=float, default=1.0)
     parser.add_argument("--lkh-runs", type=int, default=10)
+    parser.add_argument("--lkh-runs-large", type=int, default=3,
+                        help=f"LKH-3 runs on instances over {LARGE_STOPS} stops")
     parser.add_argument("--tapmap", default=str(ROOT / "target" / "release" / "tapmap"))
     parser.add_argument("--tour-only", action="store_true")
     parser.add_argument("--taps-only", action="store_true")
@@ -361,7 +369,7 @@ def main():
         sides = [int(s) for s in args.sides.split(",") if s.strip()]
         taps_speed(args.tapmap, sides, args.pairs, args.gamma)
     if not args.taps_only:
-        tour_quality(args.tapmap, args.lkh_runs)
+        tour_quality(args.tapmap, args.lkh_runs, args.lkh_runs_large)
 
 
 if __name__ == "__main__":
