@@ -93,10 +93,6 @@ const SWEEP_PERIOD_S: f64 = 0.1;
 /// Drives this far between scans.
 const SCAN_EVERY_M: f64 = 0.25;
 const SCAN_EVERY_RAD: f64 = 0.6;
-/// A drive turns in place to within this of its heading and takes the rest on the way, on an
-/// arc (Nav2's regulated pure pursuit: `rotate_to_heading_min_angle`, 0.785 rad); at its goal
-/// it turns in place to the goal's heading.
-const ARC_TURN_RAD: f64 = std::f64::consts::FRAC_PI_4;
 /// Motion is simulated in steps of at most this.
 const STEP_M: f64 = 0.05;
 const STEP_RAD: f64 = 0.2;
@@ -340,8 +336,7 @@ impl Simulation {
         self.rotation_rad += turned;
         self.since_scan_m += moved;
         self.since_scan_rad += turned;
-        // Driving and turning at once (an arc) takes the longer of the two.
-        self.advance((moved / self.robot.speed_mps).max(turned / self.robot.turn_rate_radps));
+        self.advance(moved / self.robot.speed_mps + turned / self.robot.turn_rate_radps);
         if self.since_scan_m >= SCAN_EVERY_M || self.since_scan_rad >= SCAN_EVERY_RAD {
             let scan = self.sense();
             events.push(SimEvent::Scan(scan));
@@ -373,30 +368,19 @@ impl Simulation {
         }
         let heading = (to.y_m - from.y_m).atan2(to.x_m - from.x_m);
         // Close moves nearly ahead or behind (docking at a wall, backing off) are driven
-        // straight, as a local controller would; others turn in place to within
-        // `ARC_TURN_RAD` of the way, and the rest on it.
-        let off = wrap_angle_rad(heading - self.estimate.yaw_rad);
-        let straight = length < 0.3 && !(0.3..=std::f64::consts::PI - 0.3).contains(&off.abs());
-        if !straight && off.abs() > ARC_TURN_RAD {
-            self.turn_to(heading - off.signum() * ARC_TURN_RAD, events);
+        // straight, as a local controller would; others turn to face the way first.
+        let off = wrap_angle_rad(heading - self.estimate.yaw_rad).abs();
+        let straight = length < 0.3 && !(0.3..=std::f64::consts::PI - 0.3).contains(&off);
+        if !straight {
+            self.turn_to(heading, events);
         }
         let steps = (length / STEP_M).ceil().max(1.0) as usize;
-        // What is left of the turn is taken on the way, as fast as it turns while the drive
-        // goes on at full speed.
-        let turn_per_step =
-            self.robot.turn_rate_radps * length / steps as f64 / self.robot.speed_mps;
         for k in 1..=steps {
             let f = k as f64 / steps as f64;
-            let yaw = if straight {
-                self.estimate.yaw_rad
-            } else {
-                let left = wrap_angle_rad(heading - self.estimate.yaw_rad);
-                wrap_angle_rad(self.estimate.yaw_rad + left.clamp(-turn_per_step, turn_per_step))
-            };
             let next = Pose2D::new(
                 from.x_m + (to.x_m - from.x_m) * f,
                 from.y_m + (to.y_m - from.y_m) * f,
-                yaw,
+                self.estimate.yaw_rad,
             );
             if self.would_collide(next) {
                 let contact = self.contact_near(next, self.robot.radius_m);
@@ -673,35 +657,6 @@ mod tests {
         // The cabinet's face is mapped occupied.
         let grid = sim.grid();
         assert_eq!(grid.cell(150, 40), Some(100));
-    }
-
-    #[test]
-    fn a_turn_of_up_to_45_degrees_is_taken_on_the_way_a_larger_one_in_place_first() {
-        let robot = RobotParams::default();
-        // From (1, 2) facing +x, 1.2 m at `off` radians: its time and the heading it ends with.
-        let drive = |off: f64| {
-            let mut sim = Simulation::new(room(), robot, NoiseParams::scaled(0.0), 1);
-            let mut events = Vec::new();
-            let start = sim.clock_ns();
-            let to = Point2::new(1.0 + 1.2 * off.cos(), 2.0 + 1.2 * off.sin());
-            assert!(sim.drive_to(to, &mut events).is_ok());
-            let pose = sim.estimate().map_from_base_link;
-            assert!(pose.position().distance_to(&to) < 1e-9);
-            ((sim.clock_ns() - start) as f64 / 1e9, pose.yaw_rad)
-        };
-        let straight_s = 1.2 / robot.speed_mps;
-        // 30 degrees: turned on the way, in no more time than driving straight.
-        let (seconds, yaw) = drive(30f64.to_radians());
-        assert!((seconds - straight_s).abs() < 1e-6, "{seconds}");
-        assert!((yaw - 30f64.to_radians()).abs() < 1e-9, "{yaw}");
-        // 90 degrees: 45 of them in place first, the rest on the way.
-        let (seconds, yaw) = drive(90f64.to_radians());
-        let in_place_s = 45f64.to_radians() / robot.turn_rate_radps;
-        assert!(
-            (seconds - (in_place_s + straight_s)).abs() < 1e-6,
-            "{seconds}"
-        );
-        assert!((yaw - 90f64.to_radians()).abs() < 1e-9, "{yaw}");
     }
 
     #[test]
