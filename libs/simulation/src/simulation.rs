@@ -27,7 +27,7 @@ pub struct RobotParams {
     pub radius_m: f64,
     /// Driving speed.
     pub speed_mps: f64,
-    /// Turning speed, in place or on the way.
+    /// Turning speed (the sim's robot turns in place).
     pub turn_rate_radps: f64,
     /// Distance from base_link to the solenoid's tip at rest, along x.
     pub tip_rest_m: f64,
