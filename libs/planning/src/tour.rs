@@ -334,16 +334,17 @@ impl<'a> Path<'a> {
             if let Some((gain, change)) = self.improving_move(node, neighbours) {
                 self.length_m -= gain;
                 // The nodes whose edges change are worth another look.
-                let positions = match change {
-                    Move::Reverse { from, to } => [from.saturating_sub(1), from, to, to + 1, 0, 0],
+                // The positions (the first `count` of them), without a heap allocation.
+                let (positions, count) = match change {
+                    Move::Reverse { from, to } => {
+                        ([from.saturating_sub(1), from, to, to + 1, 0, 0], 4)
+                    }
                     Move::Shift {
                         from, run, after, ..
-                    } => [from - 1, from, from + run - 1, from + run, after, after + 1],
-                };
-                let count = if matches!(change, Move::Reverse { .. }) {
-                    4
-                } else {
-                    6
+                    } => (
+                        [from - 1, from, from + run - 1, from + run, after, after + 1],
+                        6,
+                    ),
                 };
                 let touched: [Option<usize>; 6] =
                     std::array::from_fn(|k| (k < count).then(|| self.at(positions[k])).flatten());
