@@ -124,28 +124,34 @@ pub fn material_changes(world: &World, tap_points: &[Point2]) -> Vec<Point2> {
     changes
 }
 
-/// Where a mission located material changes: between each tap and its nearest other tap
-/// (within `max_gap_m`) when they heard different materials, the midpoint. Empty taps say
-/// nothing about the material and are left out.
+/// Where a mission located material changes: the midpoint of every two taps within
+/// `max_gap_m` that heard different materials and are neighbours, in that no other tap lies
+/// nearer their midpoint than they do (the Gabriel graph's edges: along a boundary, the taps
+/// next to each other, across a corner too). Empty taps say nothing about the material and are
+/// left out.
 pub fn located_changes(taps: &[(Point2, Material)], max_gap_m: f64) -> Vec<Point2> {
-    let taps: Vec<&(Point2, Material)> = taps.iter().filter(|t| t.1.is_material()).collect();
+    let taps: Vec<(Point2, Material)> =
+        taps.iter().filter(|t| t.1.is_material()).copied().collect();
+    let near = tapmap_planning::near::NearPoints::new(taps.iter().map(|t| t.0), max_gap_m);
     let mut located = Vec::new();
-    for (i, (point, label)) in taps.iter().map(|t| (t.0, t.1)).enumerate() {
-        let nearest = taps
-            .iter()
-            .enumerate()
-            .filter(|(j, _)| *j != i)
-            .map(|(_, t)| (t.0.distance_to(&point), t))
-            .min_by(|a, b| a.0.total_cmp(&b.0));
-        if let Some((gap, other)) = nearest {
-            if gap <= max_gap_m && other.1 != label {
-                located.push(Point2::new(
-                    (point.x_m + other.0.x_m) / 2.0,
-                    (point.y_m + other.0.y_m) / 2.0,
-                ));
+    for (i, (point, label)) in taps.iter().enumerate() {
+        for j in near.around(*point, max_gap_m) {
+            let (other, other_label) = taps[j];
+            let gap = point.distance_to(&other);
+            if j <= i || other_label == *label || gap > max_gap_m {
+                continue;
+            }
+            let middle = Point2::new((point.x_m + other.x_m) / 2.0, (point.y_m + other.y_m) / 2.0);
+            let half = gap / 2.0;
+            let blocked = near
+                .around(middle, half)
+                .any(|k| k != i && k != j && taps[k].0.distance_to(&middle) < half - 1e-9);
+            if !blocked {
+                located.push(middle);
             }
         }
     }
+    located.sort_by(|a, b| a.x_m.total_cmp(&b.x_m).then(a.y_m.total_cmp(&b.y_m)));
     located
 }
 
@@ -230,6 +236,18 @@ mod tests {
         let error = boundary_error(&changes, &located[..1]).unwrap();
         assert!((0.9..1.1).contains(&error.max_m), "{error:?}");
         assert_eq!(boundary_error(&changes, &[]), None);
+        // Where a wall meets a cabinet: the last wall tap and the cabinet's first are neighbours
+        // though each has a nearer tap of its own material; the wall's two taps, and a tap
+        // with another between it and the cabinet, are not.
+        let corner = [
+            (Point2::new(3.18, 0.5), Material::Concrete),
+            (Point2::new(4.18, 0.5), Material::Concrete),
+            (Point2::new(5.5, 0.58), Material::Metal),
+            (Point2::new(5.5, 1.38), Material::Metal),
+        ];
+        let located = located_changes(&corner, 1.5);
+        assert_eq!(located.len(), 1, "{located:?}");
+        assert!(located[0].distance_to(&Point2::new(4.84, 0.54)) < 1e-9);
     }
 
     #[test]

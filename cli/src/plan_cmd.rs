@@ -34,6 +34,10 @@ pub struct PlanArgs {
     /// Distance from the boundary to the robot's base when tapping, metres.
     #[arg(long, default_value_t = 0.35)]
     pub standoff: f64,
+    /// Tap each segment's real ends too (a robot radius in from them), the taps between spread
+    /// evenly about γ apart: the layout of the mission's adaptive strategy.
+    #[arg(long)]
+    pub segment_ends: bool,
     /// Replace the YAML's occupied_thresh (0–1): a map whose walls are grey (anti-aliased by
     /// an image editor) needs a lower one, such as 0.25, for its walls to be tapped.
     #[arg(long)]
@@ -145,6 +149,7 @@ pub fn run(args: &PlanArgs) -> anyhow::Result<()> {
         corner_block_size: args.corner_block_size,
         standoff_m: args.standoff,
         robot_radius_m: args.robot_radius,
+        tap_segment_ends: args.segment_ends,
     };
     let plan = plan(&grid, &params, thresholds, robot, &[], &[]);
     if let Some(png) = &args.png {

@@ -223,7 +223,7 @@ impl Report {
             })
             .collect();
         format!(
-            "| {} | {} | {} | {} | {} | {:.2} | {}/{} | {:.0} | {:.1} | {:.0} | {:.2} | {:.2} | {:.1} |",
+            "| {} | {} | {} | {} | {} | {:.2} | {}/{} | {:.0} | {:.1} | {:.0} | {:.2} | {:.2} | {} | {:.1} |",
             self.world,
             self.gamma_m,
             self.strategy,
@@ -237,6 +237,10 @@ impl Report {
             self.oracle_time_s,
             self.time_ratio,
             self.coverage,
+            match self.boundary_error_m {
+                Some(e) => format!("{:.2} / {:.2}", e.mean_m, e.max_m),
+                None => "–".into(),
+            },
             self.wall_time_s,
         )
     }
@@ -336,10 +340,10 @@ const TABLE_CLASSES: [Material; 8] = [
 pub fn table(reports: &[Report]) -> String {
     let header: Vec<&str> = TABLE_CLASSES.iter().map(|m| m.name()).collect();
     let mut text = format!(
-        "| world | γ (m) | strategy | {} | taps | accuracy | found/present | sim time (s) | distance (m) | known-map time (s) | time ratio | coverage | wall time (s) |\n",
+        "| world | γ (m) | strategy | {} | taps | accuracy | found/present | sim time (s) | distance (m) | known-map time (s) | time ratio | coverage | change error, mean / max (m) | wall time (s) |\n",
         header.join(" | ")
     );
-    text.push_str(&format!("|{}\n", "---|".repeat(header.len() + 11)));
+    text.push_str(&format!("|{}\n", "---|".repeat(header.len() + 12)));
     for report in reports {
         text.push_str(&report.row());
         text.push('\n');

@@ -11,16 +11,19 @@ use serde::{de::DeserializeOwned, Serialize};
 use crate::InvalidMessage;
 
 /// Bump on any change to the bytes of any message (the golden vectors in the tests will fail).
-pub const WIRE_VERSION: u8 = 3;
+/// Version 4 added [`PlanParams::tap_segment_ends`](crate::PlanParams::tap_segment_ends).
+pub const WIRE_VERSION: u8 = 4;
 /// The oldest wire version this build still reads. Version 2 carried classes as the paper's
 /// eight only (an enum index, observations without class names); see [`Message::decode_legacy`].
 pub const OLDEST_READABLE_WIRE_VERSION: u8 = 2;
+/// The first wire version in which a class travels as its name, not the paper's enum index.
+const CLASSES_BY_NAME_SINCE: u8 = 3;
 
 thread_local! {
     static READING_LEGACY: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
 }
 
-/// True while [`decode`] reads a body of wire version 2 on this thread: the class type reads
+/// True while [`decode`] reads a body of wire version 2 (before [`CLASSES_BY_NAME_SINCE`]) on this thread: the class type reads
 /// its old enum index then.
 pub(crate) fn reading_legacy() -> bool {
     READING_LEGACY.with(std::cell::Cell::get)
@@ -108,7 +111,7 @@ pub trait Message: Serialize + DeserializeOwned {
 
     /// Reads the body of an older wire `version` whose layout differs from this one, with the
     /// number of bytes it took; `None` where the layout is the same (the body is then read as
-    /// this version's, with classes as the old enum index).
+    /// this version's, with classes as the old enum index before version 3).
     fn decode_legacy(version: u8, body: &[u8]) -> Option<Result<(Self, usize), postcard::Error>> {
         let _ = (version, body);
         None
@@ -146,6 +149,15 @@ pub enum DecodeError {
         kind: MessageKind,
         source: InvalidMessage,
     },
+}
+
+/// Reads one `T` from the front of an older version's `body`, with the number of bytes it took
+/// (for [`Message::decode_legacy`]).
+pub(crate) fn take_legacy<'a, T: serde::Deserialize<'a>>(
+    body: &'a [u8],
+) -> Result<(T, usize), postcard::Error> {
+    let (value, rest) = postcard::take_from_bytes::<T>(body)?;
+    Ok((value, body.len() - rest.len()))
 }
 
 /// Encodes a message into its envelope.
@@ -190,7 +202,7 @@ pub fn decode<M: Message>(bytes: &[u8]) -> Result<M, DecodeError> {
     let taken = if version == WIRE_VERSION {
         postcard::take_from_bytes::<M>(body).map(|(message, rest)| (message, rest.len()))
     } else {
-        let _legacy = LegacyGuard::new();
+        let _legacy = (version < CLASSES_BY_NAME_SINCE).then(LegacyGuard::new);
         match M::decode_legacy(version, body) {
             Some(taken) => taken.map(|(message, used)| (message, body.len() - used)),
             None => {

@@ -359,7 +359,8 @@ impl Message for MaterialObservation {
 
     fn decode_legacy(version: u8, body: &[u8]) -> Option<Result<(Self, usize), postcard::Error>> {
         (version == 2).then(|| {
-            legacy::take::<legacy::ObservationV2>(body).map(|(old, used)| (old.into(), used))
+            crate::codec::take_legacy::<legacy::ObservationV2>(body)
+                .map(|(old, used)| (old.into(), used))
         })
     }
 }
@@ -533,8 +534,9 @@ impl Message for MaterialMap {
     }
 
     fn decode_legacy(version: u8, body: &[u8]) -> Option<Result<(Self, usize), postcard::Error>> {
-        (version == 2)
-            .then(|| legacy::take::<legacy::MapV2>(body).map(|(old, used)| (old.into(), used)))
+        (version == 2).then(|| {
+            crate::codec::take_legacy::<legacy::MapV2>(body).map(|(old, used)| (old.into(), used))
+        })
     }
 
     fn to_json(&self) -> serde_json::Value {
@@ -560,8 +562,10 @@ impl Message for MaterialMapUpdate {
     }
 
     fn decode_legacy(version: u8, body: &[u8]) -> Option<Result<(Self, usize), postcard::Error>> {
-        (version == 2)
-            .then(|| legacy::take::<legacy::UpdateV2>(body).map(|(old, used)| (old.into(), used)))
+        (version == 2).then(|| {
+            crate::codec::take_legacy::<legacy::UpdateV2>(body)
+                .map(|(old, used)| (old.into(), used))
+        })
     }
 }
 
@@ -575,13 +579,6 @@ mod legacy {
         StoredObservation,
     };
     use crate::TapContext;
-
-    pub(super) fn take<'a, T: Deserialize<'a>>(
-        body: &'a [u8],
-    ) -> Result<(T, usize), postcard::Error> {
-        let (value, rest) = postcard::take_from_bytes::<T>(body)?;
-        Ok((value, body.len() - rest.len()))
-    }
 
     #[derive(Deserialize)]
     pub(super) struct ObservationV2 {

@@ -24,6 +24,12 @@ pub struct PlanParams {
     /// (on a ROS robot, the costmap's inscribed radius): the planner offers only approach poses
     /// and frontier goals at least this far from obstacles, so the navigation will take them.
     pub robot_radius_m: f64,
+    /// Tap each segment's two ends too, `robot_radius_m` plus a cell in from them, with the
+    /// taps between spread evenly about γ apart (the adaptive strategy: a material change at a
+    /// corner, or a flush door at a segment's end, gets a tap beside it instead of one up to γ/2
+    /// away). An end that runs on into unknown is not an end yet and gets none. Off, the taps
+    /// are the paper's: γ apart, centred on the segment. Since wire version 4.
+    pub tap_segment_ends: bool,
 }
 
 impl Default for PlanParams {
@@ -36,6 +42,7 @@ impl Default for PlanParams {
             corner_block_size: 3,
             standoff_m: 0.35,
             robot_radius_m: 0.2,
+            tap_segment_ends: false,
         }
     }
 }
@@ -58,6 +65,13 @@ impl Message for PlanRequest {
             point.validate("blacklist")?;
         }
         self.params.validate()
+    }
+
+    fn decode_legacy(version: u8, body: &[u8]) -> Option<Result<(Self, usize), postcard::Error>> {
+        (version <= 3).then(|| {
+            crate::codec::take_legacy::<legacy::PlanRequestV3>(body)
+                .map(|(old, used)| (old.into(), used))
+        })
     }
 }
 
@@ -152,5 +166,92 @@ impl Message for TapPlan {
             )));
         }
         Ok(())
+    }
+
+    fn decode_legacy(version: u8, body: &[u8]) -> Option<Result<(Self, usize), postcard::Error>> {
+        (version <= 3).then(|| {
+            crate::codec::take_legacy::<legacy::TapPlanV3>(body)
+                .map(|(old, used)| (old.into(), used))
+        })
+    }
+}
+
+/// Wire versions 2 and 3, before [`PlanParams::tap_segment_ends`]: their plans are the paper's
+/// (taps γ apart, centred on each segment). Kept so that a planner or executor of the version
+/// before still works with this one.
+mod legacy {
+    use serde::Deserialize;
+
+    use super::{PlanParams, PlanRequest, PlannedTap, TapPlan};
+    use crate::{Point2, Pose2D};
+
+    #[derive(Deserialize)]
+    pub(super) struct PlanParamsV3 {
+        gamma_m: f64,
+        sigma_cells: u32,
+        corner_quality_level: f64,
+        corner_min_distance_m: f64,
+        corner_block_size: u32,
+        standoff_m: f64,
+        robot_radius_m: f64,
+    }
+
+    impl From<PlanParamsV3> for PlanParams {
+        fn from(old: PlanParamsV3) -> Self {
+            Self {
+                gamma_m: old.gamma_m,
+                sigma_cells: old.sigma_cells,
+                corner_quality_level: old.corner_quality_level,
+                corner_min_distance_m: old.corner_min_distance_m,
+                corner_block_size: old.corner_block_size,
+                standoff_m: old.standoff_m,
+                robot_radius_m: old.robot_radius_m,
+                tap_segment_ends: false,
+            }
+        }
+    }
+
+    #[derive(Deserialize)]
+    pub(super) struct PlanRequestV3 {
+        map_from_base_link: Pose2D,
+        params: PlanParamsV3,
+        blacklist: Vec<Point2>,
+    }
+
+    impl From<PlanRequestV3> for PlanRequest {
+        fn from(old: PlanRequestV3) -> Self {
+            Self {
+                map_from_base_link: old.map_from_base_link,
+                params: old.params.into(),
+                blacklist: old.blacklist,
+            }
+        }
+    }
+
+    #[derive(Deserialize)]
+    pub(super) struct TapPlanV3 {
+        map_stamp_ns: u64,
+        params: PlanParamsV3,
+        taps: Vec<PlannedTap>,
+        tour: Vec<u32>,
+        tour_length_m: f64,
+        frontier_goal: Option<Pose2D>,
+        exploration_complete: bool,
+        frontiers_left: Vec<Point2>,
+    }
+
+    impl From<TapPlanV3> for TapPlan {
+        fn from(old: TapPlanV3) -> Self {
+            Self {
+                map_stamp_ns: old.map_stamp_ns,
+                params: old.params.into(),
+                taps: old.taps,
+                tour: old.tour,
+                tour_length_m: old.tour_length_m,
+                frontier_goal: old.frontier_goal,
+                exploration_complete: old.exploration_complete,
+                frontiers_left: old.frontiers_left,
+            }
+        }
     }
 }

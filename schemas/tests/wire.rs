@@ -7,6 +7,13 @@ fn hex(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
 
+fn bytes(hex: &str) -> Vec<u8> {
+    (0..hex.len())
+        .step_by(2)
+        .map(|i| u8::from_str_radix(&hex[i..i + 2], 16).unwrap())
+        .collect()
+}
+
 fn sample_context() -> TapContext {
     TapContext {
         tap_id: TapId::new("m1-0003").unwrap(),
@@ -30,6 +37,17 @@ fn sample_observation() -> MaterialObservation {
         probabilities: vec![0.0, 0.75, 0.0, 0.125, 0.0, 0.0, 0.125, 0.0],
         label: Material::Wood,
         model_id: "cnn-1".into(),
+    }
+}
+
+fn sample_plan_request() -> PlanRequest {
+    PlanRequest {
+        map_from_base_link: Pose2D::new(1.5, -0.75, 1.0),
+        params: PlanParams {
+            tap_segment_ends: true,
+            ..PlanParams::default()
+        },
+        blacklist: vec![Point2::new(0.5, 0.0)],
     }
 }
 
@@ -85,6 +103,11 @@ fn golden_bytes() {
             }),
             GOLDEN_ACK,
         ),
+        (
+            "plan request",
+            encode(&sample_plan_request()),
+            GOLDEN_PLAN_REQUEST,
+        ),
     ];
     let mut failures = Vec::new();
     for (name, bytes, golden) in cases {
@@ -103,12 +126,6 @@ fn golden_bytes() {
 /// and read as the same messages.
 #[test]
 fn version_2_bytes_still_read() {
-    let bytes = |hex: &str| -> Vec<u8> {
-        (0..hex.len())
-            .step_by(2)
-            .map(|i| u8::from_str_radix(&hex[i..i + 2], 16).unwrap())
-            .collect()
-    };
     assert_eq!(
         decode::<OccupancyGrid>(&bytes(V2_GRID)).unwrap(),
         sample_grid()
@@ -145,6 +162,65 @@ fn version_2_bytes_still_read() {
     let mut mixed = encode(&sample_observation());
     mixed[0] = 2;
     assert!(decode::<MaterialObservation>(&mixed).is_err());
+}
+
+/// Version 3's bytes (classes by name, plans without `tap_segment_ends`): still read, as the
+/// same messages; its plans read as the paper's uniform taps.
+#[test]
+fn version_3_bytes_still_read() {
+    assert_eq!(
+        decode::<OccupancyGrid>(&bytes(V3_GRID)).unwrap(),
+        sample_grid()
+    );
+    assert_eq!(
+        decode::<MaterialObservation>(&bytes(V3_OBSERVATION)).unwrap(),
+        sample_observation()
+    );
+    assert_eq!(
+        decode::<RawClip>(&bytes(V3_RAW_CLIP)).unwrap(),
+        decode::<RawClip>(&bytes(GOLDEN_RAW_CLIP)).unwrap()
+    );
+    for (v3, now) in [(V3_NAV_STATUS, GOLDEN_NAV_STATUS), (V3_ACK, GOLDEN_ACK)] {
+        assert_eq!(bytes(v3)[1..], bytes(now)[1..]);
+    }
+    // A version-3 plan request: this version's bytes less the last field of its parameters.
+    let mut request = sample_plan_request();
+    request.params.tap_segment_ends = false;
+    let mut v3_request = encode(&request);
+    v3_request[0] = 3;
+    let params_end = v3_request.len() - 1 - 16 - 1;
+    assert_eq!(v3_request.remove(params_end), 0, "the flag's byte");
+    assert_eq!(decode::<PlanRequest>(&v3_request).unwrap(), request);
+    // A version-3 plan, as an older planner answers.
+    let plan = TapPlan {
+        map_stamp_ns: 3,
+        params: request.params,
+        taps: vec![PlannedTap {
+            tap_point: Point2::new(1.0, 0.0),
+            tap_yaw_rad: -1.5,
+            approach: Pose2D::new(1.0, 0.35, -1.5),
+            segment: SegmentRef {
+                segment_id: 2,
+                start: Point2::new(0.0, 0.0),
+                end: Point2::new(2.0, 0.0),
+            },
+        }],
+        tour: vec![0],
+        tour_length_m: 0.0,
+        frontier_goal: None,
+        exploration_complete: true,
+        frontiers_left: vec![],
+    };
+    let mut v3_plan = encode(&plan);
+    v3_plan[0] = 3;
+    // map_stamp_ns (1 byte), then the parameters: 5 f64, 2 varints of one byte, the flag.
+    let flag_at = 2 + 1 + 5 * 8 + 2;
+    assert_eq!(v3_plan.remove(flag_at), 0, "the flag's byte");
+    assert_eq!(decode::<TapPlan>(&v3_plan).unwrap(), plan);
+    // This version's layout under version 3's number is refused, not misread.
+    let mut mixed = encode(&sample_plan_request());
+    mixed[0] = 3;
+    assert!(decode::<PlanRequest>(&mixed).is_err());
 }
 
 #[test]
@@ -221,14 +297,25 @@ const V2_RAW_CLIP: &str =
     "020709076d312d30303033000000000000f83f000000000000d0bf000000000000f03f000000000000f83f000000000000e8bf000000000000f03f010700000000000000000000000000000000000000000000004000000000000000000101a2ac01080000003f000080bf08000000000000803e";
 const V2_ACK: &str = "020a027431800101";
 
-const GOLDEN_GRID: &str =
+const V3_GRID: &str =
     "030105cdcc4c3d0302000000000000f0bf0000000000000040000000000000000006ff00643200ff";
-const GOLDEN_OBSERVATION: &str =
+const V3_OBSERVATION: &str =
     "03092a076d312d30303033000000000000f83f000000000000d0bf000000000000f03f000000000000f83f000000000000e8bf000000000000f03f010700000000000000000000000000000000000000000000004000000000000000000104776f6f6408056d6574616c04776f6f6405676c61737307706c61737469630963617264626f61726408636f6e63726574650477616c6c05656d70747908000000000000403f000000000000003e00000000000000000000003e0000000004776f6f6405636e6e2d31";
-const GOLDEN_NAV_STATUS: &str = "0304ac02010307626c6f636b6564";
-const GOLDEN_RAW_CLIP: &str =
+const V3_NAV_STATUS: &str = "0304ac02010307626c6f636b6564";
+const V3_RAW_CLIP: &str =
     "030709076d312d30303033000000000000f83f000000000000d0bf000000000000f03f000000000000f83f000000000000e8bf000000000000f03f010700000000000000000000000000000000000000000000004000000000000000000104776f6f64a2ac01080000003f000080bf08000000000000803e";
-const GOLDEN_ACK: &str = "030a027431800101";
+const V3_ACK: &str = "030a027431800101";
+
+const GOLDEN_GRID: &str =
+    "040105cdcc4c3d0302000000000000f0bf0000000000000040000000000000000006ff00643200ff";
+const GOLDEN_OBSERVATION: &str =
+    "04092a076d312d30303033000000000000f83f000000000000d0bf000000000000f03f000000000000f83f000000000000e8bf000000000000f03f010700000000000000000000000000000000000000000000004000000000000000000104776f6f6408056d6574616c04776f6f6405676c61737307706c61737469630963617264626f61726408636f6e63726574650477616c6c05656d70747908000000000000403f000000000000003e00000000000000000000003e0000000004776f6f6405636e6e2d31";
+const GOLDEN_NAV_STATUS: &str = "0404ac02010307626c6f636b6564";
+const GOLDEN_RAW_CLIP: &str =
+    "040709076d312d30303033000000000000f83f000000000000d0bf000000000000f03f000000000000f83f000000000000e8bf000000000000f03f010700000000000000000000000000000000000000000000004000000000000000000104776f6f64a2ac01080000003f000080bf08000000000000803e";
+const GOLDEN_ACK: &str = "040a027431800101";
+const GOLDEN_PLAN_REQUEST: &str =
+    "040d000000000000f83f000000000000e8bf000000000000f03f000000000000f03f197b14ae47e17a843f9a9999999999c93f03666666666666d63f9a9999999999c93f0101000000000000e03f0000000000000000";
 
 #[test]
 fn envelope_starts_with_version_and_kind() {
@@ -568,7 +655,7 @@ fn mission_progress_keeps_its_flat_layout() {
     };
     assert_eq!(
         hex(&encode(&progress)),
-        "0313050201020304050607080900016401000000000000f03f000000000000004001000000000000084000\
+        "0413050201020304050607080900016401000000000000f03f000000000000004001000000000000084000\
          00000000001040010000000000001440000000000000184000"
     );
     let json = serde_json::to_value(&progress).unwrap();

@@ -141,6 +141,7 @@ fn tap_points(
             gamma_m: params.gamma_m,
             standoff_m: params.standoff_m,
             fit,
+            segment_ends: params.tap_segment_ends,
         },
         reach.robot_field.as_ref(),
         &reach.clearance_m,

@@ -24,6 +24,8 @@ pub struct TapParams {
     /// Where the robot fits ([`crate::fit`], the model the navigation shares): approach poses
     /// stand only where it does.
     pub fit: crate::fit::RobotFit,
+    /// Tap each segment's real ends too ([`ends_first_offsets`]; the adaptive strategy).
+    pub segment_ends: bool,
 }
 
 /// A planned tap.
@@ -79,6 +81,115 @@ pub fn extension_offsets(length_m: f64, gamma_m: f64, anchors: &[f64]) -> Vec<f6
         along += gamma_m;
     }
     offsets
+}
+
+/// The ends of a segment worth a tap of their own: how far in from them to tap, and which of the
+/// two are real ends (a corner, a wall's end) rather than where the map stops.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Ends {
+    pub inset_m: f64,
+    pub start: bool,
+    pub end: bool,
+}
+
+/// The ends-first layout of a segment with no taps yet: a tap `inset_m` in from each real end and
+/// the rest between them spread evenly, about γ apart (from a real end γ apart towards one that
+/// runs into unknown). A segment too short for two end taps γ/2 apart gets its midpoint, and one
+/// with no real end the paper's centred layout, as [`tap_offsets`].
+pub fn ends_first_offsets(length_m: f64, gamma_m: f64, ends: Ends) -> Vec<f64> {
+    let inset = ends.inset_m;
+    let span = length_m - 2.0 * inset;
+    if span < gamma_m / 2.0 || !(ends.start || ends.end) {
+        return tap_offsets(length_m, gamma_m);
+    }
+    match (ends.start, ends.end) {
+        (true, true) => {
+            let count = (span / gamma_m).round().max(1.0) as usize;
+            let step = span / count as f64;
+            (0..=count).map(|k| inset + k as f64 * step).collect()
+        }
+        (true, false) => (0..)
+            .map(|k| inset + k as f64 * gamma_m)
+            .take_while(|along| *along <= length_m)
+            .collect(),
+        _ => {
+            let mut offsets: Vec<f64> = (0..)
+                .map(|k| length_m - inset - k as f64 * gamma_m)
+                .take_while(|along| *along >= 0.0)
+                .collect();
+            offsets.reverse();
+            offsets
+        }
+    }
+}
+
+/// Where to tap a segment that holds taps at `anchors` (sorted), ends first: the
+/// [`extension_offsets`], with a tap `inset_m` in from each real end that no anchor lies within
+/// γ/2 of, which takes the place of any new point within γ/2 of it. (A tap already made near an end covers it as it covers any
+/// point: the map's segments are cut a little differently from round to round, and their ends
+/// move with the cuts.)
+pub fn ends_first_extension(length_m: f64, gamma_m: f64, anchors: &[f64], ends: Ends) -> Vec<f64> {
+    if anchors.is_empty() {
+        return ends_first_offsets(length_m, gamma_m, ends);
+    }
+    let mut offsets = extension_offsets(length_m, gamma_m, anchors);
+    if length_m - 2.0 * ends.inset_m < gamma_m / 2.0 {
+        return offsets;
+    }
+    for (real, target) in [
+        (ends.start, ends.inset_m),
+        (ends.end, length_m - ends.inset_m),
+    ] {
+        if real && anchors.iter().all(|a| (a - target).abs() >= gamma_m / 2.0) {
+            offsets.retain(|o| (o - target).abs() >= gamma_m / 2.0);
+            offsets.push(target);
+        }
+    }
+    offsets.sort_by(f64::total_cmp);
+    offsets
+}
+
+/// Which ends of `segment` are real: no free cell within `inset_m` of the end borders unknown
+/// (known free space that stops short there means the boundary runs on unseen, or a corner
+/// found where the map stops; the unknown inside a wall, behind it, touches no free cell). A
+/// closed loop (its ends side by side) has no end.
+pub fn real_ends(grid: &ClassifiedGrid, segment: &Segment, inset_m: f64) -> Ends {
+    let none = Ends {
+        inset_m,
+        start: false,
+        end: false,
+    };
+    let (Some(&first), Some(&last)) = (segment.path.first(), segment.path.last()) else {
+        return none;
+    };
+    if segment.start.distance_to(&segment.end) < 2.5 * grid.resolution_m {
+        return none;
+    }
+    let reach = (inset_m / grid.resolution_m).ceil().max(1.0) as i32;
+    let real = |cell: usize| {
+        let (x, y) = grid.coords(cell);
+        for dy in -reach..=reach {
+            for dx in -reach..=reach {
+                if dx * dx + dy * dy > reach * reach
+                    || grid.class(x + dx, y + dy) != CellClass::Free
+                {
+                    continue;
+                }
+                let borders_unknown = [(1, 0), (-1, 0), (0, 1), (0, -1)]
+                    .iter()
+                    .any(|(ex, ey)| grid.class(x + dx + ex, y + dy + ey) == CellClass::Unknown);
+                if borders_unknown {
+                    return false;
+                }
+            }
+        }
+        true
+    };
+    Ends {
+        inset_m,
+        start: real(first),
+        end: real(last),
+    }
 }
 
 /// Arc positions of already-tapped points on each segment: a point belongs to the segment whose
@@ -148,8 +259,17 @@ pub fn place(
     let covered_m = COVERED_FRACTION * params.gamma_m;
     let near_tapped = NearPoints::new(tapped.iter().copied(), covered_m);
     let mut taps = Vec::new();
+    // The ends-first layout taps this far in from an end: where the robot's side clears a wall
+    // that meets the tapped one at a corner.
+    let inset_m = params.fit.radius_m + grid.resolution_m;
     for (segment, anchors) in segments.iter().zip(&anchors) {
-        for along in extension_offsets(segment.length_m, params.gamma_m, anchors) {
+        let layout = if params.segment_ends {
+            let ends = real_ends(grid, segment, inset_m);
+            ends_first_extension(segment.length_m, params.gamma_m, anchors, ends)
+        } else {
+            extension_offsets(segment.length_m, params.gamma_m, anchors)
+        };
+        for along in layout {
             let index = segment
                 .along_m
                 .iter()
@@ -292,5 +412,67 @@ mod tests {
         // Growth at the start too.
         assert_eq!(extension_offsets(3.0, 1.0, &[2.5]), vec![0.5, 1.5]);
         assert_eq!(extension_offsets(3.0, 1.0, &[]), tap_offsets(3.0, 1.0));
+    }
+
+    fn close(got: &[f64], want: &[f64]) -> bool {
+        got.len() == want.len() && got.iter().zip(want).all(|(a, b)| (a - b).abs() < 1e-9)
+    }
+
+    #[test]
+    fn ends_first_taps_in_from_each_real_end_and_evenly_between() {
+        let both = Ends {
+            inset_m: 0.25,
+            start: true,
+            end: true,
+        };
+        // 3.5 m: ends at 0.25 and 3.25, the 3 m between in three steps.
+        let got = ends_first_offsets(3.5, 1.0, both);
+        assert!(close(&got, &[0.25, 1.25, 2.25, 3.25]), "{got:?}");
+        // 1.0 m: just the two ends; 0.6 m, too short for two taps γ/2 apart: the midpoint.
+        assert!(close(&ends_first_offsets(1.0, 1.0, both), &[0.25, 0.75]));
+        assert!(close(&ends_first_offsets(0.6, 1.0, both), &[0.3]));
+        // One real end: from it γ apart towards where the map stops; none: the paper's layout.
+        let start_only = Ends { end: false, ..both };
+        let got = ends_first_offsets(2.6, 1.0, start_only);
+        assert!(close(&got, &[0.25, 1.25, 2.25]), "{got:?}");
+        let end_only = Ends {
+            start: false,
+            ..both
+        };
+        let got = ends_first_offsets(2.6, 1.0, end_only);
+        assert!(close(&got, &[0.35, 1.35, 2.35]), "{got:?}");
+        let neither = Ends {
+            start: false,
+            end: false,
+            ..both
+        };
+        assert_eq!(ends_first_offsets(3.0, 1.0, neither), tap_offsets(3.0, 1.0));
+    }
+
+    #[test]
+    fn a_grown_segment_gets_its_new_real_end_tapped() {
+        let both = Ends {
+            inset_m: 0.25,
+            start: true,
+            end: true,
+        };
+        // Tapped at 0.25 and 1.25 when it ran into unknown at 1.5 m; now 4.1 m and ending in
+        // a corner: the continuation γ apart, and the end's tap (which a point within γ/2 of
+        // it would give way to).
+        let got = ends_first_extension(4.1, 1.0, &[0.25, 1.25], both);
+        assert!(close(&got, &[2.25, 3.25, 3.85]), "{got:?}");
+        let got = ends_first_extension(3.7, 1.0, &[0.25, 1.25], both);
+        assert!(close(&got, &[2.25, 3.45]), "{got:?}");
+        // No taps yet: the ends-first layout.
+        assert!(close(
+            &ends_first_extension(3.5, 1.0, &[], both),
+            &ends_first_offsets(3.5, 1.0, both)
+        ));
+        // An end that is not real gets the plain continuation.
+        let start_only = Ends { end: false, ..both };
+        assert_eq!(
+            ends_first_extension(4.1, 1.0, &[0.25, 1.25], start_only),
+            extension_offsets(4.1, 1.0, &[0.25, 1.25])
+        );
     }
 }

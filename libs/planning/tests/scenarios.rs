@@ -350,3 +350,69 @@ fn a_robot_ringed_by_a_passage_it_does_not_fit_plans_its_way_out_once_its_room_i
     }
     panic!("the room's walls were tapped ten times over and the robot never left");
 }
+
+#[test]
+fn ends_first_taps_beside_each_real_corner_and_not_where_the_map_stops() {
+    // A 4.2 m × 3.2 m room inside 3-cell walls; its top-right corner is unknown, so the top
+    // wall and the right wall run into it.
+    let mut rows = canvas(
+        90,
+        70,
+        &[
+            (0, 0, 90, 3),
+            (0, 0, 3, 70),
+            (0, 67, 90, 70),
+            (87, 0, 90, 70),
+        ],
+    );
+    for row in rows.iter_mut().take(30) {
+        row.replace_range(60.., &"?".repeat(30));
+    }
+    let grid = draw(&rows, 100, 0);
+    let robot = Some(Pose2D::new(1.5, 1.5, 0.0));
+    let ends_first = PlanParams {
+        tap_segment_ends: true,
+        ..params(1.0)
+    };
+    let uniform = plan(&grid, &params(1.0), Thresholds::default(), robot);
+    let adaptive = plan(&grid, &ends_first, Thresholds::default(), robot);
+    check_approaches(&grid, &adaptive);
+    let nearest = |planning: &TapPlanning, x: f64, y: f64| {
+        let corner = tapmap_schemas::Point2::new(x, y);
+        planning
+            .taps
+            .iter()
+            .filter(|t| t.approach.is_some())
+            .map(|t| t.tap_point.distance_to(&corner))
+            .fold(f64::INFINITY, f64::min)
+    };
+    // The room's three known inner corners: ends first puts a tap beside each (the robot's
+    // radius plus a cell in from the cut segment's end), the paper's centred layout up to γ/2
+    // off.
+    for (x, y) in [(0.15, 0.15), (4.35, 0.15), (0.15, 3.35)] {
+        let (near, centred) = (nearest(&adaptive, x, y), nearest(&uniform, x, y));
+        assert!(
+            near < 0.45,
+            "ends first: nearest tap {near:.2} m from ({x}, {y})"
+        );
+        assert!(
+            near < centred,
+            "({x}, {y}): {near:.2} m, centred {centred:.2} m"
+        );
+    }
+    let classified = ClassifiedGrid::new(&grid, Thresholds::default());
+    let mut partial = 0;
+    for segment in &adaptive.segments {
+        let ends = tapmap_planning::taps::real_ends(&classified, segment, 0.25);
+        // An end beside the unknown corner is where the map stops, not a real end.
+        for (real, at) in [(ends.start, segment.start), (ends.end, segment.end)] {
+            let by_unknown = at.x_m > 2.7 && at.y_m > 1.7;
+            assert_eq!(real, !by_unknown, "segment {} at {at:?}", segment.id);
+            partial += usize::from(by_unknown);
+        }
+    }
+    assert_eq!(
+        partial, 2,
+        "the top and right walls each run into the unknown"
+    );
+}

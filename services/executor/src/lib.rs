@@ -24,8 +24,9 @@ pub enum Strategy {
     /// The paper's: taps γ apart (the midpoint of segments under 1.5 γ).
     #[default]
     Uniform,
-    /// Taps γ apart, then bisection between neighbouring taps that heard different materials
-    /// until each change is located within --min-gap-m.
+    /// Ends first: a tap beside each real end of every segment (a corner, a wall's end), the
+    /// rest spread evenly about γ apart between them; then bisection between neighbouring taps
+    /// that heard different materials until each change is located within --min-gap-m.
     Adaptive,
 }
 

@@ -278,6 +278,7 @@ impl Mission {
                     gamma_m: self.args.gamma_m,
                     standoff_m: self.args.standoff_m,
                     robot_radius_m: self.args.robot_radius_m,
+                    tap_segment_ends: self.args.strategy == Strategy::Adaptive,
                     ..PlanParams::default()
                 },
                 blacklist: self.state.blacklist.clone(),
@@ -369,23 +370,27 @@ impl Mission {
         Ok(())
     }
 
-    /// The adaptive strategy: between two neighbouring taps of one segment that heard different
-    /// materials, tap the midpoint, and keep bisecting the half where the labels still differ
-    /// until the change is located within `min_gap_m` (a door flush with a wall gets its edges
-    /// found with a few taps, not a dense γ everywhere).
+    /// The adaptive strategy, after the tour (which the planner laid out ends first): between
+    /// two neighbouring taps of one segment that heard different materials, tap the midpoint,
+    /// and keep bisecting the half where the labels still differ until the change is located
+    /// within `min_gap_m` (a door flush with a wall gets its edges found with a few taps, not a
+    /// dense γ everywhere). The nearest pair is bisected next, so they are driven as one sweep.
     async fn refine(
         &mut self,
         labelled: Vec<(PlannedTap, Material)>,
         shutdown: &CancellationToken,
     ) -> Result<(), MissionError> {
         let mut pairs = changes(&labelled, self.args.min_gap_m);
-        while let Some((a, b)) = pairs.pop() {
+        let mut at = labelled.last().map(|(tap, _)| tap.approach);
+        while !pairs.is_empty() {
             if shutdown.is_cancelled() {
                 return Ok(());
             }
+            let (a, b) = pairs.swap_remove(nearest_pair(&pairs, at));
             let Some(middle) = midpoint(&a.0, &b.0) else {
                 continue;
             };
+            at = Some(middle.approach);
             self.publish(
                 MissionPhase::Tapping,
                 format!(
@@ -644,12 +649,12 @@ impl Mission {
     }
 }
 
+/// Two neighbouring taps of one segment that heard different materials.
+type ChangePair = ((PlannedTap, Material), (PlannedTap, Material));
+
 /// Neighbouring taps of one segment (in order along it) whose labels differ, farther apart than
 /// `min_gap_m`. Empty taps say nothing about the material and are left out.
-fn changes(
-    labelled: &[(PlannedTap, Material)],
-    min_gap_m: f64,
-) -> Vec<((PlannedTap, Material), (PlannedTap, Material))> {
+fn changes(labelled: &[(PlannedTap, Material)], min_gap_m: f64) -> Vec<ChangePair> {
     let mut by_segment: std::collections::BTreeMap<u64, Vec<(PlannedTap, Material)>> =
         Default::default();
     for (tap, label) in labelled {
@@ -677,6 +682,22 @@ fn changes(
         }
     }
     pairs
+}
+
+/// Which of `pairs` to bisect next: the one whose middle is nearest to `at` (where the robot
+/// stands), so the bisections are driven as one sweep, not in the order they were found.
+fn nearest_pair(pairs: &[ChangePair], at: Option<Pose2D>) -> usize {
+    let Some(at) = at else {
+        return 0;
+    };
+    let away = |(a, b): &ChangePair| {
+        let x = (a.0.approach.x_m + b.0.approach.x_m) / 2.0 - at.x_m;
+        let y = (a.0.approach.y_m + b.0.approach.y_m) / 2.0 - at.y_m;
+        x.hypot(y)
+    };
+    (0..pairs.len())
+        .min_by(|i, j| away(&pairs[*i]).total_cmp(&away(&pairs[*j])))
+        .unwrap_or(0)
 }
 
 /// The tap halfway between two taps of one straight stretch: the point, the approach pose and
