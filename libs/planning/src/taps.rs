@@ -93,7 +93,7 @@ pub struct Ends {
 }
 
 /// The ends-first layout of a segment with no taps yet: a tap `inset_m` in from each real end and
-/// the rest between them spread evenly, about γ apart (from a real end γ apart towards one that
+/// the rest between them spread evenly, at most γ apart (from a real end γ apart towards one that
 /// runs into unknown). A segment too short for two end taps γ/2 apart gets its midpoint, and one
 /// with no real end the paper's centred layout, as [`tap_offsets`].
 pub fn ends_first_offsets(length_m: f64, gamma_m: f64, ends: Ends) -> Vec<f64> {
@@ -104,7 +104,8 @@ pub fn ends_first_offsets(length_m: f64, gamma_m: f64, ends: Ends) -> Vec<f64> {
     }
     match (ends.start, ends.end) {
         (true, true) => {
-            let count = (span / gamma_m).round().max(1.0) as usize;
+            // Never sparser than γ: a door as wide as γ cannot hide between two taps.
+            let count = (span / gamma_m - 1e-9).ceil().max(1.0) as usize;
             let step = span / count as f64;
             (0..=count).map(|k| inset + k as f64 * step).collect()
         }
@@ -125,7 +126,8 @@ pub fn ends_first_offsets(length_m: f64, gamma_m: f64, ends: Ends) -> Vec<f64> {
 
 /// Where to tap a segment that holds taps at `anchors` (sorted), ends first: the
 /// [`extension_offsets`], with a tap `inset_m` in from each real end that no anchor lies within
-/// γ/2 of, which takes the place of any new point within γ/2 of it. (A tap already made near an end covers it as it covers any
+/// γ/2 of, which takes the place of any new point between it and the end (so no two taps are
+/// farther apart than the continuation's γ). (A tap already made near an end covers it as it covers any
 /// point: the map's segments are cut a little differently from round to round, and their ends
 /// move with the cuts.)
 pub fn ends_first_extension(length_m: f64, gamma_m: f64, anchors: &[f64], ends: Ends) -> Vec<f64> {
@@ -136,12 +138,14 @@ pub fn ends_first_extension(length_m: f64, gamma_m: f64, anchors: &[f64], ends: 
     if length_m - 2.0 * ends.inset_m < gamma_m / 2.0 {
         return offsets;
     }
-    for (real, target) in [
-        (ends.start, ends.inset_m),
-        (ends.end, length_m - ends.inset_m),
+    for (real, at_start, target) in [
+        (ends.start, true, ends.inset_m),
+        (ends.end, false, length_m - ends.inset_m),
     ] {
         if real && anchors.iter().all(|a| (a - target).abs() >= gamma_m / 2.0) {
-            offsets.retain(|o| (o - target).abs() >= gamma_m / 2.0);
+            // A new point between the end's tap and the end gives way to it.
+            let beyond = |o: f64| if at_start { o < target } else { o > target };
+            offsets.retain(|o| !beyond(*o));
             offsets.push(target);
         }
     }
@@ -457,12 +461,12 @@ mod tests {
             end: true,
         };
         // Tapped at 0.25 and 1.25 when it ran into unknown at 1.5 m; now 4.1 m and ending in
-        // a corner: the continuation γ apart, and the end's tap (which a point within γ/2 of
-        // it would give way to).
+        // a corner: the continuation γ apart, and the end's tap, which a new point between it
+        // and the end gives way to.
         let got = ends_first_extension(4.1, 1.0, &[0.25, 1.25], both);
         assert!(close(&got, &[2.25, 3.25, 3.85]), "{got:?}");
-        let got = ends_first_extension(3.7, 1.0, &[0.25, 1.25], both);
-        assert!(close(&got, &[2.25, 3.45]), "{got:?}");
+        let got = ends_first_extension(4.3, 1.0, &[0.25, 1.25], both);
+        assert!(close(&got, &[2.25, 3.25, 4.05]), "{got:?}");
         // No taps yet: the ends-first layout.
         assert!(close(
             &ends_first_extension(3.5, 1.0, &[], both),
