@@ -5,8 +5,11 @@
 //! touches it. Unknown cells that touch an occupied one are the cells a SLAM left undecided
 //! along a wall face (a LiDAR grazing the wall, localisation error blurring it) or behind a
 //! gap in a wall line; driving to them shows nothing new, so they are not frontiers. Frontiers
-//! are 8-connected clusters of at least `min_cells`, in a free region with room for the robot
-//! somewhere (free cells carved beyond a wall line by a blurred localisation have none), that
+//! are 8-connected clusters of at least `min_cells`, in a free region the robot gets into
+//! (through cells clear of obstacles by `passage_clearance_m`, not the gaps a blur leaves in a
+//! wall line; free cells carved beyond a wall line by a blurred localisation, or the outside
+//! seen past a building's wall, are not; as explore_lite, which searches outwards from the
+//! robot through free space), that
 //! face unknown with room for it too (within `gain_depth_m`, an unknown cell with no known
 //! cell within the robot's radius, or the map's edge): the unknown inside a shelf or a thick
 //! wall, behind a face the LiDAR grazed into free specks, has none.
@@ -231,9 +234,12 @@ pub fn explore_from(
         if cells.len() < params.min_cells {
             continue;
         }
-        // Free space the robot fits nowhere in (a sliver carved beyond a wall line by a
-        // blurred localisation) is not a place to explore: skip frontiers of free regions
-        // without a single cell of the reach grid (through passable cells, not wall gaps).
+        // Free space the robot cannot get into is not a place to explore: skip frontiers of
+        // free regions (through passable cells, not wall gaps) without a cell the robot
+        // reaches, or, with the robot off the map, without one it fits on. A sliver carved
+        // beyond a wall line by a blurred localisation, or the outside seen past a building's
+        // wall, is such a region: as explore_lite, which looks for frontiers outwards from the
+        // robot through free space, and unlike it not through the gaps a blur leaves.
         let mut roomy = false;
         flood.run(
             grid,
@@ -242,7 +248,10 @@ pub fn explore_from(
             u32::MAX,
             passable,
             |cell, _| {
-                roomy = reach_grid.class_at(cell) == CellClass::Free;
+                roomy = match robot_field {
+                    Some(field) => field.reached(cell),
+                    None => reach_grid.class_at(cell) == CellClass::Free,
+                };
                 !roomy
             },
         );
@@ -429,7 +438,9 @@ mod tests {
     #[test]
     fn the_nearest_reachable_frontier_is_chosen_and_blacklists_work() {
         // A corridor with unknown at both ends; the robot near the left end. A walled-off
-        // pocket on the right with its own unknown edge is unreachable.
+        // pocket on the right, with its own unknown edge, is free space no robot gets into
+        // from here (as explore_lite, which looks for frontiers outwards from the robot): no
+        // frontier.
         let grid = draw(&[
             "#################################",
             "?...........................#...?",
@@ -443,24 +454,19 @@ mod tests {
         let exploration = explore_at(&grid, (robot.x_m, robot.y_m), &[]);
         assert_eq!(
             exploration.frontiers.len(),
-            2,
-            "left end and the pocket's edge: {:?}",
+            1,
+            "the left end, not the pocket's edge: {:?}",
             exploration.frontiers
         );
         let (index, goal) = exploration.goal.expect("a goal");
         assert!(goal.x_m < 0.5, "the left end: {goal:?}");
         assert!(exploration.frontiers[index].distance_m.is_some());
         assert!(exploration.frontiers[index].gain_m2 > 0.0);
-        assert!(
-            exploration.frontiers.iter().any(|f| f.distance_m.is_none()),
-            "the pocket is unreachable"
-        );
-        assert_eq!(exploration.left().count(), 1, "the pocket is left");
-        // Blacklisting the left end leaves only the unreachable pocket: no goal, and two
-        // frontiers left (an honest ending says so).
+        // Blacklisting the left end leaves it as the one frontier left, with no goal (an
+        // honest ending says so).
         let exploration = explore_at(&grid, (robot.x_m, robot.y_m), &[goal.position()]);
         assert_eq!(exploration.goal, None);
-        assert_eq!(exploration.left().count(), 2);
+        assert_eq!(exploration.left().count(), 1);
     }
 
     #[test]
@@ -547,7 +553,7 @@ mod tests {
         // strip of free cells beyond it, against the unknown outside. Through a passage that
         // narrow no robot goes and no LiDAR sees: no goal to see it from, where the searches
         // keep to cells at least passage_clearance_m from obstacles (here more than a diagonal
-        // step). (It is still left: free space the map has and the robot cannot get to.)
+        // step), so the strip is a free region the robot does not get into: no frontier.
         let grid = draw(&[
             "??????????????",
             "..............",
@@ -580,7 +586,7 @@ mod tests {
         };
         let exploration = explore(&grid, robot, sighted, small_robot(), &[]);
         assert_eq!(exploration.goal, None, "no trip to it: {exploration:?}");
-        assert!(exploration.frontiers.iter().all(|f| f.distance_m.is_none()));
+        assert!(exploration.frontiers.is_empty(), "{exploration:?}");
     }
 
     #[test]
