@@ -35,7 +35,7 @@ pub struct PlanArgs {
     #[arg(long, default_value_t = 0.35)]
     pub standoff: f64,
     /// Tap each segment's real ends too (a robot radius in from them), the taps between spread
-    /// evenly about γ apart: the layout of the mission's adaptive strategy.
+    /// evenly, at most γ apart: the layout of the mission's adaptive strategy.
     #[arg(long)]
     pub segment_ends: bool,
     /// Replace the YAML's occupied_thresh (0–1): a map whose walls are grey (anti-aliased by

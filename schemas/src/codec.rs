@@ -23,8 +23,8 @@ thread_local! {
     static READING_LEGACY: std::cell::Cell<bool> = const { std::cell::Cell::new(false) };
 }
 
-/// True while [`decode`] reads a body of wire version 2 (before [`CLASSES_BY_NAME_SINCE`]) on this thread: the class type reads
-/// its old enum index then.
+/// True while [`decode`] reads a body of wire version 2 (before [`CLASSES_BY_NAME_SINCE`]) on
+/// this thread: the class type reads its old enum index then.
 pub(crate) fn reading_legacy() -> bool {
     READING_LEGACY.with(std::cell::Cell::get)
 }

@@ -25,7 +25,7 @@ pub struct PlanParams {
     /// and frontier goals at least this far from obstacles, so the navigation will take them.
     pub robot_radius_m: f64,
     /// Tap each segment's two ends too, `robot_radius_m` plus a cell in from them, with the
-    /// taps between spread evenly about γ apart (the adaptive strategy: a material change at a
+    /// taps between spread evenly, at most γ apart (the adaptive strategy: a material change at a
     /// corner, or a flush door at a segment's end, gets a tap beside it instead of one up to γ/2
     /// away). An end that runs on into unknown is not an end yet and gets none. Off, the taps
     /// are the paper's: γ apart, centred on the segment. Since wire version 4.

@@ -127,9 +127,9 @@ pub fn ends_first_offsets(length_m: f64, gamma_m: f64, ends: Ends) -> Vec<f64> {
 /// Where to tap a segment that holds taps at `anchors` (sorted), ends first: the
 /// [`extension_offsets`], with a tap `inset_m` in from each real end that no anchor lies within
 /// γ/2 of, which takes the place of any new point between it and the end (so no two taps are
-/// farther apart than the continuation's γ). (A tap already made near an end covers it as it covers any
-/// point: the map's segments are cut a little differently from round to round, and their ends
-/// move with the cuts.)
+/// farther apart than the continuation's γ). A tap already made near an end covers it as it
+/// covers any point: the map's segments are cut a little differently from round to round, and
+/// their ends move with the cuts.
 pub fn ends_first_extension(length_m: f64, gamma_m: f64, anchors: &[f64], ends: Ends) -> Vec<f64> {
     if anchors.is_empty() {
         return ends_first_offsets(length_m, gamma_m, ends);

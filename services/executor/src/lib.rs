@@ -25,8 +25,8 @@ pub enum Strategy {
     #[default]
     Uniform,
     /// Ends first: a tap beside each real end of every segment (a corner, a wall's end), the
-    /// rest spread evenly about γ apart between them; then bisection between neighbouring taps
-    /// that heard different materials until each change is located within --min-gap-m.
+    /// rest spread evenly between them, at most γ apart; then bisection between neighbouring
+    /// taps that heard different materials until each change is located within --min-gap-m.
     Adaptive,
 }
 
