@@ -99,7 +99,7 @@ pub struct Ends {
 pub fn ends_first_offsets(length_m: f64, gamma_m: f64, ends: Ends) -> Vec<f64> {
     let inset = ends.inset_m;
     let span = length_m - 2.0 * inset;
-    if span < gamma_m / 2.0 || !(ends.start || ends.end) {
+    if !room_for_ends(length_m, gamma_m, inset) || !(ends.start || ends.end) {
         return tap_offsets(length_m, gamma_m);
     }
     match (ends.start, ends.end) {
@@ -124,6 +124,11 @@ pub fn ends_first_offsets(length_m: f64, gamma_m: f64, ends: Ends) -> Vec<f64> {
     }
 }
 
+/// Whether a segment of `length_m` has room for two end taps `inset_m` in, γ/2 apart or more.
+fn room_for_ends(length_m: f64, gamma_m: f64, inset_m: f64) -> bool {
+    length_m - 2.0 * inset_m >= gamma_m / 2.0
+}
+
 /// Where to tap a segment that holds taps at `anchors` (sorted), ends first: the
 /// [`extension_offsets`], with a tap `inset_m` in from each real end that no anchor lies within
 /// γ/2 of, which takes the place of any new point between it and the end (so no two taps are
@@ -135,7 +140,7 @@ pub fn ends_first_extension(length_m: f64, gamma_m: f64, anchors: &[f64], ends: 
         return ends_first_offsets(length_m, gamma_m, ends);
     }
     let mut offsets = extension_offsets(length_m, gamma_m, anchors);
-    if length_m - 2.0 * ends.inset_m < gamma_m / 2.0 {
+    if !room_for_ends(length_m, gamma_m, ends.inset_m) {
         return offsets;
     }
     for (real, at_start, target) in [
