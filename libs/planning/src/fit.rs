@@ -135,6 +135,23 @@ impl RobotFit {
         }
         reach.with_free_cells(near_cells)
     }
+
+    /// The unknown cells of `grid` the robot would fit on (clearance more than its radius):
+    /// where a search from a boxed-in robot may pass too, as the navigation always lets it
+    /// (navfn's `allow_unknown`; the robot is still only sent to known free cells). A robot can
+    /// drive into a room over cells its map later leaves unknown (a LiDAR shadow, a sliver the
+    /// scans never swept) and then have no way out through known free space: the navigation
+    /// would still take it out, so the plan must not end the mission there.
+    pub fn unknown_room(&self, grid: &ClassifiedGrid, clearance_m: &[f64]) -> Vec<usize> {
+        grid.classes()
+            .iter()
+            .enumerate()
+            .filter(|(i, class)| {
+                **class == CellClass::Unknown && self.passable(clearance_m[*i], false)
+            })
+            .map(|(i, _)| i)
+            .collect()
+    }
 }
 
 /// For every cell, the distance (m) to the nearest cell where `solid` holds, capped at

@@ -120,9 +120,16 @@ pub fn explore(
     let clearance_m = fit.clearance_m(grid);
     let explore_with = |boxed_in: bool| {
         let reach_grid = fit.reach_grid(grid, &clearance_m, Some(robot.position()), boxed_in);
-        let field = reach_grid
-            .cell_of(robot.position())
-            .map(|start| DistanceField::from_start(&reach_grid, start));
+        // Boxed in, the search may cross unknown cells the robot fits on, as the navigation does
+        // ([`RobotFit::unknown_room`]); goals stay on known free cells.
+        let travel_grid = boxed_in.then(|| {
+            reach_grid
+                .clone()
+                .with_free_cells(fit.unknown_room(grid, &clearance_m))
+        });
+        let field = reach_grid.cell_of(robot.position()).map(|start| {
+            DistanceField::from_start(travel_grid.as_ref().unwrap_or(&reach_grid), start)
+        });
         explore_from(
             grid,
             &reach_grid,
@@ -134,7 +141,8 @@ pub fn explore(
         )
     };
     // As the whole plan does ([`crate::plan`]): with no goal while a frontier is out of reach,
-    // the robot is taken as boxed in.
+    // the robot is taken as boxed in (the way it came in counts as a way out, and so does
+    // unknown space).
     let usual = explore_with(false);
     if usual.goal.is_none() && usual.any_out_of_reach() {
         explore_with(true)
@@ -545,6 +553,41 @@ mod tests {
         let exploration = explore(&grid, robot, near_sight, trapped, &[]);
         assert_eq!(exploration.goal, None);
         assert!(exploration.any_out_of_reach());
+    }
+
+    #[test]
+    fn a_robot_cut_off_by_a_sliver_of_unknown_explores_across_it() {
+        // The robot drove into the left room over cells its map has since left unknown (a
+        // LiDAR shadow): no way out through known free space it fits in (the gap along the
+        // bottom is too narrow), but the navigation crosses unknown space, so the room beyond
+        // is its goal, not the end of the mission.
+        let drawn = |between: char| {
+            let mut rows = vec!["######################".to_string()];
+            rows.extend(std::iter::repeat_n(
+                format!("#............{between}.......?"),
+                4,
+            ));
+            rows.push("#............#.......?".into());
+            rows.push("#....................?".into());
+            rows.push("######################".into());
+            draw(&rows.iter().map(String::as_str).collect::<Vec<_>>())
+        };
+        let robot = (0.25, 0.45);
+        let exploration = explore_at(&drawn('?'), robot, &[]);
+        let (index, goal) = exploration.goal.expect("a goal across the sliver");
+        assert!(goal.x_m > 1.4, "in the room beyond: {goal:?}");
+        assert!(exploration.frontiers[index].distance_m.is_some());
+        // The sliver is no frontier of its own (no room for the robot in it).
+        assert_eq!(
+            exploration.frontiers.len(),
+            1,
+            "{:?}",
+            exploration.frontiers
+        );
+        // A wall there is no way: the room beyond is out of reach, and the ending says so.
+        let walled = explore_at(&drawn('#'), robot, &[]);
+        assert_eq!(walled.goal, None);
+        assert!(walled.any_out_of_reach(), "{:?}", walled.frontiers);
     }
 
     #[test]

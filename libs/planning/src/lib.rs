@@ -114,10 +114,23 @@ fn tap_points(
                 robot.map(|r| r.position()),
                 boxed_in,
             );
-            // One search from the robot serves the approach poses and the frontiers.
+            // One search from the robot serves the approach poses and the frontiers. Boxed
+            // in, it may cross unknown cells the robot fits on, as the navigation does.
+            let unknown_room = if boxed_in {
+                fit.unknown_room(&classified, &clearance_m)
+            } else {
+                Vec::new()
+            };
+            let travel_grid = (!unknown_room.is_empty()).then(|| {
+                reach_grid
+                    .clone()
+                    .with_free_cells(unknown_room.iter().copied())
+            });
             let robot_field = robot
                 .and_then(|pose| reach_grid.cell_of(pose.position()))
-                .map(|start| DistanceField::from_start(&reach_grid, start));
+                .map(|start| {
+                    DistanceField::from_start(travel_grid.as_ref().unwrap_or(&reach_grid), start)
+                });
             let reach_ms = lap(&mut clock);
             let boundary = Boundary::extract(&classified, params.sigma_cells as usize);
             let boundary_ms = lap(&mut clock);
@@ -128,6 +141,7 @@ fn tap_points(
                 clearance_m,
                 grid: reach_grid,
                 robot_field,
+                unknown_room,
             };
             ((reach, reach_ms, boundary, boundary_ms), corners)
         });
@@ -169,11 +183,13 @@ fn tap_points(
 }
 
 /// Where the robot can go: each cell's clearance, the grid its searches run on (free cells it
-/// does not fit turned occupied) and the search from the robot.
+/// does not fit turned occupied), the search from the robot and the unknown cells that search
+/// could cross (only for a robot boxed in: [`fit::RobotFit::unknown_room`]).
 struct Reach {
     clearance_m: Vec<f64>,
     grid: ClassifiedGrid,
     robot_field: Option<DistanceField>,
+    unknown_room: Vec<usize>,
 }
 
 /// A whole plan: the taps, the order to visit them, and where to explore next.
@@ -244,7 +260,15 @@ fn plan_with(
     );
     // On the classified grid: its coarse cells (a block is blocked when any cell is) would
     // close the narrow passages of the fit grid; the distances only order the stops.
-    let distances = distances::path_distances(&classified, &stops);
+    // Boxed in, the stops were reached across unknown cells: so are the distances between them.
+    let distances = if reach.unknown_room.is_empty() {
+        distances::path_distances(&classified, &stops)
+    } else {
+        let travel = classified
+            .clone()
+            .with_free_cells(reach.unknown_room.iter().copied());
+        distances::path_distances(&travel, &stops)
+    };
     planning
         .timings_ms
         .push(("distances", clock.elapsed().as_secs_f64() * 1e3));

@@ -115,7 +115,8 @@ async fn answer(
         );
         if plan.boxed_in {
             tracing::info!(
-                "nothing in reach by the usual rule: planned with the robot taken as boxed in"
+                "nothing in reach by the usual rule: planned with the robot taken as boxed in \
+                 (the way it came in, and unknown space it fits in, count as ways out)"
             );
         }
         plan.to_message(stamp, request.params)
