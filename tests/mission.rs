@@ -419,9 +419,11 @@ async fn a_mission_survives_a_seeded_schedule_of_kill_9s_of_every_service() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run");
     let endpoint = format!("tcp/127.0.0.1:{}", testing::free_loopback_port());
-    // Paced at 4x real time with taps every half metre (slower for more kills), so that the
-    // kills land mid-mission: mid-drive, mid-tap, mid-plan.
-    let real_time_factor = (80.0 / kills_wanted as f64).clamp(0.25, 4.0).to_string();
+    // Paced at 2x real time with taps every half metre (slower for more kills), so that the
+    // kills land mid-mission (mid-drive, mid-tap, mid-plan) and all of them before it ends: at
+    // 4x the small world's mission (about 150 s simulated) could end while a service killed late
+    // waited for its restart, and the launcher restarts nothing once the mission is over.
+    let real_time_factor = (40.0 / kills_wanted as f64).clamp(0.25, 4.0).to_string();
     let mission = start_mission(
         &out,
         &endpoint,

@@ -13,9 +13,11 @@ in the same run, on the machine's cores; and tapmap's tour against LKH-3 on the 
   found on a second thread beside the reach and the boundary).
 - Python: numpy thresholds, OpenCV's connectedComponents for the cells the robot reaches,
   boundary cells by dilation, the boundary graph and its components in networkx, OpenCV's
-  goodFeaturesToTrack, pieces between the corners and their end-to-end order in networkx, tap
-  points γ apart with OpenCV's distance transform for the robot's clearance. The grid is loaded
-  before the clock starts; OpenCV uses its own threads as it likes (networkx has none).
+  goodFeaturesToTrack, of its corners those where the boundary turns (numpy's eigenvalues of
+  the boundary cells' covariance around each), pieces between them and their end-to-end order in
+  networkx, tap points γ apart with OpenCV's distance transform for the robot's clearance. The
+  grid is loaded before the clock starts; OpenCV uses its own threads as it likes (networkx has
+  none).
 
 Both sides print how many boundary cells, components, corners, segments and taps they found, so
 it is plain that they did the same work. Paired runs alternate which side goes first; the
@@ -62,6 +64,9 @@ SIGMA_CELLS = 25
 QUALITY = 0.01
 MIN_DISTANCE_M = 0.2
 BLOCK_SIZE = 3
+# tapmap_planning::corners::{TURN_RADIUS_M, MIN_TURN_SPREAD}.
+TURN_RADIUS_M = 0.5
+MIN_TURN_SPREAD = 0.03
 STANDOFF_M = 0.35
 ROBOT_RADIUS_M = 0.2
 
@@ -182,8 +187,25 @@ def python_taps(occupancy, resolution, robot_xy, gamma):
         blockSize=BLOCK_SIZE,
     )
     corners = [] if found is None else found.reshape(-1, 2)
-    cut = set()
+    # Split only where the boundary turns: the spread of the boundary cells within
+    # TURN_RADIUS_M of a corner (smaller over larger eigenvalue of their covariance).
+    r = max(1, int(round(TURN_RADIUS_M / resolution)))
+    ry, rx = np.mgrid[-r : r + 1, -r : r + 1]
+    disk = rx * rx + ry * ry <= r * r
+    turning = []
     for cx, cy in corners:
+        x, y = int(round(cx)), int(round(cy))
+        x0, x1, y0, y1 = max(0, x - r), min(width, x + r + 1), max(0, y - r), min(height, y + r + 1)
+        window = boundary[y0:y1, x0:x1] & disk[y0 - y + r : y1 - y + r, x0 - x + r : x1 - x + r]
+        wy, wx = np.nonzero(window)
+        if len(wx) < 3:
+            turning.append((cx, cy))
+            continue
+        small, large = np.linalg.eigvalsh(np.cov(np.stack([wx, wy]).astype(float), bias=True))
+        if large > 0 and small >= MIN_TURN_SPREAD * large:
+            turning.append((cx, cy))
+    cut = set()
+    for cx, cy in turning:
         for dy in (-1, 0, 1):
             for dx in (-1, 0, 1):
                 x, y = int(round(cx)) + dx, int(round(cy)) + dy

@@ -379,10 +379,121 @@ struct EigenImage {
     max: f32,
 }
 
+/// How far around a corner [`turning`] looks at the boundary, metres.
+pub const TURN_RADIUS_M: f64 = 0.5;
+/// The least spread of the boundary around a kept corner ([`turning`]): the smaller over the
+/// larger eigenvalue of its cells' covariance. Over [`TURN_RADIUS_M`] at 5 cm cells an L of two
+/// equal arms has 0.25, arms turning by 60° about 0.09, by 45° 0.05, by 30° 0.02, a straight
+/// line 0 (with a cell of jag on it, 0.01); so a corner is kept where the boundary turns by
+/// more than about 35°. (0.05 kept fewer: over the shipped worlds and five seeds it cut the
+/// time ratio as much, but lost coverage and complete missions.)
+pub const MIN_TURN_SPREAD: f64 = 0.03;
+
+/// The corners where the boundary turns: of `corners`, those whose boundary cells within
+/// `radius_m` do not lie along one line (their spread, [`MIN_TURN_SPREAD`], is at least
+/// `min_spread`).
+///
+/// On a map a SLAM built, a wall's face is a staircase of cells (localisation error, a LiDAR
+/// grazing it), and every step of it is as much a corner to Shi-Tomasi's 3 × 3 window as a
+/// room's corner is: a mission's map of hallway gave 138 corners and 70 segments (34 split only
+/// at the corners kept here) where the true map has 4 corners, and a segment under 1.5 γ gets a
+/// tap of its own however close the next one is. Looked at over half a metre, a straight wall
+/// is a line whatever its steps.
+pub fn turning(
+    grid: &ClassifiedGrid,
+    is_boundary: impl Fn(usize) -> bool,
+    corners: &[Corner],
+    radius_m: f64,
+    min_spread: f64,
+) -> Vec<Corner> {
+    let r = (radius_m / grid.resolution_m).round().max(1.0) as i32;
+    corners
+        .iter()
+        .filter(|corner| {
+            let (mut n, mut sx, mut sy, mut sxx, mut syy, mut sxy) =
+                (0.0f64, 0.0, 0.0, 0.0, 0.0, 0.0);
+            for dy in -r..=r {
+                for dx in -r..=r {
+                    let (x, y) = (corner.x + dx, corner.y + dy);
+                    if dx * dx + dy * dy > r * r
+                        || x < 0
+                        || y < 0
+                        || x >= grid.width as i32
+                        || y >= grid.height as i32
+                        || !is_boundary(grid.index(x, y))
+                    {
+                        continue;
+                    }
+                    let (fx, fy) = (dx as f64, dy as f64);
+                    n += 1.0;
+                    sx += fx;
+                    sy += fy;
+                    sxx += fx * fx;
+                    syy += fy * fy;
+                    sxy += fx * fy;
+                }
+            }
+            if n < 3.0 {
+                // Too little boundary to tell: keep it, as Shi-Tomasi found it.
+                return true;
+            }
+            let (mx, my) = (sx / n, sy / n);
+            let (cxx, cyy, cxy) = (sxx / n - mx * mx, syy / n - my * my, sxy / n - mx * my);
+            let half_trace = (cxx + cyy) / 2.0;
+            let root = (((cxx - cyy) / 2.0).powi(2) + cxy * cxy).sqrt();
+            let (small, large) = (half_trace - root, half_trace + root);
+            large > 0.0 && small >= min_spread * large
+        })
+        .copied()
+        .collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use crate::boundary::tests::draw;
+
+    #[test]
+    fn only_corners_where_the_boundary_turns_are_kept() {
+        // A room whose floor-side wall's face steps up a cell at x 12 and again at x 22 (a
+        // SLAM's staircase along a wall it grazed): Shi-Tomasi finds the steps as it finds the
+        // room's corners; looked at over half a metre that wall is a line, a corner is not.
+        let mut rows = vec!["#".repeat(34)];
+        rows.extend(std::iter::repeat_n(format!("#{}#", ".".repeat(32)), 7));
+        rows.push(format!("#{}{}", ".".repeat(21), "#".repeat(12)));
+        rows.push(format!("#{}{}", ".".repeat(11), "#".repeat(22)));
+        rows.push("#".repeat(34));
+        rows.push("#".repeat(34));
+        let grid = draw(&rows.iter().map(String::as_str).collect::<Vec<_>>());
+        let boundary = crate::boundary::Boundary::extract(&grid, 1);
+        let found = good_features_to_track(&grid, params());
+        let kept = turning(
+            &grid,
+            |cell| boundary.node(cell).is_some(),
+            &found,
+            TURN_RADIUS_M,
+            MIN_TURN_SPREAD,
+        );
+        let near = |corners: &[Corner], x: i32, y: i32| {
+            corners
+                .iter()
+                .any(|c| (c.x - x).abs() <= 1 && (c.y - y).abs() <= 1)
+        };
+        // Shi-Tomasi has the steps...
+        for (x, y) in [(12, 2), (22, 3)] {
+            assert!(near(&found, x, y), "a step at ({x}, {y}): {found:?}");
+            // ...which are not where the boundary turns.
+            assert!(!near(&kept, x, y), "the step at ({x}, {y}): {kept:?}");
+        }
+        // The room's corners are.
+        for (x, y) in [(1, 10), (32, 10), (1, 2), (32, 4)] {
+            assert!(near(&found, x, y), "({x}, {y}): {found:?}");
+            assert!(
+                near(&kept, x, y),
+                "the room's corner at ({x}, {y}): {kept:?}"
+            );
+        }
+    }
 
     fn params() -> CornerParams {
         CornerParams {

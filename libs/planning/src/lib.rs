@@ -146,7 +146,15 @@ fn tap_points(
             ((reach, reach_ms, boundary, boundary_ms), corners)
         });
     let mut clock = Instant::now();
-    let segments = segments::split(&classified, &boundary, &corners, 1, 2);
+    // Split only where the boundary turns, not at every step of a blurred wall's face.
+    let turning = corners::turning(
+        &classified,
+        |cell| boundary.node(cell).is_some(),
+        &corners,
+        corners::TURN_RADIUS_M,
+        corners::MIN_TURN_SPREAD,
+    );
+    let segments = segments::split(&classified, &boundary, &turning, 1, 2);
     let segments_ms = lap(&mut clock);
     let taps = taps::place(
         &classified,
