@@ -5,7 +5,8 @@
 //! 2. [`boundary`]: boundary cells (occupied with a free 8-neighbour), the boundary graph
 //!    (petgraph), its connected components, and dropping those shorter than σ.
 //! 3. [`corners`]: Shi-Tomasi corners with OpenCV's goodFeaturesToTrack response and selection.
-//! 4. [`segments`]: components split at corners into segments, each ordered into a polyline.
+//! 4. [`segments`]: components split into segments at the corners where the boundary turns
+//!    ([`corners::turning`]), each ordered into a polyline.
 //! 5. [`taps`]: tap points spaced γ apart (midpoint below 1.5 γ), the yaw that faces the
 //!    boundary, and an approach pose in reachable free space.
 //!
@@ -223,8 +224,10 @@ pub struct Plan {
 ///
 /// A plan that leaves the robot nothing to do while some frontier or tap point is out of its
 /// reach would end the mission; before it does, the robot is taken as boxed in (the way it came
-/// in counts as a way out, [`fit::RobotFit::start_near_m`]) and the plan is made again. The
-/// navigation falls back to the same rule when its usual one finds no path.
+/// in counts as a way out, [`fit::RobotFit::start_near_m`], and its search crosses unknown
+/// space it fits in, [`fit::RobotFit::unknown_room`], as the navigation's always does) and the
+/// plan is made again. The navigation falls back to the same rule when its usual one finds no
+/// path.
 pub fn plan(
     grid: &OccupancyGrid,
     params: &PlanParams,
