@@ -105,6 +105,21 @@ pub const REPLAN_EVERY_M: f64 = 0.5;
 /// A goal is given up after this many bumps (each marked on the navigation's map for the rest
 /// of the goal, and the way planned again round it, as a real base's recovery does).
 const BUMPS_PER_GOAL: usize = 3;
+/// A goal is given up once the drive to it has gone this many times its first path's length ...
+const DETOUR_FACTOR: f64 = 3.0;
+/// ... plus this, metres.
+const DETOUR_ALLOWANCE_M: f64 = 10.0;
+
+/// Length of the path from `from` through `waypoints`, metres.
+fn path_length_m(from: Point2, waypoints: &[Point2]) -> f64 {
+    let mut at = from;
+    let mut length_m = 0.0;
+    for waypoint in waypoints {
+        length_m += at.distance_to(waypoint);
+        at = *waypoint;
+    }
+    length_m
+}
 
 /// The robot's bumper stopped a drive.
 struct Bump {
@@ -444,6 +459,10 @@ impl Simulation {
             self.nav.clear_bumps(self.mapper.trinary_cells());
         }
         let mut bumps = 0;
+        // What the first plan's path asked of the drive, and how much more it may take (a
+        // base's planner patience): a map that keeps changing under the plan can send the robot
+        // back and forth for long without getting closer.
+        let mut driving_budget_m: Option<f64> = None;
         for _ in 0..max_legs {
             if let Some(changed) = self.mapper.take_changed() {
                 self.nav.update(self.mapper.trinary_cells(), changed);
@@ -463,6 +482,21 @@ impl Simulation {
                     break;
                 }
             };
+            let path_m = path_length_m(self.estimate.position(), &waypoints);
+            let budget_m =
+                *driving_budget_m.get_or_insert(DETOUR_FACTOR * path_m + DETOUR_ALLOWANCE_M);
+            let driven_m = self.distance_m - start_distance;
+            if driven_m > budget_m {
+                outcome = NavOutcome {
+                    state: NavState::Aborted,
+                    detail: format!(
+                        "no progress: drove {driven_m:.1} m towards a goal whose first path was \
+                         {:.1} m, and {path_m:.1} m are still left",
+                        (budget_m - DETOUR_ALLOWANCE_M) / DETOUR_FACTOR
+                    ),
+                };
+                break;
+            }
             match self.drive_along(&waypoints, REPLAN_EVERY_M, events) {
                 Ok(done) => arrived = done,
                 Err(bump) => {
@@ -692,6 +726,50 @@ mod tests {
         let outcome = sim.navigate(&goal(0.0, 2.0, 0.0, 0.05), &mut events, |_, _| false);
         assert_eq!(outcome.state, NavState::Aborted);
         assert!(!outcome.detail.is_empty());
+    }
+
+    /// A 12 m x 40 m room split by a wall at x = 9.5 m, beyond the LiDAR's 8 m from the start
+    /// at (1, 2), with a gap at `gap_y`: the first path to (11, 2) runs straight through unknown
+    /// space, and the way round is found only on the way.
+    fn split_room(gap_y: std::ops::Range<u32>) -> World {
+        let mut world =
+            World::walled_room(0.1, 120, 400, Material::Wall, Pose2D::new(1.0, 2.0, 0.0));
+        for y in (1..399).filter(|y| !gap_y.contains(y)) {
+            world.set(95, y, Cell::Solid(Material::Concrete));
+        }
+        world
+    }
+
+    #[test]
+    fn a_drive_that_goes_far_beyond_its_first_path_is_given_up() {
+        // The gap 8-10 m up: round the wall is about 26 m, within the budget (3 x 10 m + 10 m).
+        let mut sim = Simulation::new(
+            split_room(80..100),
+            RobotParams::default(),
+            NoiseParams::scaled(0.0),
+            1,
+        );
+        let mut events = Vec::new();
+        let near = sim.navigate(&goal(11.0, 2.0, 0.0, 0.1), &mut events, |events, _| {
+            events.clear();
+            false
+        });
+        assert_eq!(near.state, NavState::Succeeded, "{}", near.detail);
+        // The gap 36-38 m up: round the wall is over 70 m; the drive stops once it has gone 40.
+        let mut sim = Simulation::new(
+            split_room(360..380),
+            RobotParams::default(),
+            NoiseParams::scaled(0.0),
+            1,
+        );
+        let far = sim.navigate(&goal(11.0, 2.0, 0.0, 0.1), &mut events, |events, _| {
+            events.clear();
+            false
+        });
+        assert_eq!(far.state, NavState::Aborted, "{}", far.detail);
+        assert!(far.detail.starts_with("no progress"), "{}", far.detail);
+        let driven_m = sim.distance_m;
+        assert!((40.0..41.0).contains(&driven_m), "{driven_m} m");
     }
 
     #[test]

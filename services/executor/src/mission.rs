@@ -51,6 +51,22 @@ const FRONTIER_VISITS: usize = 2;
 const PLANS_PER_POINT: usize = 2;
 /// How long a plan round waits for a map as new as the robot's last stop (wall clock).
 const FRESH_MAP_WAIT: Duration = Duration::from_secs(15);
+/// A tour is planned again before a leg longer than this (straight line between approach poses,
+/// metres): the LiDAR saw more of where the robot has been tapping than the tour knew of when
+/// it was planned, and what it saw is best tapped before the robot leaves, not on a trip back.
+const REPLAN_BEFORE_LEG_M: f64 = 3.0;
+/// A robot that finds nothing in reach while frontiers are left backs off to where it stood
+/// before, at least this far away and at most [`RETREAT_MAX_M`] (straight line, metres), and
+/// plans again: its map may have closed the way it came in (a scan from a tight spot), which
+/// the navigation can still drive.
+const RETREAT_MIN_M: f64 = 1.5;
+/// Farther than this is no way out of a pocket but a trip across the building.
+const RETREAT_MAX_M: f64 = 5.0;
+/// At most this many such retreats while no frontier is in reach (the taps a retreat finds do
+/// not count: they are the pocket's own) before the mission ends as it stands.
+const MAX_RETREATS: usize = 3;
+/// How many of the robot's latest stops are kept to back off to.
+const STOPS_KEPT: usize = 32;
 
 pub struct Mission {
     session: Session,
@@ -205,6 +221,10 @@ impl Mission {
             let Some(plan) = self.plan(shutdown).await? else {
                 return Ok(MissionPhase::Starting);
             };
+            if plan.frontier_goal.is_some() {
+                // Some frontier is in reach again: out of any pocket.
+                self.state.retreats.clear();
+            }
             let taps: Vec<PlannedTap> = plan
                 .tour
                 .iter()
@@ -224,6 +244,13 @@ impl Mission {
             }
             match plan.frontier_goal {
                 None => {
+                    if !plan.frontiers_left.is_empty() {
+                        match self.retreat(plan.frontiers_left.len(), shutdown).await? {
+                            None => return Ok(MissionPhase::Starting),
+                            Some(true) => continue,
+                            Some(false) => {}
+                        }
+                    }
                     self.state.complete = true;
                     self.state.frontiers_left = plan.frontiers_left.clone();
                     self.save()?;
@@ -330,6 +357,17 @@ impl Mission {
         let mut labelled: Vec<(PlannedTap, Material)> = Vec::new();
         self.replan_now = false;
         for (k, tap) in taps.iter().enumerate() {
+            if k > 0
+                && taps[k - 1]
+                    .approach
+                    .position()
+                    .distance_to(&tap.approach.position())
+                    > REPLAN_BEFORE_LEG_M
+            {
+                // About to leave: what the taps here revealed joins the tour before the robot
+                // drives off (else it is fetched on a trip back later).
+                break;
+            }
             self.taps_left = (taps.len() - k) as u32;
             self.tour_left = taps[k..].iter().map(|t| t.tap_point).collect();
             self.publish(
@@ -454,6 +492,7 @@ impl Mission {
             }
         };
         self.clock_ns = self.clock_ns.max(stamp_ns);
+        self.stopped_at(tap.approach);
         let stamp_ns = self.close_in(stamp_ns, tap.tap_point, shutdown).await?;
         let Some(pose) = self.robot.pose_after(stamp_ns, shutdown).await else {
             return Ok(None);
@@ -625,6 +664,7 @@ impl Mission {
                 self.clock_ns = self.clock_ns.max(stamp_ns);
                 self.state.counters.frontiers_visited += 1;
                 self.state.frontiers_reached.push(at);
+                self.stopped_at(goal);
                 self.save()?;
                 Ok(true)
             }
@@ -642,11 +682,82 @@ impl Mission {
         }
     }
 
+    /// Remembers where the robot arrived, to back off to (see [`Self::retreat`]).
+    fn stopped_at(&mut self, at: Pose2D) {
+        self.state.stops.push(at);
+        let extra = self.state.stops.len().saturating_sub(STOPS_KEPT);
+        self.state.stops.drain(..extra);
+    }
+
+    /// With nothing in reach while frontiers are left: drives back to the latest stop
+    /// [`RETREAT_MIN_M`] to [`RETREAT_MAX_M`] away not backed off to already, and says true (plan
+    /// again from there); false when there is none, or after [`MAX_RETREATS`] since a plan last
+    /// had a frontier in reach; `None` on shutdown.
+    ///
+    /// Why: the map can close the way the robot came in (a wall's face blurred across a narrow
+    /// gap by a scan from a tight spot, where the planner keeps a margin) while the navigation,
+    /// which came through it, still drives it.
+    async fn retreat(
+        &mut self,
+        frontiers_left: usize,
+        shutdown: &CancellationToken,
+    ) -> Result<Option<bool>, MissionError> {
+        if self.state.retreats.len() >= MAX_RETREATS {
+            return Ok(Some(false));
+        }
+        let Some(here) = self.robot.pose(shutdown).await else {
+            return Ok(None);
+        };
+        let here = here.map_from_base_link.position();
+        let Some(back_to) = retreat_target(&self.state.stops, &self.state.retreats, here) else {
+            return Ok(Some(false));
+        };
+        self.state.retreats.push(back_to.position());
+        self.save()?;
+        let detail = format!(
+            "nothing in reach from ({:.2}, {:.2}) with {} frontier(s) left: backing off to \
+             ({:.2}, {:.2}), where it stood before (retreat {} of at most {MAX_RETREATS})",
+            here.x_m,
+            here.y_m,
+            frontiers_left,
+            back_to.x_m,
+            back_to.y_m,
+            self.state.retreats.len()
+        );
+        tracing::info!("{detail}");
+        self.publish(MissionPhase::Exploring, detail);
+        match self.robot.drive(back_to, 0.3, shutdown).await? {
+            Drive::Arrived { stamp_ns } => self.clock_ns = self.clock_ns.max(stamp_ns),
+            Drive::Cancelled => return Ok(None),
+            Drive::Failed { state, detail } => {
+                self.state.counters.nav_failures += 1;
+                tracing::info!(
+                    "backing off to ({:.2}, {:.2}) {state:?}: {detail}",
+                    back_to.x_m,
+                    back_to.y_m
+                );
+                self.save()?;
+            }
+        }
+        Ok(Some(true))
+    }
+
     fn blacklist(&mut self, at: Point2) -> Result<(), MissionError> {
         self.state.blacklist.push(at);
         self.state.counters.frontiers_blacklisted += 1;
         self.save()
     }
+}
+
+/// Where a robot at `here` with nothing in reach backs off to: the latest of its `stops`
+/// (oldest first) [`RETREAT_MIN_M`] to [`RETREAT_MAX_M`] away and not near a place it backed off
+/// to already (`tried`).
+fn retreat_target(stops: &[Pose2D], tried: &[Point2], here: Point2) -> Option<Pose2D> {
+    stops.iter().rev().copied().find(|stop| {
+        let at = stop.position();
+        (RETREAT_MIN_M..=RETREAT_MAX_M).contains(&at.distance_to(&here))
+            && !tried.iter().any(|t| t.distance_to(&at) < RETREAT_MIN_M)
+    })
 }
 
 /// Two neighbouring taps of one segment that heard different materials.
@@ -838,6 +949,27 @@ mod tests {
             None,
             "60 degrees off is too far to turn"
         );
+    }
+
+    #[test]
+    fn a_robot_backs_off_to_its_latest_stop_a_few_metres_away_once() {
+        let stops: Vec<Pose2D> = [(0.0, 0.0), (2.0, 0.0), (9.0, 0.0), (10.5, 0.0), (11.0, 0.0)]
+            .iter()
+            .map(|(x, y)| Pose2D::new(*x, *y, 0.0))
+            .collect();
+        let here = Point2::new(11.0, 0.0);
+        // Not where it stands, nor 0.5 m off, nor across the building: 9 m along.
+        let first = retreat_target(&stops, &[], here).expect("a stop to back off to");
+        assert_eq!(first.position(), Point2::new(9.0, 0.0));
+        // Backed off there once, it is not tried again, and nothing else is in range.
+        assert_eq!(retreat_target(&stops, &[first.position()], here), None);
+        // From 3.5 m along, the latest in range is the one at 2 m.
+        let from = Point2::new(3.5, 0.0);
+        assert_eq!(
+            retreat_target(&stops, &[], from).map(|s| s.position()),
+            Some(Point2::new(2.0, 0.0))
+        );
+        assert_eq!(retreat_target(&[], &[], here), None);
     }
 
     #[test]

@@ -9,7 +9,7 @@ use std::{
 };
 
 use serde::{Deserialize, Serialize};
-use tapmap_schemas::{MissionCounters, Point2, TapRequest};
+use tapmap_schemas::{MissionCounters, Point2, Pose2D, TapRequest};
 
 #[derive(Debug, thiserror::Error)]
 pub enum StateError {
@@ -46,6 +46,13 @@ pub struct MissionState {
     /// At the end: the frontiers the last plan could not send the robot to (centroids).
     #[serde(default)]
     pub frontiers_left: Vec<Point2>,
+    /// Where the robot arrived to tap or explore, newest last (the latest few): where a robot
+    /// that finds nothing in reach backs off to.
+    #[serde(default)]
+    pub stops: Vec<Pose2D>,
+    /// Where it backed off to since a plan last had a frontier in reach.
+    #[serde(default)]
+    pub retreats: Vec<Point2>,
 }
 
 /// The state file and its journal.

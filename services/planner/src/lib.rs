@@ -114,9 +114,13 @@ async fn answer(
             &request.blacklist,
         );
         if plan.boxed_in {
+            let robot = request.map_from_base_link;
             tracing::info!(
-                "nothing in reach by the usual rule: planned with the robot taken as boxed in \
-                 (the way it came in, and unknown space it fits in, count as ways out)"
+                "nothing in reach of the robot at ({:.2}, {:.2}) by the usual rule: planned with \
+                 it taken as boxed in (the way it came in, and unknown space it fits in, count as \
+                 ways out)",
+                robot.x_m,
+                robot.y_m
             );
         }
         plan.to_message(stamp, request.params)

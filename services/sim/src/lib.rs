@@ -419,7 +419,15 @@ pub async fn run(
                     succeeded += 1;
                 } else {
                     failed += 1;
-                    tracing::info!("goal {} {:?}: {}", final_status.goal_id, final_status.state, final_status.detail);
+                    let at = lock(&sim).estimate().map_from_base_link;
+                    tracing::info!(
+                        "goal {} {:?} with the robot at ({:.2}, {:.2}): {}",
+                        final_status.goal_id,
+                        final_status.state,
+                        at.x_m,
+                        at.y_m,
+                        final_status.detail
+                    );
                 }
                 status.set_counter("goals_succeeded", succeeded);
                 status.set_counter("goals_failed", failed);
