@@ -725,6 +725,8 @@ impl Mission {
             self.state.retreats.len()
         );
         tracing::info!("{detail}");
+        // Not a frontier: the page should not show the last one as where the robot is going.
+        self.frontier_goal = None;
         self.publish(MissionPhase::Exploring, detail);
         match self.robot.drive(back_to, 0.3, shutdown).await? {
             Drive::Arrived { stamp_ns } => self.clock_ns = self.clock_ns.max(stamp_ns),
