@@ -462,7 +462,7 @@ impl Simulation {
         // What the first plan's path asked of the drive, and how much more it may take (a
         // base's planner patience): a map that keeps changing under the plan can send the robot
         // back and forth for long without getting closer.
-        let mut driving_budget_m: Option<f64> = None;
+        let mut first_path_m: Option<f64> = None;
         for _ in 0..max_legs {
             if let Some(changed) = self.mapper.take_changed() {
                 self.nav.update(self.mapper.trinary_cells(), changed);
@@ -483,16 +483,14 @@ impl Simulation {
                 }
             };
             let path_m = path_length_m(self.estimate.position(), &waypoints);
-            let budget_m =
-                *driving_budget_m.get_or_insert(DETOUR_FACTOR * path_m + DETOUR_ALLOWANCE_M);
+            let first_m = *first_path_m.get_or_insert(path_m);
             let driven_m = self.distance_m - start_distance;
-            if driven_m > budget_m {
+            if driven_m > DETOUR_FACTOR * first_m + DETOUR_ALLOWANCE_M {
                 outcome = NavOutcome {
                     state: NavState::Aborted,
                     detail: format!(
                         "no progress: drove {driven_m:.1} m towards a goal whose first path was \
-                         {:.1} m, and {path_m:.1} m are still left",
-                        (budget_m - DETOUR_ALLOWANCE_M) / DETOUR_FACTOR
+                         {first_m:.1} m, and {path_m:.1} m are still left"
                     ),
                 };
                 break;
