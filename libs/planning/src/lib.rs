@@ -10,10 +10,14 @@
 //! 5. [`taps`]: tap points spaced γ apart (midpoint below 1.5 γ), the yaw that faces the
 //!    boundary, and an approach pose in reachable free space.
 //!
+//! [`change`] says how much new boundary a newer map shows near a place (whether a tour is
+//! worth planning again).
+//!
 //! Coordinates: cells are (column, row) with row 0 at the grid's origin (bottom), as in
 //! nav_msgs/OccupancyGrid; points are metres in the map frame.
 
 pub mod boundary;
+pub mod change;
 pub mod corners;
 pub mod distances;
 pub mod fit;
@@ -48,8 +52,9 @@ pub struct TapPlanning {
     pub corners: Vec<Corner>,
     pub segments: Vec<Segment>,
     pub taps: Vec<TapPoint>,
-    /// Milliseconds per stage, in order. The corners are found on a thread of their own while
-    /// the reach and the boundary are computed, so stages overlap.
+    /// Milliseconds per stage, in order. The corners, the boundary and the segments are found on
+    /// one thread while the reach is computed on another (and a plan's frontiers beside its
+    /// distances and tour), so stages overlap.
     pub timings_ms: Vec<(&'static str, f64)>,
     /// Wall-clock milliseconds from classifying the grid to the last tap placed.
     pub wall_ms: f64,
@@ -100,12 +105,32 @@ fn tap_points(
         radius_m: params.robot_radius_m,
         ..fit::RobotFit::default()
     };
-    let ((reach, reach_ms, boundary, boundary_ms), (corners, corners_ms)) =
+    // Two threads: the corners, the boundary and the segments split from them on one; the
+    // reach (clearance, the grid the robot fits on, the search from the robot) on the other.
+    let (reach, reach_ms, (boundary, boundary_ms), (corners, corners_ms), (segments, segments_ms)) =
         std::thread::scope(|scope| {
-            let corners = scope.spawn(|| {
+            let shapes = scope.spawn(|| {
                 let mut clock = Instant::now();
                 let corners = corners::good_features_to_track(&classified, corner_params);
-                (corners, lap(&mut clock))
+                let corners_ms = lap(&mut clock);
+                let boundary = Boundary::extract(&classified, params.sigma_cells as usize);
+                let boundary_ms = lap(&mut clock);
+                // Split only where the boundary turns, not at every step of a blurred wall's
+                // face.
+                let turning = corners::turning(
+                    &classified,
+                    |cell| boundary.node(cell).is_some(),
+                    &corners,
+                    corners::TURN_RADIUS_M,
+                    corners::MIN_TURN_SPREAD,
+                );
+                let segments = segments::split(&classified, &boundary, &turning, 1, 2);
+                let segments_ms = lap(&mut clock);
+                (
+                    (boundary, boundary_ms),
+                    (corners, corners_ms),
+                    (segments, segments_ms),
+                )
             });
             let mut clock = Instant::now();
             let clearance_m = fit.clearance_m(&classified);
@@ -133,9 +158,7 @@ fn tap_points(
                     DistanceField::from_start(travel_grid.as_ref().unwrap_or(&reach_grid), start)
                 });
             let reach_ms = lap(&mut clock);
-            let boundary = Boundary::extract(&classified, params.sigma_cells as usize);
-            let boundary_ms = lap(&mut clock);
-            let corners = corners
+            let (boundary, corners, segments) = shapes
                 .join()
                 .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
             let reach = Reach {
@@ -144,19 +167,9 @@ fn tap_points(
                 robot_field,
                 unknown_room,
             };
-            ((reach, reach_ms, boundary, boundary_ms), corners)
+            (reach, reach_ms, boundary, corners, segments)
         });
     let mut clock = Instant::now();
-    // Split only where the boundary turns, not at every step of a blurred wall's face.
-    let turning = corners::turning(
-        &classified,
-        |cell| boundary.node(cell).is_some(),
-        &corners,
-        corners::TURN_RADIUS_M,
-        corners::MIN_TURN_SPREAD,
-    );
-    let segments = segments::split(&classified, &boundary, &turning, 1, 2);
-    let segments_ms = lap(&mut clock);
     let taps = taps::place(
         &classified,
         &segments,
@@ -259,54 +272,66 @@ fn plan_with(
 ) -> Plan {
     let (mut planning, classified, reach) =
         tap_points(grid, params, thresholds, Some(robot), tapped, boxed_in);
-    let clock = Instant::now();
+    // The frontiers on a thread of their own while the tour is solved: neither needs the other.
+    let ((distances, distances_ms, order, tour_ms), (exploration, frontiers_ms)) =
+        std::thread::scope(|scope| {
+            let frontiers = scope.spawn(|| {
+                let clock = Instant::now();
+                let exploration = frontiers::explore_from(
+                    &classified,
+                    &reach.grid,
+                    &reach.clearance_m,
+                    reach.robot_field.as_ref(),
+                    params.robot_radius_m,
+                    frontiers::FrontierParams::default(),
+                    blacklist,
+                );
+                (exploration, clock.elapsed().as_secs_f64() * 1e3)
+            });
+            let clock = Instant::now();
+            let stops: Vec<tapmap_schemas::Point2> = std::iter::once(robot.position())
+                .chain(
+                    planning
+                        .taps
+                        .iter()
+                        .filter_map(|tap| tap.approach.map(|a| a.position())),
+                )
+                .collect();
+            // On the classified grid: its coarse cells (a block is blocked when any cell is)
+            // would close the narrow passages of the fit grid; the distances only order the
+            // stops. Boxed in, the stops were reached across unknown cells: so are the
+            // distances between them.
+            let distances = if reach.unknown_room.is_empty() {
+                distances::path_distances(&classified, &stops)
+            } else {
+                let travel = classified
+                    .clone()
+                    .with_free_cells(reach.unknown_room.iter().copied());
+                distances::path_distances(&travel, &stops)
+            };
+            let distances_ms = clock.elapsed().as_secs_f64() * 1e3;
+            let clock = Instant::now();
+            let order = tour::solve(&distances);
+            let tour_ms = clock.elapsed().as_secs_f64() * 1e3;
+            let frontiers = frontiers
+                .join()
+                .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
+            ((distances, distances_ms, order, tour_ms), frontiers)
+        });
     let visitable: Vec<usize> = (0..planning.taps.len())
         .filter(|i| planning.taps[*i].approach.is_some())
         .collect();
-    let mut stops = vec![robot.position()];
-    stops.extend(
-        visitable
-            .iter()
-            .filter_map(|i| planning.taps[*i].approach.map(|a| a.position())),
-    );
-    // On the classified grid: its coarse cells (a block is blocked when any cell is) would
-    // close the narrow passages of the fit grid; the distances only order the stops.
-    // Boxed in, the stops were reached across unknown cells: so are the distances between them.
-    let distances = if reach.unknown_room.is_empty() {
-        distances::path_distances(&classified, &stops)
-    } else {
-        let travel = classified
-            .clone()
-            .with_free_cells(reach.unknown_room.iter().copied());
-        distances::path_distances(&travel, &stops)
-    };
-    planning
-        .timings_ms
-        .push(("distances", clock.elapsed().as_secs_f64() * 1e3));
-    let clock = Instant::now();
-    let order = tour::solve(&distances);
     let tour_length_m = tour::length(&distances, &order);
     let tour: Vec<usize> = order
         .iter()
         .skip(1)
         .map(|node| visitable[node - 1])
         .collect();
-    planning
-        .timings_ms
-        .push(("tour", clock.elapsed().as_secs_f64() * 1e3));
-    let clock = Instant::now();
-    let exploration = frontiers::explore_from(
-        &classified,
-        &reach.grid,
-        &reach.clearance_m,
-        reach.robot_field.as_ref(),
-        params.robot_radius_m,
-        frontiers::FrontierParams::default(),
-        blacklist,
-    );
-    planning
-        .timings_ms
-        .push(("frontiers", clock.elapsed().as_secs_f64() * 1e3));
+    planning.timings_ms.extend([
+        ("distances", distances_ms),
+        ("tour", tour_ms),
+        ("frontiers", frontiers_ms),
+    ]);
     Plan {
         planning,
         tour,

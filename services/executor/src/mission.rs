@@ -10,12 +10,17 @@
 use std::time::Duration;
 
 use tapmap_mapper_client::{fetch_map, fetch_observation};
+use tapmap_planning::{
+    change::{new_boundary_cells, Window},
+    Thresholds,
+};
 use tapmap_runtime::{
     deliver_until_acked, typed, CancellationToken, RetryPolicy, RuntimeError, Session,
 };
 use tapmap_schemas::{
     wrap_angle_rad, Keys, LaserScan, Material, MissionPhase, MissionProgress, ObservationAck,
-    PlanParams, PlanRequest, PlannedTap, Point2, Pose2D, TapContext, TapId, TapPlan, TapRequest,
+    OccupancyGrid, PlanParams, PlanRequest, PlannedTap, Point2, Pose2D, TapContext, TapId, TapPlan,
+    TapRequest,
 };
 use tokio::sync::watch;
 
@@ -65,6 +70,10 @@ const RETREAT_MAX_M: f64 = 5.0;
 /// At most this many such retreats while no frontier is in reach (the taps a retreat finds do
 /// not count: they are the pocket's own) before the mission ends as it stands.
 const MAX_RETREATS: usize = 3;
+/// New boundary is looked for this far around the approach poses a tour has visited (metres):
+/// what the LiDAR saw while the robot tapped there, near enough to be worth a tap before it
+/// leaves.
+const NEW_BOUNDARY_MARGIN_M: f64 = 4.0;
 /// How many of the robot's latest stops are kept to back off to.
 const STOPS_KEPT: usize = 32;
 
@@ -85,6 +94,9 @@ pub struct Mission {
     stale_map_said: bool,
     /// Set when an approach failed for the first time: the tour stops and is planned again.
     replan_now: bool,
+    /// The map the current tour was planned on (the mapper's copy), to tell what was seen
+    /// since; only for a tour with a leg over [`REPLAN_BEFORE_LEG_M`].
+    plan_grid: Option<OccupancyGrid>,
 }
 
 impl Mission {
@@ -119,6 +131,7 @@ impl Mission {
             clock_ns: 0,
             stale_map_said: false,
             replan_now: false,
+            plan_grid: None,
         })
     }
 
@@ -239,6 +252,22 @@ impl Mission {
                 .copied()
                 .collect();
             if !taps.is_empty() {
+                // The tour's map, to tell what was seen since: needed only before a long leg.
+                let long_leg = taps.windows(2).any(|pair| {
+                    pair[0]
+                        .approach
+                        .position()
+                        .distance_to(&pair[1].approach.position())
+                        > REPLAN_BEFORE_LEG_M
+                });
+                self.plan_grid = if long_leg {
+                    self.robot
+                        .grid_after(plan.map_stamp_ns, FRESH_MAP_WAIT, shutdown)
+                        .await
+                        .filter(|grid| grid.stamp_ns >= plan.map_stamp_ns)
+                } else {
+                    None
+                };
                 self.tour(&taps, shutdown).await?;
                 continue;
             }
@@ -349,6 +378,26 @@ impl Mission {
         }
     }
 
+    /// Whether the map shows enough new boundary near the approach poses `visited` since the
+    /// tour was planned to plan it again ([`worth_replanning`]), with the map as new as the
+    /// robot's last stop.
+    async fn seen_more_since_plan(
+        &mut self,
+        visited: &[PlannedTap],
+        shutdown: &CancellationToken,
+    ) -> bool {
+        let now = self
+            .robot
+            .grid_after(self.clock_ns, FRESH_MAP_WAIT, shutdown)
+            .await;
+        worth_replanning(
+            self.plan_grid.as_ref(),
+            now.as_ref(),
+            visited,
+            self.args.gamma_m,
+        )
+    }
+
     async fn tour(
         &mut self,
         taps: &[PlannedTap],
@@ -363,6 +412,7 @@ impl Mission {
                     .position()
                     .distance_to(&tap.approach.position())
                     > REPLAN_BEFORE_LEG_M
+                && self.seen_more_since_plan(&taps[..k], shutdown).await
             {
                 // About to leave: what the taps here revealed joins the tour before the robot
                 // drives off (else it is fetched on a trip back later).
@@ -871,6 +921,37 @@ fn facing_the_surface(at: Pose2D, tap_point: Point2, scan: &LaserScan) -> Option
     ))
 }
 
+/// Whether `now` shows at least a tap's worth (γ) of boundary within [`NEW_BOUNDARY_MARGIN_M`]
+/// of the approach poses `visited` that `planned_on` (the tour's map) did not. Without both
+/// maps, or with no map newer than the tour's, it is taken as yes: planning again is the safe
+/// side.
+fn worth_replanning(
+    planned_on: Option<&OccupancyGrid>,
+    now: Option<&OccupancyGrid>,
+    visited: &[PlannedTap],
+    gamma_m: f64,
+) -> bool {
+    let (Some(before), Some(now)) = (planned_on, now) else {
+        return true;
+    };
+    let Some(window) = Window::around(
+        visited.iter().map(|tap| tap.approach.position()),
+        NEW_BOUNDARY_MARGIN_M,
+    ) else {
+        return true;
+    };
+    if now.stamp_ns <= before.stamp_ns {
+        return true;
+    }
+    let new_cells = new_boundary_cells(before, now, Thresholds::default(), window);
+    let enough = (gamma_m / now.resolution_m.max(1e-3) as f64).ceil() as usize;
+    tracing::debug!(
+        "{new_cells} new boundary cells near the {} stops of this tour (replanning from {enough})",
+        visited.len()
+    );
+    new_cells >= enough
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -972,6 +1053,54 @@ mod tests {
             Some(Point2::new(2.0, 0.0))
         );
         assert_eq!(retreat_target(&[], &[], here), None);
+    }
+
+    /// A 20 m × 8 m floor at 0.05 m, stamped `stamp_ns`: free inside, a wall along y = 4 m
+    /// from x = 0 to `wall_to_m`, unknown above it.
+    fn floor(stamp_ns: u64, wall_to_m: f64) -> OccupancyGrid {
+        let (width, height) = (400u32, 160u32);
+        let mut cells = vec![0i8; (width * height) as usize];
+        for y in 80..height {
+            for x in 0..width {
+                let wall = y == 80 && (x as f64 + 0.5) * 0.05 <= wall_to_m;
+                cells[(y * width + x) as usize] = if wall { 100 } else { -1 };
+            }
+        }
+        OccupancyGrid::new(stamp_ns, 0.05, width, height, Pose2D::default(), cells).unwrap()
+    }
+
+    #[test]
+    fn a_tour_is_planned_again_only_for_new_boundary_near_where_it_tapped() {
+        let planned_on = floor(1, 5.0);
+        let visited = [planned(2.0, 1), planned(4.0, 1)];
+        let worth =
+            |now: &OccupancyGrid| worth_replanning(Some(&planned_on), Some(now), &visited, 1.0);
+        // Nothing seen since, or only noise: the tour goes on.
+        assert!(!worth(&floor(2, 5.0)));
+        assert!(!worth(&floor(2, 5.5)), "0.5 m of wall is less than γ");
+        // 2 m more of the wall, near the stops (within 4 m of x = 4 m): planned again.
+        assert!(worth(&floor(2, 7.0)));
+        // Wall seen only far from the stops does not count: 9–11 m is over 4 m from x = 4 m.
+        let mut far = floor(2, 5.0);
+        for x in 180..220u32 {
+            far.set_cell(x, 80, 100);
+        }
+        assert!(!worth(&far));
+        // Without the tour's map, without a newer one, or with no stop yet: planned again.
+        assert!(worth_replanning(None, Some(&floor(2, 5.0)), &visited, 1.0));
+        assert!(worth_replanning(Some(&planned_on), None, &visited, 1.0));
+        assert!(worth_replanning(
+            Some(&planned_on),
+            Some(&floor(1, 5.0)),
+            &visited,
+            1.0
+        ));
+        assert!(worth_replanning(
+            Some(&planned_on),
+            Some(&floor(2, 5.0)),
+            &[],
+            1.0
+        ));
     }
 
     #[test]

@@ -7,7 +7,9 @@ use tapmap_runtime::{
     typed::{self, TypedSubscriber},
     CancellationToken, RuntimeError, Session,
 };
-use tapmap_schemas::{Keys, LaserScan, NavCancel, NavGoal, NavState, NavStatus, Pose2D, RobotPose};
+use tapmap_schemas::{
+    Keys, LaserScan, NavCancel, NavGoal, NavState, NavStatus, OccupancyGrid, Pose2D, RobotPose,
+};
 use tokio::sync::watch;
 
 /// How a drive ended, as the executor counts it.
@@ -83,6 +85,41 @@ impl Robot {
         .await
         .ok()
         .flatten()
+    }
+
+    /// The occupancy grid as the mapper holds it, once it is stamped at or after `stamp_ns`
+    /// (asked again every 50 ms for at most `wait`; then the last one it gave, if any). Asked
+    /// for when needed, not followed: a grid is megabytes, and the robot publishes one after
+    /// every goal.
+    pub async fn grid_after(
+        &mut self,
+        stamp_ns: u64,
+        wait: Duration,
+        shutdown: &CancellationToken,
+    ) -> Option<OccupancyGrid> {
+        let deadline = tokio::time::Instant::now() + wait;
+        let key = self.keys.occupancy();
+        let mut last = None;
+        loop {
+            let asked = typed::get::<OccupancyGrid>(&self.session, &key, Duration::from_secs(2));
+            let asked = tokio::select! {
+                _ = shutdown.cancelled() => return None,
+                asked = asked => asked,
+            };
+            if let Ok(grid) = asked {
+                if grid.stamp_ns >= stamp_ns {
+                    return Some(grid);
+                }
+                last = Some(grid);
+            }
+            if tokio::time::Instant::now() >= deadline {
+                return last;
+            }
+            tokio::select! {
+                _ = shutdown.cancelled() => return None,
+                _ = tokio::time::sleep(Duration::from_millis(50)) => {}
+            }
+        }
     }
 
     /// Drives to `target` and waits for the base to say how it went.
