@@ -88,9 +88,9 @@ impl Robot {
     }
 
     /// The occupancy grid as the mapper holds it, once it is stamped at or after `stamp_ns`
-    /// (asked again every 50 ms for at most `wait`; then the last one it gave, if any). Asked
-    /// for when needed, not followed: a grid is megabytes, and the robot publishes one after
-    /// every goal.
+    /// (asked again after 50 ms, then twice as long each time up to a second, for at most
+    /// `wait`; then the last one it gave, if any). Asked for when needed, not followed: a grid
+    /// is megabytes, and the robot publishes one after every goal.
     pub async fn grid_after(
         &mut self,
         stamp_ns: u64,
@@ -100,6 +100,7 @@ impl Robot {
         let deadline = tokio::time::Instant::now() + wait;
         let key = self.keys.occupancy();
         let mut last = None;
+        let mut pause = Duration::from_millis(50);
         loop {
             let asked = typed::get::<OccupancyGrid>(&self.session, &key, Duration::from_secs(2));
             let asked = tokio::select! {
@@ -117,8 +118,9 @@ impl Robot {
             }
             tokio::select! {
                 _ = shutdown.cancelled() => return None,
-                _ = tokio::time::sleep(Duration::from_millis(50)) => {}
+                _ = tokio::time::sleep(pause) => {}
             }
+            pause = (pause * 2).min(Duration::from_secs(1));
         }
     }
 
