@@ -61,7 +61,7 @@ fn classified_window(
     let (y0, y1) = (clip(y0, grid.height), clip(y1, grid.height));
     let (width, height) = (x1 - x0 + 1, y1 - y0 + 1);
     let bytes = grid.cell_bytes();
-    let mut cells = Vec::with_capacity((width * height) as usize);
+    let mut cells = Vec::with_capacity(width as usize * height as usize);
     for y in y0..=y1 {
         let start = (y as usize) * grid.width as usize + x0 as usize;
         cells.extend(
