@@ -5,7 +5,7 @@
 
 use tapmap_schemas::{OccupancyGrid, Point2, Pose2D};
 
-use crate::grid::{CellClass, ClassifiedGrid, Thresholds, NEIGHBOURS_8};
+use crate::grid::{CellClass, ClassifiedGrid, Thresholds};
 
 /// A map-frame rectangle, metres.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -89,10 +89,7 @@ fn classified_window(
 
 /// Whether (x, y) is a boundary cell: occupied, with a free 8-neighbour.
 fn on_boundary(grid: &ClassifiedGrid, x: i32, y: i32) -> bool {
-    grid.class(x, y) == CellClass::Occupied
-        && NEIGHBOURS_8
-            .iter()
-            .any(|(dx, dy)| grid.class(x + dx, y + dy) == CellClass::Free)
+    grid.class(x, y) == CellClass::Occupied && grid.has_neighbour(x, y, CellClass::Free)
 }
 
 /// How many boundary cells `after` has inside `window` where `before` had none (the cell of

@@ -253,14 +253,7 @@ impl Mission {
                 .collect();
             if !taps.is_empty() {
                 // The tour's map, to tell what was seen since: needed only before a long leg.
-                let long_leg = taps.windows(2).any(|pair| {
-                    pair[0]
-                        .approach
-                        .position()
-                        .distance_to(&pair[1].approach.position())
-                        > REPLAN_BEFORE_LEG_M
-                });
-                self.plan_grid = if long_leg {
+                self.plan_grid = if taps.windows(2).any(|pair| long_leg(&pair[0], &pair[1])) {
                     self.robot
                         .grid_after(plan.map_stamp_ns, FRESH_MAP_WAIT, shutdown)
                         .await
@@ -407,11 +400,7 @@ impl Mission {
         self.replan_now = false;
         for (k, tap) in taps.iter().enumerate() {
             if k > 0
-                && taps[k - 1]
-                    .approach
-                    .position()
-                    .distance_to(&tap.approach.position())
-                    > REPLAN_BEFORE_LEG_M
+                && long_leg(&taps[k - 1], tap)
                 && self.seen_more_since_plan(&taps[..k], shutdown).await
             {
                 // About to leave: what the taps here revealed joins the tour before the robot
@@ -919,6 +908,15 @@ fn facing_the_surface(at: Pose2D, tap_point: Point2, scan: &LaserScan) -> Option
         at.y_m,
         wrap_angle_rad(at.yaw_rad + f64::from(bearing)),
     ))
+}
+
+/// Whether the drive from `from`'s approach pose to `to`'s is a leg over
+/// [`REPLAN_BEFORE_LEG_M`] (straight line).
+fn long_leg(from: &PlannedTap, to: &PlannedTap) -> bool {
+    from.approach
+        .position()
+        .distance_to(&to.approach.position())
+        > REPLAN_BEFORE_LEG_M
 }
 
 /// Whether `now` shows at least a tap's worth (γ) of boundary within [`NEW_BOUNDARY_MARGIN_M`]
