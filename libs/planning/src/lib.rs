@@ -218,12 +218,13 @@ struct Reach {
 #[derive(Debug, Clone)]
 pub struct Plan {
     pub planning: TapPlanning,
-    /// Indices into `planning.taps` (only taps with an approach pose), in visiting order.
+    /// Indices into `planning.taps` (only taps with an approach pose, and within the horizon
+    /// where one was set: [`plan_within`]), in visiting order.
     pub tour: Vec<usize>,
     /// Path length from the robot through the tour's approach poses, metres.
     pub tour_length_m: f64,
     /// The path distances the tour was solved on, metres: node 0 is the robot, node k the k-th
-    /// tap with an approach pose (in `planning.taps` order). For comparing with other solvers.
+    /// tap the tour was solved through (in `planning.taps` order). For comparing with other solvers.
     pub tour_distances_m: Vec<Vec<f64>>,
     pub exploration: frontiers::Exploration,
     /// Whether the plan was made with the robot taken as boxed in
@@ -249,18 +250,54 @@ pub fn plan(
     tapped: &[tapmap_schemas::Point2],
     blacklist: &[tapmap_schemas::Point2],
 ) -> Plan {
-    let usual = plan_with(grid, params, thresholds, robot, tapped, blacklist, false);
+    plan_within(grid, params, thresholds, robot, tapped, blacklist, None)
+}
+
+/// The tour of a plan made with [`plan_within`] goes through at most this many tap points: the
+/// nearest to the robot by path. A mission's robot drives only the start of each tour before it
+/// plans again (the LiDAR keeps showing more), so ordering the whole building's tap points at
+/// every plan is wasted: on a large floor, hundreds are seen long before they are tapped, and
+/// their path distances were most of a plan's time (a receding horizon, as exploration planners
+/// such as TARE order only the robot's surroundings in detail).
+pub const TOUR_HORIZON_STOPS: usize = 150;
+
+/// [`plan`] with the tour through at most `horizon_stops` tap points (`None`: every one), those
+/// with the shortest path from the robot to their approach pose; the others stay in
+/// `planning.taps` for later plans.
+pub fn plan_within(
+    grid: &OccupancyGrid,
+    params: &PlanParams,
+    thresholds: Thresholds,
+    robot: Pose2D,
+    tapped: &[tapmap_schemas::Point2],
+    blacklist: &[tapmap_schemas::Point2],
+    horizon_stops: Option<usize>,
+) -> Plan {
+    let make = |boxed_in| {
+        plan_with(
+            grid,
+            params,
+            thresholds,
+            robot,
+            tapped,
+            blacklist,
+            boxed_in,
+            horizon_stops,
+        )
+    };
+    let usual = make(false);
     let idle = usual.tour.is_empty() && usual.exploration.goal.is_none();
     let out_of_reach = usual.exploration.any_out_of_reach()
         || usual.planning.taps.iter().any(|t| t.approach.is_none());
     if idle && out_of_reach {
-        plan_with(grid, params, thresholds, robot, tapped, blacklist, true)
+        make(true)
     } else {
         usual
     }
 }
 
-/// [`plan`] with `boxed_in` chosen.
+/// [`plan_within`] with `boxed_in` chosen.
+#[allow(clippy::too_many_arguments)]
 fn plan_with(
     grid: &OccupancyGrid,
     params: &PlanParams,
@@ -269,9 +306,32 @@ fn plan_with(
     tapped: &[tapmap_schemas::Point2],
     blacklist: &[tapmap_schemas::Point2],
     boxed_in: bool,
+    horizon_stops: Option<usize>,
 ) -> Plan {
     let (mut planning, classified, reach) =
         tap_points(grid, params, thresholds, Some(robot), tapped, boxed_in);
+    // The taps the tour visits, in `planning.taps` order: those with an approach pose, and
+    // past the horizon only the nearest by path from the robot (ties by index: a plan is the
+    // same for the same map).
+    let mut visitable: Vec<usize> = (0..planning.taps.len())
+        .filter(|i| planning.taps[*i].approach.is_some())
+        .collect();
+    if let Some(horizon) = horizon_stops.filter(|h| visitable.len() > *h) {
+        let path_m = |i: usize| {
+            planning.taps[i]
+                .approach
+                .and_then(|approach| reach.grid.cell_of(approach.position()))
+                .and_then(|(x, y)| {
+                    let field = reach.robot_field.as_ref()?;
+                    field.metres(reach.grid.index(x, y))
+                })
+                .unwrap_or(f64::INFINITY)
+        };
+        let mut by_path: Vec<(f64, usize)> = visitable.iter().map(|&i| (path_m(i), i)).collect();
+        by_path.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+        visitable = by_path.into_iter().take(horizon).map(|(_, i)| i).collect();
+        visitable.sort_unstable();
+    }
     // The frontiers on a thread of their own while the tour is solved: neither needs the other.
     let ((distances, distances_ms, order, tour_ms), (exploration, frontiers_ms)) =
         std::thread::scope(|scope| {
@@ -291,10 +351,9 @@ fn plan_with(
             let clock = Instant::now();
             let stops: Vec<tapmap_schemas::Point2> = std::iter::once(robot.position())
                 .chain(
-                    planning
-                        .taps
+                    visitable
                         .iter()
-                        .filter_map(|tap| tap.approach.map(|a| a.position())),
+                        .filter_map(|i| planning.taps[*i].approach.map(|a| a.position())),
                 )
                 .collect();
             // On the classified grid: its coarse cells (a block is blocked when any cell is)
@@ -318,9 +377,6 @@ fn plan_with(
                 .unwrap_or_else(|panic| std::panic::resume_unwind(panic));
             ((distances, distances_ms, order, tour_ms), frontiers)
         });
-    let visitable: Vec<usize> = (0..planning.taps.len())
-        .filter(|i| planning.taps[*i].approach.is_some())
-        .collect();
     let tour_length_m = tour::length(&distances, &order);
     let tour: Vec<usize> = order
         .iter()

@@ -416,3 +416,57 @@ fn ends_first_taps_beside_each_real_corner_and_not_where_the_map_stops() {
         "the top and right walls each run into the unknown"
     );
 }
+
+#[test]
+fn a_tour_with_a_horizon_goes_through_the_tap_points_nearest_the_robot() {
+    // A 20 m × 2 m corridor, the robot at its west end: a tour through every tap point, and
+    // one through the ten nearest by path, which here are the ten nearest by x.
+    let rows = canvas(
+        400,
+        40,
+        &[
+            (0, 0, 400, 2),
+            (0, 38, 400, 40),
+            (0, 0, 2, 40),
+            (398, 0, 400, 40),
+        ],
+    );
+    let grid = draw(&rows, 100, 0);
+    let robot = Pose2D::new(0.5, 1.0, 0.0);
+    let everything =
+        tapmap_planning::plan(&grid, &params(0.5), Thresholds::default(), robot, &[], &[]);
+    assert!(everything.tour.len() > 40, "{} taps", everything.tour.len());
+    let near = tapmap_planning::plan_within(
+        &grid,
+        &params(0.5),
+        Thresholds::default(),
+        robot,
+        &[],
+        &[],
+        Some(10),
+    );
+    assert_eq!(near.tour.len(), 10);
+    assert_eq!(near.tour_distances_m.len(), 11, "the robot and ten stops");
+    assert_eq!(near.planning.taps.len(), everything.planning.taps.len());
+    let approach_x = |i: &usize| near.planning.taps[*i].approach.map_or(f64::NAN, |a| a.x_m);
+    let farthest_in = near.tour.iter().map(approach_x).fold(f64::MIN, f64::max);
+    let nearest_out = (0..near.planning.taps.len())
+        .filter(|i| near.planning.taps[*i].approach.is_some() && !near.tour.contains(i))
+        .map(|i| approach_x(&i))
+        .fold(f64::MAX, f64::min);
+    assert!(
+        farthest_in <= nearest_out + 0.3,
+        "the tour reaches x = {farthest_in:.2} m while a tap at x = {nearest_out:.2} m waits"
+    );
+    // Without a horizon the same call plans what `plan` does.
+    let unbounded = tapmap_planning::plan_within(
+        &grid,
+        &params(0.5),
+        Thresholds::default(),
+        robot,
+        &[],
+        &[],
+        None,
+    );
+    assert_eq!(unbounded.tour, everything.tour);
+}

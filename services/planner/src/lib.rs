@@ -15,7 +15,7 @@ use tapmap_runtime::{
 };
 use tapmap_schemas::{Keys, OccupancyGrid, PlanRequest, Point2};
 
-use tapmap_planning::{plan, Thresholds};
+use tapmap_planning::{plan_within, Thresholds, TOUR_HORIZON_STOPS};
 
 pub const SERVICE: &str = tapmap_schemas::services::PLANNER;
 
@@ -95,6 +95,7 @@ async fn answer(
         return refuse("no occupancy grid yet".into()).await;
     };
     // Without the taps already made the plan would repeat them: refuse rather than guess.
+    let asked = std::time::Instant::now();
     let tapped: Vec<Point2> = match fetch_map(session, keys, timeout).await {
         Ok(map) => map
             .observations
@@ -104,14 +105,17 @@ async fn answer(
         Err(err) => return refuse(format!("the mapper does not answer ({err})")).await,
     };
     let stamp = grid.stamp_ns;
+    let fetch_ms = asked.elapsed().as_secs_f64() * 1e3;
     let computed = tokio::task::spawn_blocking(move || {
-        let plan = plan(
+        let started = std::time::Instant::now();
+        let plan = plan_within(
             &grid,
             &request.params,
             Thresholds::default(),
             request.map_from_base_link,
             &tapped,
             &request.blacklist,
+            Some(TOUR_HORIZON_STOPS),
         );
         if plan.boxed_in {
             let robot = request.map_from_base_link;
@@ -123,6 +127,24 @@ async fn answer(
                 robot.y_m
             );
         }
+        tracing::debug!(
+            "planned {} taps ({} in the tour) and {} frontiers left on a {}x{} grid in {:.1} ms \
+             (the taps made fetched in {:.1} ms; tap points {:.1} ms wall): {}",
+            plan.planning.taps.len(),
+            plan.tour.len(),
+            plan.exploration.left().count(),
+            grid.width,
+            grid.height,
+            started.elapsed().as_secs_f64() * 1e3,
+            fetch_ms,
+            plan.planning.wall_ms,
+            plan.planning
+                .timings_ms
+                .iter()
+                .map(|(stage, ms)| format!("{stage} {ms:.1}"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        );
         plan.to_message(stamp, request.params)
     })
     .await;
