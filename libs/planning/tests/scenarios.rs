@@ -433,18 +433,21 @@ fn a_tour_with_a_horizon_goes_through_the_tap_points_nearest_the_robot() {
     );
     let grid = draw(&rows, 100, 0);
     let robot = Pose2D::new(0.5, 1.0, 0.0);
+    let within = |horizon| {
+        tapmap_planning::plan_within(
+            &grid,
+            &params(0.5),
+            Thresholds::default(),
+            robot,
+            &[],
+            &[],
+            horizon,
+        )
+    };
     let everything =
         tapmap_planning::plan(&grid, &params(0.5), Thresholds::default(), robot, &[], &[]);
     assert!(everything.tour.len() > 40, "{} taps", everything.tour.len());
-    let near = tapmap_planning::plan_within(
-        &grid,
-        &params(0.5),
-        Thresholds::default(),
-        robot,
-        &[],
-        &[],
-        Some(10),
-    );
+    let near = within(Some(10));
     assert_eq!(near.tour.len(), 10);
     assert_eq!(near.tour_distances_m.len(), 11, "the robot and ten stops");
     assert_eq!(near.planning.taps.len(), everything.planning.taps.len());
@@ -459,14 +462,5 @@ fn a_tour_with_a_horizon_goes_through_the_tap_points_nearest_the_robot() {
         "the tour reaches x = {farthest_in:.2} m while a tap at x = {nearest_out:.2} m waits"
     );
     // Without a horizon the same call plans what `plan` does.
-    let unbounded = tapmap_planning::plan_within(
-        &grid,
-        &params(0.5),
-        Thresholds::default(),
-        robot,
-        &[],
-        &[],
-        None,
-    );
-    assert_eq!(unbounded.tour, everything.tour);
+    assert_eq!(within(None).tour, everything.tour);
 }
