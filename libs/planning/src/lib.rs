@@ -224,7 +224,8 @@ pub struct Plan {
     /// Path length from the robot through the tour's approach poses, metres.
     pub tour_length_m: f64,
     /// The path distances the tour was solved on, metres: node 0 is the robot, node k the k-th
-    /// tap the tour was solved through (in `planning.taps` order). For comparing with other solvers.
+    /// tap the tour was solved through (in `planning.taps` order). For comparing with other
+    /// solvers.
     pub tour_distances_m: Vec<Vec<f64>>,
     pub exploration: frontiers::Exploration,
     /// Whether the plan was made with the robot taken as boxed in
