@@ -5,7 +5,7 @@
 
 use tapmap_schemas::{OccupancyGrid, Point2, Pose2D};
 
-use crate::grid::{CellClass, ClassifiedGrid, Thresholds};
+use crate::grid::{ClassifiedGrid, Thresholds};
 
 /// A map-frame rectangle, metres.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -87,11 +87,6 @@ fn classified_window(
     Some(ClassifiedGrid::new(&cropped, thresholds).bridged())
 }
 
-/// Whether (x, y) is a boundary cell: occupied, with a free 8-neighbour.
-fn on_boundary(grid: &ClassifiedGrid, x: i32, y: i32) -> bool {
-    grid.class(x, y) == CellClass::Occupied && grid.has_neighbour(x, y, CellClass::Free)
-}
-
 /// How many boundary cells `after` has inside `window` where `before` had none (the cell of
 /// `before` holding the same map-frame point is not a boundary cell, or lies off its grid).
 /// The two grids may differ in size, origin and resolution (a SLAM that grew its map).
@@ -115,13 +110,13 @@ pub fn new_boundary_cells(
                 || centre.x_m > window.max.x_m
                 || centre.y_m < window.min.y_m
                 || centre.y_m > window.max.y_m
-                || !on_boundary(&now, x, y)
+                || !now.is_boundary(x, y)
             {
                 continue;
             }
             let was = then.as_ref().and_then(|then| {
                 then.cell_of(centre)
-                    .map(|(bx, by)| on_boundary(then, bx, by))
+                    .map(|(bx, by)| then.is_boundary(bx, by))
             });
             if was != Some(true) {
                 count += 1;

@@ -251,6 +251,11 @@ impl ClassifiedGrid {
         self.with_classes(classes)
     }
 
+    /// True when (x, y) is a boundary cell: occupied, with a free 8-neighbour.
+    pub fn is_boundary(&self, x: i32, y: i32) -> bool {
+        self.class(x, y) == CellClass::Occupied && self.has_neighbour(x, y, CellClass::Free)
+    }
+
     /// True when any 8-neighbour of (x, y) has class `class`.
     pub fn has_neighbour(&self, x: i32, y: i32, class: CellClass) -> bool {
         NEIGHBOURS_8
